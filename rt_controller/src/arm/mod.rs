@@ -1,0 +1,101 @@
+//! Arm backends behind one trait: the controller's cycle does not know which arm it drives.
+//!
+//! An [`Arm`] owns the 1 kHz loop (the mock's absolute-deadline timer, or libfranka-rs's
+//! callback) and calls a [`CycleHandler`] once per cycle with the arm state; the handler
+//! returns the next commanded pose. Blocking gripper calls live behind [`gripper::Gripper`]
+//! on their own thread.
+
+pub mod franka;
+pub mod gripper;
+pub mod mock;
+pub mod reflex;
+pub mod sim_panda;
+
+use nalgebra::Isometry3;
+
+use crate::profile::CycleRecorder;
+pub use reflex::Reflex;
+
+/// What the controller sees of the arm each cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmState {
+    /// Measured `O_T_EE`.
+    pub pose: Isometry3<f64>,
+    /// Last commanded `O_T_EE_c`.
+    pub commanded: Isometry3<f64>,
+    /// Gripper opening (m).
+    pub gripper_width_m: f64,
+    /// Arm time since it started (s).
+    pub time_s: f64,
+}
+
+/// The handler's answer for one cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CycleOutput {
+    /// Command this pose and keep going.
+    Continue(Isometry3<f64>),
+    /// Command this pose (the arm must be at rest there) and end the motion.
+    Finish(Isometry3<f64>),
+}
+
+/// The controller's per-cycle logic, called from the real-time loop.
+pub trait CycleHandler {
+    /// Called when a motion starts, with the arm's state at that moment.
+    fn on_start(&mut self, state: &ArmState);
+    /// Called once per cycle; `elapsed_cycles` is 1 normally, more after lost cycles.
+    fn on_cycle(&mut self, state: &ArmState, elapsed_cycles: u32) -> CycleOutput;
+}
+
+/// Why a control session ended abnormally.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ArmError {
+    /// The arm stopped with a reflex.
+    #[error("reflex: {}", reflexes.iter().map(|r| r.name()).collect::<Vec<_>>().join(", "))]
+    Reflex {
+        /// The reasons the arm gave.
+        reflexes: Vec<Reflex>,
+        /// The arm's own message, if any.
+        detail: String,
+    },
+    /// The connection to the arm failed or was refused.
+    #[error("connection: {0}")]
+    Connection(String),
+    /// The arm software speaks another protocol version.
+    #[error(
+        "incompatible Franka protocol: the robot speaks version {server}, libfranka-rs {library}"
+    )]
+    IncompatibleVersion {
+        /// The robot's version.
+        server: u16,
+        /// The library's version.
+        library: u16,
+    },
+    /// The controller produced an unusable command (it stopped the motion instead).
+    #[error("controller: {0}")]
+    Controller(String),
+    /// libfranka-rs panicked; the motion was abandoned (the robot stops on lost commands).
+    #[error("libfranka-rs panicked: {0}")]
+    Panic(String),
+    /// Anything else the arm reported.
+    #[error("{0}")]
+    Other(String),
+}
+
+/// A robot arm the controller can drive at 1 kHz.
+pub trait Arm: Send {
+    /// A short name for reports ("mock", "franka", "fake-franka").
+    fn name(&self) -> &'static str;
+    /// Reads the current state outside a motion.
+    fn read_state(&mut self) -> Result<ArmState, ArmError>;
+    /// Runs one motion: calls `handler` every cycle until it returns [`CycleOutput::Finish`] or the
+    /// arm fails; records per-cycle timing into `recorder`. Runs on the calling thread.
+    fn control(
+        &mut self,
+        handler: &mut dyn CycleHandler,
+        recorder: &mut CycleRecorder,
+    ) -> Result<(), ArmError>;
+    /// Franka's automatic error recovery after a reflex.
+    fn recover(&mut self) -> Result<(), ArmError>;
+    /// The gripper, to be driven from a non-real-time thread (None: no gripper attached).
+    fn take_gripper(&mut self) -> Option<Box<dyn gripper::Gripper>>;
+}

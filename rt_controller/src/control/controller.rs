@@ -1,0 +1,229 @@
+//! The controller's cycle: take the newest target (wait-free), advance the trajectory
+//! generator or the replay, hand gripper events to the gripper thread, command one pose.
+//! Nothing here allocates, locks, blocks or logs.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use crossbeam::queue::ArrayQueue;
+use nalgebra::Isometry3;
+use osil_shared::config::WorkspaceBox;
+use osil_shared::limits::CartesianLimits;
+
+use crate::arm::gripper::{GripperLink, GripperRequest};
+use crate::arm::{ArmState, CycleHandler, CycleOutput};
+use crate::motion::generator::CartesianGenerator;
+use crate::motion::replay::{ReplayCursor, ReplayPlan};
+use crate::motion::CYCLE_S;
+
+/// Capacity of the target inbox (newer targets replace older ones each cycle).
+const INBOX_CAPACITY: usize = 8;
+
+/// What the controller is asked to do for one motion.
+#[derive(Debug, Clone)]
+pub enum Job {
+    /// Hold the current pose for this many seconds (or until stopped).
+    Hold {
+        /// Duration (s); `f64::INFINITY` holds until stopped.
+        seconds: f64,
+    },
+    /// Move to a pose and stop there.
+    GoTo {
+        /// Target `O_T_EE`.
+        pose: Isometry3<f64>,
+    },
+    /// Replay a demonstrated control sequence from the current pose.
+    Replay {
+        /// The prepared replay.
+        plan: ReplayPlan,
+    },
+}
+
+/// Counters the controller keeps (read after the motion).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ControllerStats {
+    /// Cycles run.
+    pub cycles: u64,
+    /// Targets accepted from the inbox.
+    pub targets_accepted: u64,
+    /// Targets rejected (outside the workspace or not finite).
+    pub targets_rejected: u64,
+    /// Gripper requests sent.
+    pub gripper_requests: u64,
+    /// Cycles in which the trajectory generator failed (the controller then brakes).
+    pub generator_failures: u64,
+}
+
+/// Ways into a running controller from other threads.
+#[derive(Clone)]
+pub struct ControllerHandles {
+    /// New targets (go-to poses, later ΔT corrections): the newest is taken each cycle.
+    pub targets: Arc<ArrayQueue<Isometry3<f64>>>,
+    /// Set to brake to rest and end the motion.
+    pub stop: Arc<AtomicBool>,
+}
+
+enum Phase {
+    Holding { cycles_left: u64 },
+    Moving,
+    Replaying(ReplayCursor),
+}
+
+/// The 1 kHz controller.
+pub struct Controller {
+    generator: CartesianGenerator,
+    workspace: WorkspaceBox,
+    job: Job,
+    phase: Phase,
+    handles: ControllerHandles,
+    gripper: Arc<GripperLink>,
+    stopping: bool,
+    stats: ControllerStats,
+}
+
+impl Controller {
+    /// A controller for one job; `gripper` links it to the gripper thread.
+    pub fn new(
+        job: Job,
+        limits: &CartesianLimits,
+        workspace: &WorkspaceBox,
+        gripper: Arc<GripperLink>,
+    ) -> Self {
+        Self {
+            generator: CartesianGenerator::new(&Isometry3::identity(), limits, workspace),
+            workspace: *workspace,
+            job,
+            phase: Phase::Moving,
+            handles: ControllerHandles {
+                targets: Arc::new(ArrayQueue::new(INBOX_CAPACITY)),
+                stop: Arc::new(AtomicBool::new(false)),
+            },
+            gripper,
+            stopping: false,
+            stats: ControllerStats::default(),
+        }
+    }
+
+    /// Handles other threads use to steer the running controller.
+    pub fn handles(&self) -> ControllerHandles {
+        self.handles.clone()
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> ControllerStats {
+        self.stats
+    }
+
+    fn in_workspace(&self, pose: &Isometry3<f64>) -> bool {
+        let p = pose.translation.vector;
+        p.iter().all(|x| x.is_finite()) && self.workspace.contains(&[p.x, p.y, p.z])
+    }
+
+    /// Takes the newest target from the inbox (bounded: the inbox holds at most a few).
+    fn take_new_target(&mut self) {
+        let mut newest = None;
+        for _ in 0..INBOX_CAPACITY {
+            match self.handles.targets.pop() {
+                Some(t) => newest = Some(t),
+                None => break,
+            }
+        }
+        let Some(target) = newest else { return };
+        if self.stopping || !self.in_workspace(&target) {
+            self.stats.targets_rejected += 1;
+            return;
+        }
+        self.stats.targets_accepted += 1;
+        self.generator.set_target(&target);
+        self.phase = Phase::Moving;
+    }
+
+    fn advance_replay(&mut self, elapsed_cycles: u32) {
+        let Phase::Replaying(cursor) = &mut self.phase else {
+            return;
+        };
+        let Job::Replay { plan } = &self.job else {
+            return;
+        };
+        if cursor.is_paused() && !self.gripper.is_busy() {
+            cursor.set_paused(false);
+        }
+        let sample = cursor.advance(plan, f64::from(elapsed_cycles) * CYCLE_S);
+        if let Some(event) = sample.gripper {
+            self.stats.gripper_requests += 1;
+            self.gripper.request(GripperRequest {
+                width_m: event.target_width_m,
+                grasp: event.closing,
+            });
+            cursor.set_paused(true);
+        }
+        if sample.finished {
+            // The reference has reached the last waypoint: settle exactly on it.
+            self.generator.set_target(&sample.now);
+            self.phase = Phase::Moving;
+        } else {
+            self.generator.track(&sample.now, &sample.ahead, CYCLE_S);
+        }
+    }
+
+    fn job_done(&self) -> bool {
+        match self.phase {
+            Phase::Holding { cycles_left } => cycles_left == 0,
+            Phase::Moving => true,
+            Phase::Replaying(_) => false,
+        }
+    }
+}
+
+impl CycleHandler for Controller {
+    fn on_start(&mut self, state: &ArmState) {
+        self.generator.reset_at(&state.commanded);
+        self.phase = match &self.job {
+            Job::Hold { seconds } => {
+                let cycles = if seconds.is_finite() {
+                    (seconds / CYCLE_S).round() as u64
+                } else {
+                    u64::MAX
+                };
+                Phase::Holding {
+                    cycles_left: cycles,
+                }
+            }
+            Job::GoTo { pose } => {
+                self.generator.set_target(pose);
+                Phase::Moving
+            }
+            Job::Replay { .. } => Phase::Replaying(ReplayCursor::new(state.commanded)),
+        };
+    }
+
+    fn on_cycle(&mut self, _state: &ArmState, elapsed_cycles: u32) -> CycleOutput {
+        self.stats.cycles += 1;
+        if self.handles.stop.load(Ordering::Relaxed) && !self.stopping {
+            self.stopping = true;
+            self.generator.brake();
+            self.phase = Phase::Moving;
+        }
+        self.take_new_target();
+        match &mut self.phase {
+            Phase::Holding { cycles_left } => {
+                *cycles_left = cycles_left.saturating_sub(u64::from(elapsed_cycles))
+            }
+            Phase::Replaying(_) => self.advance_replay(elapsed_cycles),
+            Phase::Moving => {}
+        }
+        let pose = match self.generator.step(elapsed_cycles) {
+            Ok(p) => p,
+            Err(_) => {
+                self.stats.generator_failures += 1;
+                self.generator.brake();
+                self.generator.pose()
+            }
+        };
+        if self.job_done() && self.generator.is_settled() {
+            CycleOutput::Finish(pose)
+        } else {
+            CycleOutput::Continue(pose)
+        }
+    }
+}

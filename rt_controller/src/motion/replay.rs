@@ -1,0 +1,396 @@
+//! Replay of a demonstrated control sequence: relative motions `ΔT_j = T_j⁻¹·T_{j+1}` with
+//! gripper widths and demo timing, executed from whatever pose the arm is in.
+//!
+//! A [`ReplayPlan`] is built off the real-time thread (it allocates): it composes the relative
+//! motions, stretches every segment the demo moved faster than [`REPLAY_SPEED_FRACTION`] of the
+//! limits allow, and turns the width signal into gripper events (a change from one plateau to
+//! the next). A [`ReplayCursor`] then samples it once per cycle without allocating.
+
+use nalgebra::{Isometry3, Translation3};
+use osil_shared::config::WorkspaceBox;
+use osil_shared::demo::DemoSample;
+use osil_shared::limits::CartesianLimits;
+
+/// Fraction of the velocity limits the replay's reference may use; the rest is headroom for the
+/// tracker to absorb the demo's speed changes.
+pub const REPLAY_SPEED_FRACTION: f64 = 0.8;
+/// Shortest segment duration after scaling (s).
+const MIN_SEGMENT_S: f64 = 1e-4;
+/// Width change per sample that counts as the gripper moving (m).
+const GRIPPER_MOTION_THRESHOLD_M: f64 = 5e-4;
+/// Most segments the cursor skips in one call (keeps every cycle bounded).
+const MAX_SEGMENTS_PER_SAMPLE: usize = 64;
+
+/// One relative motion of a demonstration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReplayStep {
+    /// Demo time from the previous waypoint to this one (s).
+    pub dt_s: f64,
+    /// `ΔT_j = T_j⁻¹·T_{j+1}`: the motion in the previous waypoint's frame.
+    pub delta: Isometry3<f64>,
+    /// Gripper width at the end of the step (m).
+    pub gripper_width_m: f64,
+}
+
+/// A change of gripper width the replay asks for when it reaches a waypoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GripperEvent {
+    /// The waypoint at which the demo's gripper started to move.
+    pub waypoint: usize,
+    /// The width the demo's gripper came to rest at (m).
+    pub target_width_m: f64,
+    /// True when the gripper closes (a grasp), false when it opens.
+    pub closing: bool,
+}
+
+/// Why a replay cannot be built or executed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReplayError {
+    /// No motion at all.
+    #[error("the replay has no steps")]
+    Empty,
+    /// A step's duration is negative or not finite.
+    #[error("step {0} has an invalid duration {1}")]
+    BadDuration(usize, f64),
+    /// Executed from the given start, the replay leaves the workspace.
+    #[error("waypoint {waypoint} would put the TCP at {position:?}, outside the workspace")]
+    LeavesWorkspace {
+        /// The first offending waypoint.
+        waypoint: usize,
+        /// Where the TCP would be (m, base frame).
+        position: [f64; 3],
+    },
+}
+
+/// A replay ready for execution: waypoints relative to the start, time-scaled.
+#[derive(Debug, Clone)]
+pub struct ReplayPlan {
+    /// `D_j = ΔT_0·…·ΔT_{j−1}`: waypoint j relative to the start pose (D_0 = I).
+    relative: Vec<Isometry3<f64>>,
+    /// Scaled time of each waypoint (s), starting at 0.
+    times: Vec<f64>,
+    events: Vec<GripperEvent>,
+    demo_duration_s: f64,
+}
+
+impl ReplayPlan {
+    /// Builds a plan from relative steps, starting with the gripper at `initial_width_m`.
+    pub fn new(
+        steps: &[ReplayStep],
+        initial_width_m: f64,
+        limits: &CartesianLimits,
+    ) -> Result<Self, ReplayError> {
+        if steps.is_empty() {
+            return Err(ReplayError::Empty);
+        }
+        let v_max = limits.translation.velocity * REPLAY_SPEED_FRACTION;
+        let w_max = limits.rotation.velocity * REPLAY_SPEED_FRACTION;
+        let mut relative = Vec::with_capacity(steps.len() + 1);
+        let mut times = Vec::with_capacity(steps.len() + 1);
+        let mut widths = Vec::with_capacity(steps.len() + 1);
+        relative.push(Isometry3::identity());
+        times.push(0.0);
+        widths.push(initial_width_m);
+        let mut demo_duration_s = 0.0;
+        for (i, step) in steps.iter().enumerate() {
+            if !(step.dt_s.is_finite() && step.dt_s >= 0.0) {
+                return Err(ReplayError::BadDuration(i, step.dt_s));
+            }
+            demo_duration_s += step.dt_s;
+            let needed = (step.delta.translation.vector.norm() / v_max)
+                .max(step.delta.rotation.angle() / w_max);
+            let dt = step.dt_s.max(needed).max(MIN_SEGMENT_S);
+            let last = relative[relative.len() - 1];
+            relative.push(last * step.delta);
+            times.push(times[times.len() - 1] + dt);
+            widths.push(step.gripper_width_m);
+        }
+        let events = gripper_events(&widths);
+        Ok(Self {
+            relative,
+            times,
+            events,
+            demo_duration_s,
+        })
+    }
+
+    /// Builds a plan from absolute demo samples (`trajectory.csv`): `ΔT_j = T_j⁻¹·T_{j+1}`.
+    pub fn from_samples(
+        samples: &[DemoSample],
+        limits: &CartesianLimits,
+    ) -> Result<Self, ReplayError> {
+        let steps: Vec<ReplayStep> = samples
+            .windows(2)
+            .map(|w| ReplayStep {
+                dt_s: w[1].t_s - w[0].t_s,
+                delta: w[0].pose.inverse() * w[1].pose,
+                gripper_width_m: w[1].gripper_width_m,
+            })
+            .collect();
+        let initial = samples.first().map_or(0.0, |s| s.gripper_width_m);
+        Self::new(&steps, initial, limits)
+    }
+
+    /// Checks every waypoint, executed from `start`, lies in `workspace`.
+    pub fn check_workspace(
+        &self,
+        start: &Isometry3<f64>,
+        workspace: &WorkspaceBox,
+    ) -> Result<(), ReplayError> {
+        for (waypoint, d) in self.relative.iter().enumerate() {
+            let p = (start * d).translation.vector;
+            let position = [p.x, p.y, p.z];
+            if !workspace.contains(&position) {
+                return Err(ReplayError::LeavesWorkspace { waypoint, position });
+            }
+        }
+        Ok(())
+    }
+
+    /// `T_0⁻¹·T_N`: the whole replay's motion relative to its start.
+    pub fn relative_end(&self) -> Isometry3<f64> {
+        self.relative[self.relative.len() - 1]
+    }
+
+    /// Duration after time scaling (s), gripper waits excluded.
+    pub fn duration_s(&self) -> f64 {
+        self.times[self.times.len() - 1]
+    }
+
+    /// Duration of the demonstration itself (s).
+    pub fn demo_duration_s(&self) -> f64 {
+        self.demo_duration_s
+    }
+
+    /// The gripper events, in waypoint order.
+    pub fn gripper_events(&self) -> &[GripperEvent] {
+        &self.events
+    }
+
+    /// Number of waypoints (steps + 1).
+    pub fn len(&self) -> usize {
+        self.relative.len()
+    }
+
+    /// Always false: a plan has at least two waypoints.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    fn segment_at(&self, from: usize, t: f64) -> usize {
+        let mut s = from;
+        for _ in 0..MAX_SEGMENTS_PER_SAMPLE {
+            if s + 1 < self.times.len() && t >= self.times[s + 1] {
+                s += 1;
+            } else {
+                break;
+            }
+        }
+        s.min(self.times.len() - 1)
+    }
+
+    fn relative_at(&self, segment: usize, t: f64) -> Isometry3<f64> {
+        if segment + 1 >= self.times.len() {
+            return self.relative_end();
+        }
+        let (t0, t1) = (self.times[segment], self.times[segment + 1]);
+        let alpha = ((t - t0) / (t1 - t0)).clamp(0.0, 1.0);
+        let (a, b) = (&self.relative[segment], &self.relative[segment + 1]);
+        let translation = a.translation.vector.lerp(&b.translation.vector, alpha);
+        let rotation = a
+            .rotation
+            .try_slerp(&b.rotation, alpha, 1e-12)
+            .unwrap_or(if alpha < 0.5 { a.rotation } else { b.rotation });
+        Isometry3::from_parts(Translation3::from(translation), rotation)
+    }
+}
+
+/// Splits the width signal into plateau-to-plateau changes.
+fn gripper_events(widths: &[f64]) -> Vec<GripperEvent> {
+    let mut events = Vec::new();
+    let mut j = 0;
+    while j + 1 < widths.len() {
+        if (widths[j + 1] - widths[j]).abs() <= GRIPPER_MOTION_THRESHOLD_M {
+            j += 1;
+            continue;
+        }
+        let start = j;
+        while j + 1 < widths.len() && (widths[j + 1] - widths[j]).abs() > GRIPPER_MOTION_THRESHOLD_M
+        {
+            j += 1;
+        }
+        events.push(GripperEvent {
+            waypoint: start,
+            target_width_m: widths[j],
+            closing: widths[j] < widths[start],
+        });
+    }
+    events
+}
+
+/// What the replay asks for at one cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReplaySample {
+    /// Reference pose now.
+    pub now: Isometry3<f64>,
+    /// Reference pose one cycle ahead (gives the tracker the reference velocity).
+    pub ahead: Isometry3<f64>,
+    /// A gripper event reached this cycle.
+    pub gripper: Option<GripperEvent>,
+    /// True once the reference has reached the last waypoint.
+    pub finished: bool,
+}
+
+/// Allocation-free playback state of a [`ReplayPlan`] executed from a start pose.
+#[derive(Debug, Clone)]
+pub struct ReplayCursor {
+    start: Isometry3<f64>,
+    time_s: f64,
+    segment: usize,
+    next_event: usize,
+    paused: bool,
+}
+
+impl ReplayCursor {
+    /// Playback from `start` (the arm's current commanded pose).
+    pub fn new(start: Isometry3<f64>) -> Self {
+        Self {
+            start,
+            time_s: 0.0,
+            segment: 0,
+            next_event: 0,
+            paused: false,
+        }
+    }
+
+    /// Freezes (or resumes) the replay clock, e.g. while the gripper moves.
+    pub fn set_paused(&mut self, paused: bool) {
+        self.paused = paused;
+    }
+
+    /// Whether the replay clock is frozen.
+    pub fn is_paused(&self) -> bool {
+        self.paused
+    }
+
+    /// Advances the replay clock by `dt` (unless paused) and samples the reference.
+    pub fn advance(&mut self, plan: &ReplayPlan, dt: f64) -> ReplaySample {
+        if !self.paused {
+            self.time_s += dt;
+        }
+        self.segment = plan.segment_at(self.segment, self.time_s);
+        let mut gripper = None;
+        if let Some(event) = plan.events.get(self.next_event) {
+            if event.waypoint <= self.segment {
+                gripper = Some(*event);
+                self.next_event += 1;
+                // Hold the reference at the event's waypoint while the gripper moves.
+                self.time_s = self.time_s.min(plan.times[event.waypoint]);
+                self.segment = event.waypoint;
+            }
+        }
+        let ahead_t = if self.paused || gripper.is_some() {
+            self.time_s
+        } else {
+            self.time_s + dt
+        };
+        let ahead_segment = plan.segment_at(self.segment, ahead_t);
+        ReplaySample {
+            now: self.start * plan.relative_at(self.segment, self.time_s),
+            ahead: self.start * plan.relative_at(ahead_segment, ahead_t),
+            gripper,
+            finished: self.time_s >= plan.duration_s() && self.next_event >= plan.events.len(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+    use osil_shared::limits::KinematicBounds;
+
+    fn limits() -> CartesianLimits {
+        CartesianLimits {
+            translation: KinematicBounds {
+                velocity: 0.25,
+                acceleration: 2.0,
+                jerk: 200.0,
+            },
+            rotation: KinematicBounds {
+                velocity: 0.5,
+                acceleration: 4.0,
+                jerk: 400.0,
+            },
+        }
+    }
+
+    fn step(dx: f64, dt: f64, width: f64) -> ReplayStep {
+        ReplayStep {
+            dt_s: dt,
+            delta: Isometry3::translation(dx, 0.0, 0.0),
+            gripper_width_m: width,
+        }
+    }
+
+    #[test]
+    fn fast_segments_are_stretched_slow_ones_kept() {
+        // 1 cm in 10 ms is 1 m/s: needs 0.01 / (0.8·0.25) = 50 ms. 1 mm in 100 ms is slow.
+        let plan = ReplayPlan::new(
+            &[step(0.01, 0.01, 0.08), step(0.001, 0.1, 0.08)],
+            0.08,
+            &limits(),
+        )
+        .unwrap();
+        assert!((plan.duration_s() - 0.15).abs() < 1e-12);
+        assert!((plan.demo_duration_s() - 0.11).abs() < 1e-12);
+        assert!((plan.relative_end().translation.x - 0.011).abs() < 1e-15);
+    }
+
+    #[test]
+    fn width_plateaus_become_grasp_and_release_events() {
+        let widths = [0.08, 0.08, 0.06, 0.04, 0.03, 0.03, 0.03, 0.05, 0.08, 0.08];
+        let steps: Vec<_> = widths[1..].iter().map(|&w| step(0.0, 0.033, w)).collect();
+        let plan = ReplayPlan::new(&steps, widths[0], &limits()).unwrap();
+        let e = plan.gripper_events();
+        assert_eq!(e.len(), 2);
+        assert_eq!((e[0].waypoint, e[0].closing), (1, true));
+        assert!((e[0].target_width_m - 0.03).abs() < 1e-12);
+        assert_eq!((e[1].waypoint, e[1].closing), (6, false));
+    }
+
+    #[test]
+    fn cursor_plays_from_the_start_pose_and_finishes_at_the_relative_end() {
+        let start = Isometry3::new(Vector3::new(0.3, 0.1, 0.4), Vector3::new(3.0, 0.0, 0.0));
+        let steps = [ReplayStep {
+            dt_s: 0.5,
+            delta: Isometry3::new(Vector3::new(0.02, 0.0, 0.01), Vector3::z() * 0.2),
+            gripper_width_m: 0.08,
+        }];
+        let plan = ReplayPlan::new(&steps, 0.08, &limits()).unwrap();
+        let mut cursor = ReplayCursor::new(start);
+        let mut last = cursor.advance(&plan, 0.0);
+        for _ in 0..600 {
+            last = cursor.advance(&plan, 0.001);
+        }
+        assert!(last.finished);
+        let expected = start * plan.relative_end();
+        assert!((last.now.translation.vector - expected.translation.vector).norm() < 1e-12);
+    }
+
+    #[test]
+    fn replay_leaving_the_workspace_is_refused() {
+        let plan = ReplayPlan::new(&[step(0.5, 1.0, 0.08)], 0.08, &limits()).unwrap();
+        let ws = WorkspaceBox {
+            min: [0.0; 3],
+            max: [0.6; 3],
+        };
+        let err = plan
+            .check_workspace(&Isometry3::translation(0.3, 0.3, 0.3), &ws)
+            .unwrap_err();
+        assert!(matches!(
+            err,
+            ReplayError::LeavesWorkspace { waypoint: 1, .. }
+        ));
+    }
+}

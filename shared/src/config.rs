@@ -1,0 +1,484 @@
+//! Configuration files: a TOML loader whose errors name the file and the field, and the
+//! controller's configuration types with their validation.
+
+use std::path::{Path, PathBuf};
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::limits::{CartesianLimits, PANDA_LIMITS};
+
+/// The major version of the configuration schema this build reads.
+pub const CONFIG_VERSION: u32 = 1;
+
+/// A configuration problem, always tied to a file and, where known, a field.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {}{}", file.display(), field.as_ref().map(|f| format!("field `{f}`: ")).unwrap_or_default(), message)]
+pub struct ConfigError {
+    /// The file that was being read.
+    pub file: PathBuf,
+    /// Dotted path of the offending field (e.g. `limits.translation.velocity`), if known.
+    pub field: Option<String>,
+    /// What is wrong with it.
+    pub message: String,
+}
+
+impl ConfigError {
+    /// An error about `field` in `file`.
+    pub fn field(file: &Path, field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            file: file.to_path_buf(),
+            field: Some(field.into()),
+            message: message.into(),
+        }
+    }
+}
+
+/// A configuration type that can check its own values after parsing.
+pub trait Validate {
+    /// Returns the first invalid field as `(dotted.field, reason)`.
+    fn validate(&self) -> Result<(), (String, String)>;
+}
+
+/// Reads and validates a TOML file; every error names the file and the field.
+pub fn load_toml<T: DeserializeOwned + Validate>(path: &Path) -> Result<T, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        file: path.to_path_buf(),
+        field: None,
+        message: format!("cannot read: {e}"),
+    })?;
+    parse_toml(path, &text)
+}
+
+/// Parses and validates TOML text that came from `path` (used by [`load_toml`] and tests).
+pub fn parse_toml<T: DeserializeOwned + Validate>(
+    path: &Path,
+    text: &str,
+) -> Result<T, ConfigError> {
+    let deserializer = toml::Deserializer::new(text);
+    let value: T = serde_path_to_error::deserialize(deserializer).map_err(|e| {
+        let field = e.path().to_string();
+        let inner = e.into_inner();
+        ConfigError {
+            file: path.to_path_buf(),
+            field: (field != ".").then_some(field),
+            message: inner.message().to_string(),
+        }
+    })?;
+    value
+        .validate()
+        .map_err(|(field, message)| ConfigError::field(path, field, message))?;
+    Ok(value)
+}
+
+/// Which arm the controller drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backend {
+    /// The in-process simulated Panda.
+    Mock,
+    /// A real Franka through libfranka-rs.
+    Franka,
+    /// libfranka-rs against the in-process wire-level fake Franka.
+    FakeFranka,
+}
+
+/// How the mock arm paces its cycles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pacing {
+    /// One cycle per millisecond of wall-clock time (absolute deadlines).
+    #[default]
+    Realtime,
+    /// Cycles back to back, simulated time still advancing 1 ms per cycle (tests, batch runs).
+    Fast,
+}
+
+/// Faults the simulated arm can inject.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct FaultConfig {
+    /// Probability that a cycle's command never reaches the arm (mock) or that a state packet is
+    /// lost (fake-franka).
+    pub lost_cycle_probability: f64,
+    /// Probability that the controller's cycle is delayed by `late_cycle_us`.
+    pub late_cycle_probability: f64,
+    /// Extra delay of a late cycle, in microseconds.
+    pub late_cycle_us: u64,
+    /// Simulated time (s since the motion started) at which the arm raises a Cartesian reflex.
+    pub reflex_at_s: Option<f64>,
+    /// Seed of the fault generator, so runs are reproducible.
+    pub seed: u64,
+}
+
+/// Parameters of the simulated Panda (used by `mock` and `fake-franka`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimArmConfig {
+    /// Time constant of the measured pose following the commanded pose (s).
+    pub measured_lag_s: f64,
+    /// Cycle pacing of the mock backend.
+    pub pacing: Pacing,
+    /// Initial `O_T_EE`, row-major.
+    pub initial_pose: [[f64; 4]; 4],
+    /// Initial gripper opening (m).
+    pub gripper_width_m: f64,
+    /// Gripper maximum opening (m).
+    pub gripper_max_width_m: f64,
+    /// Gripper maximum finger speed, as rate of change of the width (m/s).
+    pub gripper_max_speed_m_s: f64,
+    /// Injected faults.
+    pub faults: FaultConfig,
+}
+
+impl Default for SimArmConfig {
+    fn default() -> Self {
+        Self {
+            measured_lag_s: 0.003,
+            pacing: Pacing::Realtime,
+            // The Panda's usual ready pose: TCP 0.3 m ahead, 0.48 m up, pointing down.
+            initial_pose: [
+                [1.0, 0.0, 0.0, 0.307],
+                [0.0, -1.0, 0.0, 0.0],
+                [0.0, 0.0, -1.0, 0.487],
+                [0.0, 0.0, 0.0, 1.0],
+            ],
+            gripper_width_m: 0.08,
+            gripper_max_width_m: 0.08,
+            gripper_max_speed_m_s: 0.1,
+            faults: FaultConfig::default(),
+        }
+    }
+}
+
+/// Whether libfranka-rs insists on a real-time kernel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum RealtimePolicy {
+    /// Refuse to run without `/sys/kernel/realtime` (the safe default on the workstation).
+    #[default]
+    Enforce,
+    /// Run anyway (bench tests, fake-franka).
+    Ignore,
+}
+
+/// The real arm through libfranka-rs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrankaConfig {
+    /// Hostname or IP of the Franka Control (FCI); libfranka-rs uses port 1337.
+    pub address: String,
+    /// Real-time kernel policy.
+    #[serde(default)]
+    pub realtime: RealtimePolicy,
+    /// Whether a Franka Hand is attached and driven.
+    #[serde(default = "default_true")]
+    pub gripper: bool,
+    /// libfranka's command low-pass cutoff (Hz); 1000 disables it.
+    #[serde(default = "default_cutoff")]
+    pub cutoff_frequency_hz: f64,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn default_cutoff() -> f64 {
+    1000.0
+}
+
+/// The wire-level fake Franka that the `fake-franka` backend starts in-process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FakeFrankaConfig {
+    /// Loopback address the fake binds (port 1337 TCP, as libfranka-rs expects).
+    pub bind: String,
+    /// Protocol version the fake announces (libfranka-rs 0.9 speaks 5).
+    pub server_version: u16,
+}
+
+impl Default for FakeFrankaConfig {
+    fn default() -> Self {
+        Self {
+            bind: "127.0.0.1".into(),
+            server_version: 5,
+        }
+    }
+}
+
+/// The arm section: which backend, and each backend's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmConfig {
+    /// Which backend drives the arm.
+    pub backend: Backend,
+    /// Simulated arm parameters (mock, and the fake Franka's arm model).
+    #[serde(default)]
+    pub sim: SimArmConfig,
+    /// Real arm settings; required when `backend = "franka"`.
+    pub franka: Option<FrankaConfig>,
+    /// Fake Franka settings.
+    #[serde(default)]
+    pub fake_franka: FakeFrankaConfig,
+}
+
+/// What the controller does when the arm raises a reflex.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReflexPolicy {
+    /// Report the reflex and stop; the user recovers the arm by hand (Desk).
+    #[default]
+    Stop,
+    /// Run Franka's automatic error recovery, then hold at the pose reached.
+    Recover,
+}
+
+/// Reflex handling.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecoveryConfig {
+    /// Policy on a reflex.
+    pub on_reflex: ReflexPolicy,
+    /// How many automatic recoveries one run may perform before it gives up.
+    pub max_recoveries: u32,
+}
+
+impl Default for RecoveryConfig {
+    fn default() -> Self {
+        Self {
+            on_reflex: ReflexPolicy::Stop,
+            max_recoveries: 3,
+        }
+    }
+}
+
+/// Axis-aligned box in the base frame that the TCP must never leave.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorkspaceBox {
+    /// Lower corner (m, base frame).
+    pub min: [f64; 3],
+    /// Upper corner (m, base frame).
+    pub max: [f64; 3],
+}
+
+impl WorkspaceBox {
+    /// Whether the point lies inside the box (boundary included).
+    pub fn contains(&self, p: &[f64; 3]) -> bool {
+        (0..3).all(|i| p[i] >= self.min[i] && p[i] <= self.max[i])
+    }
+}
+
+/// Real-time thread settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtConfig {
+    /// SCHED_FIFO priority of the control thread (1–99).
+    pub priority: i32,
+    /// CPU the control thread is pinned to, if any.
+    pub cpu: Option<usize>,
+    /// Lock all memory (`mlockall`) before the loop starts.
+    pub lock_memory: bool,
+}
+
+impl Default for RtConfig {
+    fn default() -> Self {
+        Self {
+            priority: 80,
+            cpu: None,
+            lock_memory: true,
+        }
+    }
+}
+
+/// Latency profiling settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProfileConfig {
+    /// Capacity of the preallocated per-cycle sample ring.
+    pub ring_capacity: usize,
+}
+
+impl Default for ProfileConfig {
+    fn default() -> Self {
+        Self {
+            ring_capacity: 1 << 16,
+        }
+    }
+}
+
+/// The controller's whole configuration (`config/mock.toml`, `config/franka.toml`, …).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerConfig {
+    /// Schema version; must be [`CONFIG_VERSION`].
+    pub version: u32,
+    /// The arm and its backend.
+    pub arm: ArmConfig,
+    /// Cartesian limits the controller plans with (must not exceed the Panda's).
+    pub limits: CartesianLimits,
+    /// The box the TCP stays in.
+    pub workspace: WorkspaceBox,
+    /// Reflex handling.
+    #[serde(default)]
+    pub recovery: RecoveryConfig,
+    /// Real-time thread settings.
+    #[serde(default)]
+    pub rt: RtConfig,
+    /// Latency profiling.
+    #[serde(default)]
+    pub profile: ProfileConfig,
+}
+
+impl Validate for ControllerConfig {
+    fn validate(&self) -> Result<(), (String, String)> {
+        let bad = |field: &str, why: String| Err((field.to_string(), why));
+        if self.version != CONFIG_VERSION {
+            return bad(
+                "version",
+                format!(
+                    "unknown major version {}; this build reads {CONFIG_VERSION}",
+                    self.version
+                ),
+            );
+        }
+        self.limits
+            .check_within(&PANDA_LIMITS)
+            .map_err(|(f, why)| (format!("limits.{f}"), why))?;
+        for i in 0..3 {
+            let (lo, hi) = (self.workspace.min[i], self.workspace.max[i]);
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return bad(
+                    &format!("workspace.min[{i}]"),
+                    format!("must be finite and below workspace.max[{i}] ({lo} vs {hi})"),
+                );
+            }
+        }
+        if self.arm.backend == Backend::Franka && self.arm.franka.is_none() {
+            return bad(
+                "arm.franka",
+                "backend is \"franka\" but [arm.franka] is missing".into(),
+            );
+        }
+        let sim = &self.arm.sim;
+        if !(sim.measured_lag_s >= 0.0 && sim.measured_lag_s < 1.0) {
+            return bad(
+                "arm.sim.measured_lag_s",
+                format!("must be in [0, 1) s, got {}", sim.measured_lag_s),
+            );
+        }
+        if crate::se3::isometry_from_rows(&sim.initial_pose).is_err() {
+            return bad("arm.sim.initial_pose", "is not a rigid transform".into());
+        }
+        let p = [
+            sim.initial_pose[0][3],
+            sim.initial_pose[1][3],
+            sim.initial_pose[2][3],
+        ];
+        if !self.workspace.contains(&p) {
+            return bad(
+                "arm.sim.initial_pose",
+                format!("translation {p:?} lies outside the workspace"),
+            );
+        }
+        if !(sim.gripper_max_width_m > 0.0 && sim.gripper_max_speed_m_s > 0.0) {
+            return bad(
+                "arm.sim.gripper_max_speed_m_s",
+                "gripper width and speed limits must be positive".into(),
+            );
+        }
+        for (name, prob) in [
+            ("lost_cycle_probability", sim.faults.lost_cycle_probability),
+            ("late_cycle_probability", sim.faults.late_cycle_probability),
+        ] {
+            if !(0.0..=1.0).contains(&prob) {
+                return bad(
+                    &format!("arm.sim.faults.{name}"),
+                    format!("must be a probability, got {prob}"),
+                );
+            }
+        }
+        if !(1..=99).contains(&self.rt.priority) {
+            return bad(
+                "rt.priority",
+                format!("SCHED_FIFO priority must be 1–99, got {}", self.rt.priority),
+            );
+        }
+        if self.profile.ring_capacity < 1024 {
+            return bad(
+                "profile.ring_capacity",
+                "must be at least 1024 samples".into(),
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+version = 1
+[arm]
+backend = "mock"
+[limits]
+translation = { velocity = 0.25, acceleration = 2.0, jerk = 100.0 }
+rotation = { velocity = 0.5, acceleration = 4.0, jerk = 200.0 }
+[workspace]
+min = [0.1, -0.6, 0.0]
+max = [0.8, 0.6, 0.8]
+"#;
+
+    fn parse(text: &str) -> Result<ControllerConfig, ConfigError> {
+        parse_toml(Path::new("config/test.toml"), text)
+    }
+
+    #[test]
+    fn good_config_parses_with_defaults() {
+        let c = parse(GOOD).unwrap();
+        assert_eq!(c.arm.backend, Backend::Mock);
+        assert_eq!(c.recovery.on_reflex, ReflexPolicy::Stop);
+    }
+
+    #[test]
+    fn missing_field_names_file_and_field() {
+        let text = GOOD.replace(", jerk = 100.0", "");
+        let e = parse(&text).unwrap_err().to_string();
+        assert!(
+            e.starts_with("config/test.toml: field `limits.translation`"),
+            "{e}"
+        );
+        assert!(e.contains("missing field `jerk`"), "{e}");
+    }
+
+    #[test]
+    fn limit_above_the_panda_is_named() {
+        let text = GOOD.replace("velocity = 0.25", "velocity = 2.0");
+        let e = parse(&text).unwrap_err().to_string();
+        assert!(e.contains("field `limits.translation.velocity`"), "{e}");
+        assert!(e.contains("1.7"), "{e}");
+    }
+
+    #[test]
+    fn unknown_backend_is_named() {
+        let text = GOOD.replace("\"mock\"", "\"ur5\"");
+        let e = parse(&text).unwrap_err().to_string();
+        assert!(e.contains("field `arm.backend`"), "{e}");
+        assert!(e.contains("ur5"), "{e}");
+    }
+
+    #[test]
+    fn unknown_field_and_version_are_rejected() {
+        let e = parse(&GOOD.replace("[workspace]", "[workspace]\nmargin = 1")).unwrap_err();
+        assert!(e.to_string().contains("margin"), "{e}");
+        let e = parse(&GOOD.replace("version = 1", "version = 2")).unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("version"));
+    }
+
+    #[test]
+    fn franka_backend_needs_its_section() {
+        let e = parse(&GOOD.replace("\"mock\"", "\"franka\"")).unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("arm.franka"));
+    }
+}

@@ -1,0 +1,120 @@
+//! Cartesian velocity, acceleration and jerk limits: the Panda's documented maxima and the
+//! configured (smaller) limits the controller plans with.
+
+use serde::{Deserialize, Serialize};
+
+/// Velocity, acceleration and jerk bounds on the norm of one motion component.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KinematicBounds {
+    /// Maximum speed (m/s or rad/s).
+    pub velocity: f64,
+    /// Maximum acceleration (m/s² or rad/s²).
+    pub acceleration: f64,
+    /// Maximum jerk (m/s³ or rad/s³).
+    pub jerk: f64,
+}
+
+impl KinematicBounds {
+    /// The bounds multiplied by `factor` (used for planning margins).
+    pub fn scaled(&self, factor: f64) -> Self {
+        Self {
+            velocity: self.velocity * factor,
+            acceleration: self.acceleration * factor,
+            jerk: self.jerk * factor,
+        }
+    }
+
+    /// Names and values of the three bounds, for validation messages.
+    pub fn named(&self) -> [(&'static str, f64); 3] {
+        [
+            ("velocity", self.velocity),
+            ("acceleration", self.acceleration),
+            ("jerk", self.jerk),
+        ]
+    }
+}
+
+/// Limits of the end effector's Cartesian motion: translation of the TCP and rotation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CartesianLimits {
+    /// Bounds on the TCP's linear velocity, acceleration and jerk norms.
+    pub translation: KinematicBounds,
+    /// Bounds on the angular velocity, acceleration and jerk norms.
+    pub rotation: KinematicBounds,
+}
+
+/// The Panda's documented Cartesian limits (Franka documentation, DESIGN.md).
+pub const PANDA_LIMITS: CartesianLimits = CartesianLimits {
+    translation: KinematicBounds {
+        velocity: 1.7,
+        acceleration: 13.0,
+        jerk: 6500.0,
+    },
+    rotation: KinematicBounds {
+        velocity: 2.5,
+        acceleration: 25.0,
+        jerk: 12500.0,
+    },
+};
+
+impl CartesianLimits {
+    /// Checks every bound is positive, finite and at most the Panda's; on failure returns the
+    /// dotted field name (e.g. `translation.velocity`) and the reason.
+    pub fn check_within(&self, maxima: &CartesianLimits) -> Result<(), (String, String)> {
+        let parts = [
+            ("translation", &self.translation, &maxima.translation),
+            ("rotation", &self.rotation, &maxima.rotation),
+        ];
+        for (part, bounds, max) in parts {
+            for ((name, value), (_, limit)) in bounds.named().into_iter().zip(max.named()) {
+                let field = format!("{part}.{name}");
+                if !value.is_finite() || value <= 0.0 {
+                    return Err((field, format!("must be a positive number, got {value}")));
+                }
+                if value > limit {
+                    return Err((
+                        field,
+                        format!("{value} exceeds the Panda's documented limit {limit}"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn limits_above_the_panda_are_named() {
+        let mut limits = PANDA_LIMITS.scaled_for_test();
+        limits.rotation.jerk = 20000.0;
+        let (field, why) = limits.check_within(&PANDA_LIMITS).unwrap_err();
+        assert_eq!(field, "rotation.jerk");
+        assert!(why.contains("12500"), "{why}");
+        assert!(PANDA_LIMITS.check_within(&PANDA_LIMITS).is_ok());
+    }
+
+    #[test]
+    fn non_positive_limits_are_rejected() {
+        let mut limits = PANDA_LIMITS.scaled_for_test();
+        limits.translation.velocity = 0.0;
+        assert_eq!(
+            limits.check_within(&PANDA_LIMITS).unwrap_err().0,
+            "translation.velocity"
+        );
+    }
+
+    impl CartesianLimits {
+        fn scaled_for_test(&self) -> Self {
+            Self {
+                translation: self.translation.scaled(0.5),
+                rotation: self.rotation.scaled(0.5),
+            }
+        }
+    }
+}
