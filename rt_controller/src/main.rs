@@ -1,1 +1,230 @@
-fn main() {}
+//! `rt_controller`: the 1 kHz Franka controller's command line.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use osil_shared::config::{load_toml, ControllerConfig};
+use osil_shared::demo::read_trajectory;
+use rt_controller::control::Job;
+use rt_controller::fake_franka::FakeFranka;
+use rt_controller::motion::replay::ReplayPlan;
+use rt_controller::session::{run_job, RunOptions, RunOutcome};
+
+/// The osil real-time controller: drives a Franka (or the mock arm, or libfranka-rs against
+/// the fake Franka) at 1 kHz with jerk-limited Cartesian motion, and reports its latency.
+#[derive(Parser)]
+#[command(version)]
+struct Cli {
+    /// Controller configuration (e.g. config/mock.toml).
+    #[arg(long)]
+    config: PathBuf,
+    /// Also write latency.json and latency.png into this directory at the end of the run.
+    #[arg(long, value_name = "DIR")]
+    profile: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Replay a demonstration (a demo directory's trajectory.csv, or a CSV file) as relative
+    /// motions from the arm's current pose, with its gripper widths and timing.
+    Replay {
+        /// Demo directory or trajectory.csv.
+        path: PathBuf,
+    },
+    /// Move the TCP to X Y Z (m, base frame), keeping the orientation unless --rotate-deg is
+    /// given; with --relative, X Y Z is an offset from the current position.
+    Goto {
+        /// Position or offset (m).
+        #[arg(num_args = 3, allow_negative_numbers = true, value_names = ["X", "Y", "Z"])]
+        xyz: Vec<f64>,
+        /// Treat X Y Z as an offset from the current position.
+        #[arg(long)]
+        relative: bool,
+        /// Also rotate by these angles about the base x, y, z axes (degrees).
+        #[arg(long, num_args = 3, allow_negative_numbers = true, value_names = ["RX", "RY", "RZ"])]
+        rotate_deg: Option<Vec<f64>>,
+    },
+    /// Hold the current pose (Ctrl-C to end early).
+    Hold {
+        /// How long (s).
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+    },
+    /// Track a 2 cm circle for N seconds and write DIR/latency.json and DIR/latency.png.
+    Profile {
+        /// How long (s).
+        #[arg(long)]
+        seconds: f64,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Serve the wire-level fake Franka (FCI protocol of libfranka-rs 0.9) until Ctrl-C.
+    FakeFranka {
+        /// Loopback address to bind (TCP port 1337).
+        #[arg(long, default_value = "127.0.0.1")]
+        bind: String,
+    },
+    /// Validate the configuration and print it.
+    CheckConfig,
+}
+
+fn replay_job(path: &Path, config: &ControllerConfig) -> anyhow::Result<Job> {
+    let csv = if path.is_dir() {
+        path.join("trajectory.csv")
+    } else {
+        path.to_path_buf()
+    };
+    let trajectory = read_trajectory(&csv)?;
+    if trajectory.truncated_tail {
+        tracing::warn!(
+            "{}: the last line was cut off mid-write and is skipped",
+            csv.display()
+        );
+    }
+    let plan = ReplayPlan::from_samples(&trajectory.samples, &config.limits)
+        .with_context(|| format!("{}", csv.display()))?;
+    println!(
+        "replay: {} waypoints, demo {:.2} s, executed in {:.2} s, {} gripper events",
+        plan.len(),
+        plan.demo_duration_s(),
+        plan.duration_s(),
+        plan.gripper_events().len()
+    );
+    Ok(Job::Replay { plan })
+}
+
+fn goto_pose(
+    start: &Isometry3<f64>,
+    xyz: &[f64],
+    relative: bool,
+    rotate_deg: Option<&[f64]>,
+) -> Isometry3<f64> {
+    let v = Vector3::new(xyz[0], xyz[1], xyz[2]);
+    let position = if relative {
+        start.translation.vector + v
+    } else {
+        v
+    };
+    let rotation = rotate_deg.map_or(UnitQuaternion::identity(), |r| {
+        UnitQuaternion::from_euler_angles(r[0].to_radians(), r[1].to_radians(), r[2].to_radians())
+    }) * start.rotation;
+    Isometry3::from_parts(Translation3::from(position), rotation)
+}
+
+fn print_outcome(outcome: &RunOutcome) {
+    for w in &outcome.rt.warnings {
+        eprintln!("warning: {w}");
+    }
+    let p = outcome.end.pose.translation.vector;
+    println!(
+        "{}: {} cycles; final TCP [{:.4}, {:.4}, {:.4}] m; targets accepted {} rejected {}; gripper requests {}",
+        outcome.backend,
+        outcome.stats.cycles,
+        p.x,
+        p.y,
+        p.z,
+        outcome.stats.targets_accepted,
+        outcome.stats.targets_rejected,
+        outcome.stats.gripper_requests
+    );
+    println!("{}", outcome.report);
+    if let Some(e) = &outcome.error {
+        eprintln!(
+            "error: {e}{}",
+            if outcome.recovered {
+                " (automatic error recovery done; holding)"
+            } else {
+                ""
+            }
+        );
+    }
+}
+
+fn serve_fake(config: &ControllerConfig, bind: &str) -> anyhow::Result<()> {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::Release))
+        .context("installing the Ctrl-C handler")?;
+    let fake = FakeFranka::start(bind, config.arm.fake_franka.server_version, &config.arm.sim)
+        .with_context(|| format!("binding {bind}:1337"))?;
+    println!(
+        "fake Franka (protocol {}) on {}:1337; Ctrl-C to stop",
+        config.arm.fake_franka.server_version,
+        fake.address()
+    );
+    while !stop.load(Ordering::Acquire) {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    println!("{:?}", fake.stats());
+    Ok(())
+}
+
+fn run(cli: Cli) -> anyhow::Result<bool> {
+    let config: ControllerConfig = load_toml(&cli.config)?;
+    let mut options = RunOptions {
+        profile_dir: cli.profile.clone(),
+        ..Default::default()
+    };
+    let job_for: Box<dyn FnOnce(&rt_controller::arm::ArmState) -> anyhow::Result<Job>> =
+        match cli.command {
+            Command::CheckConfig => {
+                println!("{}: ok\n{config:#?}", cli.config.display());
+                return Ok(true);
+            }
+            Command::FakeFranka { bind } => {
+                serve_fake(&config, &bind)?;
+                return Ok(true);
+            }
+            Command::Replay { path } => {
+                let job = replay_job(&path, &config)?;
+                Box::new(move |_| Ok(job))
+            }
+            Command::Goto {
+                xyz,
+                relative,
+                rotate_deg,
+            } => Box::new(move |s| {
+                Ok(Job::GoTo {
+                    pose: goto_pose(&s.commanded, &xyz, relative, rotate_deg.as_deref()),
+                })
+            }),
+            Command::Hold { seconds } => Box::new(move |_| Ok(Job::Hold { seconds })),
+            Command::Profile { seconds, out } => {
+                options.profile_dir = Some(out);
+                let plan = ReplayPlan::circle(0.02, 2.0, seconds, &config.limits)?;
+                Box::new(move |_| Ok(Job::Replay { plan }))
+            }
+        };
+    let flag = options.stop.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::Release))
+        .context("installing the Ctrl-C handler")?;
+    let outcome = run_job(&config, job_for, &options)?;
+    print_outcome(&outcome);
+    if let Some(dir) = &options.profile_dir {
+        println!("wrote {}/latency.json and latency.png", dir.display());
+    }
+    Ok(outcome.error.is_none())
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,1 +1,210 @@
+//! One controller run from start to report: build the arm, check the job against the
+//! workspace, start the gripper and profiling threads, run the 1 kHz loop on a real-time
+//! thread, apply the reflex policy, and fold the latency report.
 
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use anyhow::{bail, Context};
+use osil_shared::config::{Backend, ControllerConfig, FrankaConfig, RealtimePolicy, ReflexPolicy};
+
+use crate::arm::franka::FrankaArm;
+use crate::arm::gripper::GripperLink;
+use crate::arm::mock::MockArm;
+use crate::arm::{Arm, ArmError, ArmState};
+use crate::control::{Controller, ControllerStats, Job};
+use crate::fake_franka::FakeFranka;
+use crate::profile::fold::FolderThread;
+use crate::profile::plot::write_latency_png;
+use crate::profile::{sample_ring, LatencyReport};
+use crate::rt::{setup_current_thread, RtSetup};
+
+/// How to run and report.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Write `latency.json` and `latency.png` here.
+    pub profile_dir: Option<PathBuf>,
+    /// Set to brake and end the run (Ctrl-C).
+    pub stop: Arc<AtomicBool>,
+}
+
+/// What a run did.
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    /// The backend that ran.
+    pub backend: &'static str,
+    /// The arm's state before the motion.
+    pub start: ArmState,
+    /// The arm's state after the motion (and any recovery).
+    pub end: ArmState,
+    /// Controller counters.
+    pub stats: ControllerStats,
+    /// The latency report.
+    pub report: LatencyReport,
+    /// How the motion failed, if it did.
+    pub error: Option<ArmError>,
+    /// Whether automatic error recovery ran after a reflex.
+    pub recovered: bool,
+    /// What real-time setup achieved.
+    pub rt: RtSetup,
+}
+
+/// An arm ready to drive, and the fake Franka it talks to when the backend is `fake-franka`.
+pub struct BuiltArm {
+    /// The arm.
+    pub arm: Box<dyn Arm>,
+    /// The in-process fake Franka, if any.
+    pub fake: Option<FakeFranka>,
+}
+
+/// Builds the configured backend (for `fake-franka`, starts the fake and connects to it).
+pub fn build_arm(config: &ControllerConfig) -> anyhow::Result<BuiltArm> {
+    Ok(match config.arm.backend {
+        Backend::Mock => BuiltArm {
+            arm: Box::new(MockArm::new(&config.arm.sim)),
+            fake: None,
+        },
+        Backend::Franka => {
+            let franka = config
+                .arm
+                .franka
+                .as_ref()
+                .context("[arm.franka] is required for backend \"franka\"")?;
+            BuiltArm {
+                arm: Box::new(FrankaArm::connect(franka, "franka")?),
+                fake: None,
+            }
+        }
+        Backend::FakeFranka => {
+            let fake_cfg = &config.arm.fake_franka;
+            let fake = FakeFranka::start(&fake_cfg.bind, fake_cfg.server_version, &config.arm.sim)
+                .with_context(|| format!("starting the fake Franka on {}:1337", fake_cfg.bind))?;
+            let franka = FrankaConfig {
+                address: fake_cfg.bind.clone(),
+                realtime: RealtimePolicy::Ignore,
+                gripper: false,
+                cutoff_frequency_hz: 1000.0,
+            };
+            let arm = FrankaArm::connect(&franka, "fake-franka")?;
+            BuiltArm {
+                arm: Box::new(arm),
+                fake: Some(fake),
+            }
+        }
+    })
+}
+
+fn check_job(job: &Job, start: &ArmState, config: &ControllerConfig) -> anyhow::Result<()> {
+    match job {
+        Job::GoTo { pose } => {
+            let p = pose.translation.vector;
+            if !config.workspace.contains(&[p.x, p.y, p.z]) {
+                bail!(
+                    "target {:?} lies outside the workspace {:?}–{:?}",
+                    [p.x, p.y, p.z],
+                    config.workspace.min,
+                    config.workspace.max
+                );
+            }
+        }
+        Job::Replay { plan } => plan.check_workspace(&start.commanded, &config.workspace)?,
+        Job::Hold { .. } => {}
+    }
+    Ok(())
+}
+
+/// Runs the job that `make_job` builds from the arm's start state, on an already built arm.
+pub fn run_on(
+    built: BuiltArm,
+    config: &ControllerConfig,
+    make_job: impl FnOnce(&ArmState) -> anyhow::Result<Job>,
+    options: &RunOptions,
+) -> anyhow::Result<RunOutcome> {
+    let BuiltArm { mut arm, fake } = built;
+    let backend = arm.name();
+    let start = arm.read_state()?;
+    let job = make_job(&start)?;
+    check_job(&job, &start, config)?;
+
+    let gripper_link = GripperLink::new(start.gripper_width_m);
+    let gripper_stop = Arc::new(AtomicBool::new(false));
+    let gripper_thread = {
+        let (link, stop) = (gripper_link.clone(), gripper_stop.clone());
+        let gripper = arm.take_gripper();
+        std::thread::Builder::new()
+            .name("gripper".into())
+            .spawn(move || match gripper {
+                Some(mut g) => link.serve(g.as_mut(), &stop),
+                None => link.serve_without_gripper(&stop),
+            })?
+    };
+
+    let (mut recorder, source) = sample_ring(config.profile.ring_capacity);
+    let folder = FolderThread::spawn(source);
+    let mut controller = Controller::new(
+        job,
+        &config.limits,
+        &config.workspace,
+        gripper_link,
+        options.stop.clone(),
+    );
+    let rt_config = config.rt.clone();
+    let rt_thread = std::thread::Builder::new()
+        .name("rt-control".into())
+        .spawn(move || {
+            let setup = setup_current_thread(&rt_config);
+            let result = arm.control(&mut controller, &mut recorder);
+            (arm, controller, result, setup)
+        })?;
+    let (mut arm, controller, result, rt) = rt_thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("the control thread panicked"))?;
+
+    let mut recovered = false;
+    if let Err(ArmError::Reflex { .. }) = &result {
+        if config.recovery.on_reflex == ReflexPolicy::Recover && config.recovery.max_recoveries > 0
+        {
+            arm.recover().context("automatic error recovery failed")?;
+            recovered = true;
+        }
+    }
+    let end = arm.read_state().unwrap_or(start);
+    gripper_stop.store(true, Ordering::Release);
+    let _ = gripper_thread.join();
+    let (mut folded, dropped) = folder.finish();
+    if let Some(fake) = &fake {
+        for ns in fake.drain_round_trips() {
+            folded.add_state_to_command(ns);
+        }
+    }
+    let report = folded.report(backend, dropped);
+    if let Some(dir) = &options.profile_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let json = dir.join("latency.json");
+        std::fs::write(&json, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", json.display()))?;
+        let png = dir.join("latency.png");
+        write_latency_png(&png, &folded, backend)
+            .map_err(|e| anyhow::anyhow!("writing {}: {e}", png.display()))?;
+    }
+    Ok(RunOutcome {
+        backend,
+        start,
+        end,
+        stats: controller.stats(),
+        report,
+        error: result.err(),
+        recovered,
+        rt,
+    })
+}
+
+/// Builds the configured arm and runs the job `make_job` builds from its start state.
+pub fn run_job(
+    config: &ControllerConfig,
+    make_job: impl FnOnce(&ArmState) -> anyhow::Result<Job>,
+    options: &RunOptions,
+) -> anyhow::Result<RunOutcome> {
+    run_on(build_arm(config)?, config, make_job, options)
+}

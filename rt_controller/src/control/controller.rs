@@ -82,12 +82,14 @@ pub struct Controller {
 }
 
 impl Controller {
-    /// A controller for one job; `gripper` links it to the gripper thread.
+    /// A controller for one job; `gripper` links it to the gripper thread; setting `stop`
+    /// makes it brake to rest and end the motion.
     pub fn new(
         job: Job,
         limits: &CartesianLimits,
         workspace: &WorkspaceBox,
         gripper: Arc<GripperLink>,
+        stop: Arc<AtomicBool>,
     ) -> Self {
         Self {
             generator: CartesianGenerator::new(&Isometry3::identity(), limits, workspace),
@@ -96,7 +98,7 @@ impl Controller {
             phase: Phase::Moving,
             handles: ControllerHandles {
                 targets: Arc::new(ArrayQueue::new(INBOX_CAPACITY)),
-                stop: Arc::new(AtomicBool::new(false)),
+                stop,
             },
             gripper,
             stopping: false,

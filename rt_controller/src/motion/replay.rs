@@ -131,6 +131,34 @@ impl ReplayPlan {
         Self::new(&steps, initial, limits)
     }
 
+    /// A horizontal circle of `radius_m` started at its leftmost point, one turn per
+    /// `period_s`, for `seconds`: the `profile` command's motion, which keeps the tracker busy
+    /// every cycle.
+    pub fn circle(
+        radius_m: f64,
+        period_s: f64,
+        seconds: f64,
+        limits: &CartesianLimits,
+    ) -> Result<Self, ReplayError> {
+        const STEP_S: f64 = 0.01;
+        let n = (seconds / STEP_S).ceil() as usize;
+        let point = |k: usize| {
+            let phase = std::f64::consts::TAU * k as f64 * STEP_S / period_s;
+            nalgebra::Vector3::new(radius_m * (1.0 - phase.cos()), radius_m * phase.sin(), 0.0)
+        };
+        let steps: Vec<ReplayStep> = (0..n)
+            .map(|k| {
+                let d = point(k + 1) - point(k);
+                ReplayStep {
+                    dt_s: STEP_S,
+                    delta: Isometry3::translation(d.x, d.y, d.z),
+                    gripper_width_m: 0.08,
+                }
+            })
+            .collect();
+        Self::new(&steps, 0.08, limits)
+    }
+
     /// Checks every waypoint, executed from `start`, lies in `workspace`.
     pub fn check_workspace(
         &self,
