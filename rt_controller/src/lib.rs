@@ -4,6 +4,7 @@
 
 pub mod arm;
 pub mod control;
+pub mod demo_synth;
 pub mod fake_franka;
 pub mod motion;
 pub mod profile;

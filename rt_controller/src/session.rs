@@ -3,8 +3,9 @@
 //! thread, apply the reflex policy, and fold the latency report.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
+use std::thread::JoinHandle;
 
 use anyhow::{bail, Context};
 use osil_shared::config::{Backend, ControllerConfig, FrankaConfig, RealtimePolicy, ReflexPolicy};
@@ -18,7 +19,7 @@ use crate::fake_franka::FakeFranka;
 use crate::profile::fold::FolderThread;
 use crate::profile::plot::write_latency_png;
 use crate::profile::{sample_ring, LatencyReport};
-use crate::rt::{setup_current_thread, RtSetup};
+use crate::rt::{now_ns, setup_current_thread, RtSetup};
 
 /// How to run and report.
 #[derive(Debug, Clone, Default)]
@@ -150,26 +151,41 @@ pub fn run_on(
         options.stop.clone(),
     );
     let rt_config = config.rt.clone();
+    let heartbeat = recorder.heartbeat();
     let rt_thread = std::thread::Builder::new()
         .name("rt-control".into())
         .spawn(move || {
             let setup = setup_current_thread(&rt_config);
             let result = arm.control(&mut controller, &mut recorder);
-            (arm, controller, result, setup)
+            (arm, controller.stats(), result, setup)
         })?;
-    let (mut arm, controller, result, rt) = rt_thread
-        .join()
-        .map_err(|_| anyhow::anyhow!("the control thread panicked"))?;
-
-    let mut recovered = false;
-    if let Err(ArmError::Reflex { .. }) = &result {
-        if config.recovery.on_reflex == ReflexPolicy::Recover && config.recovery.max_recoveries > 0
-        {
-            arm.recover().context("automatic error recovery failed")?;
-            recovered = true;
+    let (result, stats, end, recovered, rt) = match supervise(rt_thread, &heartbeat)? {
+        Some((mut arm, stats, result, rt)) => {
+            let mut recovered = false;
+            if let Err(ArmError::Reflex { .. }) = &result {
+                if config.recovery.on_reflex == ReflexPolicy::Recover
+                    && config.recovery.max_recoveries > 0
+                {
+                    arm.recover().context("automatic error recovery failed")?;
+                    recovered = true;
+                }
+            }
+            (
+                result,
+                stats,
+                arm.read_state().unwrap_or(start),
+                recovered,
+                rt,
+            )
         }
-    }
-    let end = arm.read_state().unwrap_or(start);
+        None => (
+            Err(stalled_error()),
+            ControllerStats::default(),
+            start,
+            false,
+            RtSetup::default(),
+        ),
+    };
     gripper_stop.store(true, Ordering::Release);
     let _ = gripper_thread.join();
     let (mut folded, dropped) = folder.finish();
@@ -192,12 +208,45 @@ pub fn run_on(
         backend,
         start,
         end,
-        stats: controller.stats(),
+        stats,
         report,
         error: result.err(),
         recovered,
         rt,
     })
+}
+
+/// How long the loop may go without a cycle before the session gives up on it.
+const STALL_NS: u64 = 2_000_000_000;
+
+type ControlResult = (Box<dyn Arm>, ControllerStats, Result<(), ArmError>, RtSetup);
+
+/// Waits for the control thread; `None` if it stopped cycling for [`STALL_NS`] without
+/// returning (libfranka-rs can block forever when the robot vanishes mid-motion; the robot
+/// itself stops once commands stop arriving). The stuck thread is left behind.
+fn supervise(
+    handle: JoinHandle<ControlResult>,
+    heartbeat: &AtomicU64,
+) -> anyhow::Result<Option<ControlResult>> {
+    let started = now_ns();
+    while !handle.is_finished() {
+        let last = heartbeat.load(Ordering::Relaxed).max(started);
+        if now_ns().saturating_sub(last) > STALL_NS {
+            return Ok(None);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    handle
+        .join()
+        .map(Some)
+        .map_err(|_| anyhow::anyhow!("the control thread panicked"))
+}
+
+fn stalled_error() -> ArmError {
+    ArmError::Connection(format!(
+        "the arm stopped answering: no control cycle for {} s (connection lost); the robot stops on its own when commands stop",
+        STALL_NS / 1_000_000_000
+    ))
 }
 
 /// Builds the configured arm and runs the job `make_job` builds from its start state.

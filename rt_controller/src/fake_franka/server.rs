@@ -293,7 +293,10 @@ fn handle_request(header: &CommandHeader, body: &[u8], peer: SocketAddr, s: &mut
         command::STOP_MOVE => {
             s.sim.end_motion();
             s.finish_move(move_status::PREEMPTED);
-            s.state.robot_mode = robot_mode::IDLE;
+            // A stop does not clear a reflex: that takes error recovery.
+            if s.sim.reflex().is_none() {
+                s.state.robot_mode = robot_mode::IDLE;
+            }
             s.status_response(cmd, id, 0);
         }
         command::AUTOMATIC_ERROR_RECOVERY => {

@@ -29,14 +29,22 @@ pub struct CycleSample {
 pub struct CycleRecorder {
     ring: Arc<ArrayQueue<CycleSample>>,
     dropped: Arc<AtomicU64>,
+    last_cycle_ns: Arc<AtomicU64>,
 }
 
 impl CycleRecorder {
     /// Records one cycle; when the folder falls behind the sample is counted as dropped.
     pub fn record(&mut self, sample: CycleSample) {
+        self.last_cycle_ns.store(sample.start_ns, Ordering::Relaxed);
         if self.ring.push(sample).is_err() {
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
+    }
+
+    /// The start time (ns, monotonic) of the last recorded cycle, readable from any thread:
+    /// a supervisor sees from it when the loop has stopped cycling.
+    pub fn heartbeat(&self) -> Arc<AtomicU64> {
+        self.last_cycle_ns.clone()
     }
 }
 
@@ -66,6 +74,7 @@ pub fn sample_ring(capacity: usize) -> (CycleRecorder, SampleSource) {
         CycleRecorder {
             ring: ring.clone(),
             dropped: dropped.clone(),
+            last_cycle_ns: Arc::new(AtomicU64::new(0)),
         },
         SampleSource { ring, dropped },
     )

@@ -1,0 +1,268 @@
+//! The 1 kHz cycle allocates nothing: a counting global allocator, armed only on the
+//! control thread, over more than 10 000 cycles of trajectory generation, replay with
+//! gripper events, target changes and braking, and the mock arm's limit checks.
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Vector3};
+use rt_controller::arm::gripper::GripperLink;
+use rt_controller::arm::mock::MockArm;
+use rt_controller::arm::{Arm, ArmState, CycleHandler, CycleOutput};
+use rt_controller::control::{Controller, Job};
+use rt_controller::demo_synth::pick_and_place;
+use rt_controller::motion::replay::ReplayPlan;
+use rt_controller::profile::sample_ring;
+
+struct Counting;
+
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<u64> = const { Cell::new(0) };
+}
+
+/// Counts one heap operation if this thread is armed (per thread: tests run in parallel).
+fn note() {
+    if ARMED.with(|a| a.get()) {
+        COUNT.with(|c| c.set(c.get() + 1));
+    }
+}
+
+/// Heap operations counted on this thread so far.
+fn counted() -> u64 {
+    COUNT.with(|c| c.get())
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        note();
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn count_on_this_thread<T>(f: impl FnOnce() -> T) -> (T, u64) {
+    let before = counted();
+    ARMED.with(|a| a.set(true));
+    let out = f();
+    ARMED.with(|a| a.set(false));
+    (out, counted() - before)
+}
+
+/// Runs `controller` on a fast-paced mock arm on a fresh thread, counting that thread's
+/// allocations during the whole control session; returns (allocations, cycles).
+fn run_counted(
+    config: &osil_shared::config::ControllerConfig,
+    controller: Controller,
+    gripper: Arc<GripperLink>,
+    mut arm: MockArm,
+) -> (u64, u64) {
+    let stop = Arc::new(AtomicBool::new(false));
+    let gripper_thread = {
+        let (link, stop) = (gripper.clone(), stop.clone());
+        let mut g = arm.take_gripper().unwrap();
+        std::thread::spawn(move || link.serve(g.as_mut(), &stop))
+    };
+    let (mut recorder, _source) = sample_ring(config.profile.ring_capacity);
+    let (allocations, cycles) = std::thread::spawn(move || {
+        let mut controller = controller;
+        let (result, n) = count_on_this_thread(|| arm.control(&mut controller, &mut recorder));
+        result.unwrap();
+        (n, controller.stats().cycles)
+    })
+    .join()
+    .unwrap();
+    stop.store(true, Ordering::Release);
+    gripper_thread.join().unwrap();
+    (allocations, cycles)
+}
+
+#[test]
+fn counting_allocator_sees_allocations_when_armed() {
+    let (_v, n) = count_on_this_thread(|| vec![1u8; 16]);
+    assert!(
+        n >= 1,
+        "the allocator must count, or the zero below proves nothing"
+    );
+}
+
+#[test]
+fn replay_with_gripper_events_allocates_nothing_per_cycle() {
+    let config = common::fast_mock();
+    let samples = pick_and_place(&common::start_pose(&config), 3);
+    let plan = ReplayPlan::from_samples(&samples, &config.limits).unwrap();
+    assert!(plan.gripper_events().len() >= 2);
+    let gripper = GripperLink::new(0.08);
+    let controller = Controller::new(
+        Job::Replay { plan },
+        &config.limits,
+        &config.workspace,
+        gripper.clone(),
+        common::never(),
+    );
+    let (allocations, cycles) =
+        run_counted(&config, controller, gripper, MockArm::new(&config.arm.sim));
+    assert!(cycles >= 10_000, "only {cycles} cycles");
+    assert_eq!(
+        allocations, 0,
+        "{allocations} allocations in {cycles} cycles"
+    );
+}
+
+/// Pushes a new go-to target every 200 cycles, then brakes.
+struct Retargeting {
+    inner: Controller,
+    start: Isometry3<f64>,
+    cycle: u64,
+    stop: Arc<AtomicBool>,
+}
+
+impl CycleHandler for Retargeting {
+    fn on_start(&mut self, state: &ArmState) {
+        self.inner.on_start(state);
+    }
+    fn on_cycle(&mut self, state: &ArmState, elapsed: u32) -> CycleOutput {
+        self.cycle += 1;
+        if self.cycle % 200 == 0 && self.cycle < 10_500 {
+            let k = (self.cycle / 200) as f64;
+            let offset = Vector3::new(
+                0.05 * (k * 0.7).sin(),
+                0.05 * (k * 1.3).cos(),
+                0.03 * (k * 0.9).sin(),
+            );
+            let target = Isometry3::from_parts(
+                (self.start.translation.vector + offset).into(),
+                nalgebra::UnitQuaternion::from_scaled_axis(Vector3::z() * 0.2 * k.sin())
+                    * self.start.rotation,
+            );
+            let _ = self.inner.handles().targets.push(target);
+        }
+        if self.cycle == 10_600 {
+            self.stop.store(true, Ordering::Relaxed);
+        }
+        self.inner.on_cycle(state, elapsed)
+    }
+}
+
+#[test]
+fn target_changes_mid_motion_and_braking_allocate_nothing() {
+    let config = common::fast_mock();
+    let stop = Arc::new(AtomicBool::new(false));
+    let gripper = GripperLink::new(0.08);
+    let inner = Controller::new(
+        Job::Hold {
+            seconds: f64::INFINITY,
+        },
+        &config.limits,
+        &config.workspace,
+        gripper.clone(),
+        stop.clone(),
+    );
+    let mut arm = MockArm::new(&config.arm.sim);
+    let (mut recorder, _source) = sample_ring(config.profile.ring_capacity);
+    let start = common::start_pose(&config);
+    let (allocations, handler) = std::thread::spawn(move || {
+        let mut handler = Retargeting {
+            inner,
+            start,
+            cycle: 0,
+            stop,
+        };
+        let (result, n) = count_on_this_thread(|| arm.control(&mut handler, &mut recorder));
+        result.unwrap();
+        (n, handler)
+    })
+    .join()
+    .unwrap();
+    drop(gripper);
+    assert!(handler.cycle > 10_600);
+    assert!(handler.inner.stats().targets_accepted >= 50);
+    assert_eq!(
+        allocations, 0,
+        "{allocations} allocations in {} cycles",
+        handler.cycle
+    );
+}
+
+/// Counts the allocations made inside the wrapped handler on the control thread.
+struct CountedHandler {
+    inner: Controller,
+    inside: u64,
+}
+
+impl CycleHandler for CountedHandler {
+    fn on_start(&mut self, state: &ArmState) {
+        self.inner.on_start(state);
+    }
+    fn on_cycle(&mut self, state: &ArmState, elapsed: u32) -> CycleOutput {
+        let before = counted();
+        let out = self.inner.on_cycle(state, elapsed);
+        self.inside += counted() - before;
+        out
+    }
+}
+
+#[test]
+fn under_libfranka_our_cycle_allocates_nothing_and_libfranka_is_measured() {
+    use osil_shared::config::{FrankaConfig, RealtimePolicy};
+    use rt_controller::arm::franka::FrankaArm;
+    use rt_controller::fake_franka::FakeFranka;
+
+    let config = common::config("mock.toml");
+    let fake = FakeFranka::start("127.0.0.21", 5, &config.arm.sim).unwrap();
+    let franka = FrankaConfig {
+        address: "127.0.0.21".into(),
+        realtime: RealtimePolicy::Ignore,
+        gripper: false,
+        cutoff_frequency_hz: 1000.0,
+    };
+    let mut arm = FrankaArm::connect(&franka, "fake-franka").unwrap();
+    let target = Isometry3::translation(0.05, 0.02, -0.03) * common::start_pose(&config);
+    let inner = Controller::new(
+        Job::GoTo { pose: target },
+        &config.limits,
+        &config.workspace,
+        GripperLink::new(0.08),
+        common::never(),
+    );
+    let (mut recorder, _source) = sample_ring(config.profile.ring_capacity);
+    let (total, handler) = std::thread::spawn(move || {
+        let mut handler = CountedHandler { inner, inside: 0 };
+        let (result, n) = count_on_this_thread(|| arm.control(&mut handler, &mut recorder));
+        result.unwrap();
+        (n, handler)
+    })
+    .join()
+    .unwrap();
+    drop(fake);
+    let cycles = handler.inner.stats().cycles;
+    assert!(cycles > 300);
+    assert_eq!(
+        handler.inside, 0,
+        "our cycle allocated {} times under libfranka-rs",
+        handler.inside
+    );
+    // libfranka-rs's own per-cycle allocations (REFERENCE.md: 3 per cycle), reported, not hidden.
+    eprintln!(
+        "libfranka-rs: {total} heap operations in {cycles} cycles = {:.2} per cycle",
+        total as f64 / cycles as f64
+    );
+    assert!(
+        total >= cycles,
+        "libfranka-rs allocates per cycle; if this changed, update the README"
+    );
+}

@@ -1,0 +1,168 @@
+//! The deployment code path end to end without a robot: our controller through
+//! libfranka-rs 0.9 against the wire-level fake Franka. Each test binds its own loopback
+//! address, so they run in parallel.
+
+mod common;
+
+use nalgebra::Isometry3;
+use osil_shared::config::{Backend, ControllerConfig, FrankaConfig, RealtimePolicy, ReflexPolicy};
+use osil_shared::se3::{rotation_distance, translation_distance};
+use rt_controller::arm::{ArmError, Reflex};
+use rt_controller::control::Job;
+use rt_controller::fake_franka::wire::robot_mode;
+use rt_controller::fake_franka::FakeFranka;
+use rt_controller::session::{run_job, RunOptions, RunOutcome};
+
+fn franka_config_for(address: &str) -> ControllerConfig {
+    let mut c = common::config("mock.toml");
+    c.arm.backend = Backend::Franka;
+    c.arm.franka = Some(FrankaConfig {
+        address: address.into(),
+        realtime: RealtimePolicy::Ignore,
+        gripper: false,
+        cutoff_frequency_hz: 1000.0,
+    });
+    c
+}
+
+fn go_by(dx: f64, dz: f64) -> impl FnOnce(&rt_controller::arm::ArmState) -> anyhow::Result<Job> {
+    move |s| {
+        Ok(Job::GoTo {
+            pose: Isometry3::translation(dx, 0.0, dz) * s.commanded,
+        })
+    }
+}
+
+fn run(config: &ControllerConfig, dx: f64, dz: f64) -> anyhow::Result<RunOutcome> {
+    run_job(config, go_by(dx, dz), &RunOptions::default())
+}
+
+fn wait_for_settled_pose(fake: &FakeFranka) -> Isometry3<f64> {
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    fake.pose()
+}
+
+#[test]
+fn libfranka_runs_a_cartesian_motion_to_completion_on_the_fake() {
+    let config = franka_config_for("127.0.0.11");
+    let fake = FakeFranka::start("127.0.0.11", 5, &config.arm.sim).unwrap();
+    let outcome = run(&config, 0.06, -0.04).unwrap();
+    assert!(outcome.error.is_none(), "{:?}", outcome.error);
+    let target = Isometry3::translation(0.06, 0.0, -0.04) * common::start_pose(&config);
+    let pose = wait_for_settled_pose(&fake);
+    assert!(
+        translation_distance(&pose, &target) < 1e-5,
+        "fake ended at {pose}"
+    );
+    assert!(rotation_distance(&pose, &target) < 1e-6);
+    let stats = fake.stats();
+    assert_eq!((stats.motions, stats.reflexes), (1, 0));
+    assert_eq!(fake.robot_mode(), robot_mode::IDLE);
+    let round_trips = fake.drain_round_trips();
+    assert!(
+        round_trips.len() as u64 >= outcome.stats.cycles / 2,
+        "the fake times the round trips"
+    );
+    assert!(round_trips.iter().all(|&ns| ns < 20_000_000));
+}
+
+#[test]
+fn a_server_of_another_protocol_version_is_refused_with_a_readable_error() {
+    let config = franka_config_for("127.0.0.12");
+    let fake = FakeFranka::start("127.0.0.12", 4, &config.arm.sim).unwrap();
+    let err = run(&config, 0.05, 0.0).unwrap_err();
+    let cause = err.downcast_ref::<ArmError>().expect("an arm error");
+    assert_eq!(
+        cause,
+        &ArmError::IncompatibleVersion {
+            server: 4,
+            library: 5
+        }
+    );
+    assert!(err.to_string().contains("robot speaks version 4"), "{err}");
+    assert_eq!(fake.stats().motions, 0, "nothing moved");
+}
+
+fn reflex_run(address: &str, policy: ReflexPolicy) -> (RunOutcome, FakeFranka) {
+    let mut config = franka_config_for(address);
+    config.arm.sim.faults.reflex_at_s = Some(0.2);
+    config.recovery.on_reflex = policy;
+    let fake = FakeFranka::start(address, 5, &config.arm.sim).unwrap();
+    let outcome = run(&config, 0.1, 0.0).unwrap();
+    (outcome, fake)
+}
+
+#[test]
+fn an_injected_reflex_is_reported_and_the_stop_policy_leaves_the_arm_stopped() {
+    let (outcome, fake) = reflex_run("127.0.0.13", ReflexPolicy::Stop);
+    match &outcome.error {
+        Some(ArmError::Reflex { reflexes, .. }) => {
+            assert_eq!(reflexes, &vec![Reflex::CartesianReflex])
+        }
+        other => panic!("expected the injected reflex, got {other:?}"),
+    }
+    assert!(!outcome.recovered);
+    assert_eq!(fake.robot_mode(), robot_mode::REFLEX);
+    assert_eq!(fake.stats().recoveries, 0);
+}
+
+#[test]
+fn an_injected_reflex_is_recovered_automatically_under_the_recover_policy() {
+    let (outcome, fake) = reflex_run("127.0.0.14", ReflexPolicy::Recover);
+    assert!(matches!(&outcome.error, Some(ArmError::Reflex { .. })));
+    assert!(outcome.recovered);
+    assert_eq!(fake.stats().recoveries, 1);
+    assert_eq!(fake.robot_mode(), robot_mode::IDLE);
+}
+
+#[test]
+fn five_percent_lost_state_packets_cause_no_reflex() {
+    let mut config = franka_config_for("127.0.0.15");
+    config.arm.sim.faults.lost_cycle_probability = 0.05;
+    config.arm.sim.faults.seed = 5;
+    let fake = FakeFranka::start("127.0.0.15", 5, &config.arm.sim).unwrap();
+    let outcome = run(&config, 0.08, 0.05).unwrap();
+    assert!(outcome.error.is_none(), "{:?}", outcome.error);
+    let stats = fake.stats();
+    assert!(
+        stats.states_dropped * 100 >= stats.states_sent * 3,
+        "{stats:?}"
+    );
+    assert_eq!(stats.reflexes, 0);
+    assert!(
+        outcome.report.lost_cycles > 0,
+        "the controller saw the gaps and caught up"
+    );
+    let target = Isometry3::translation(0.08, 0.0, 0.05) * common::start_pose(&config);
+    assert!(translation_distance(&wait_for_settled_pose(&fake), &target) < 1e-5);
+}
+
+#[test]
+fn the_fake_franka_backend_reports_wire_level_state_to_command_latency() {
+    let mut config = common::config("fake-franka.toml");
+    config.arm.fake_franka.bind = "127.0.0.16".into();
+    let outcome = run(&config, 0.03, 0.0).unwrap();
+    assert!(outcome.error.is_none(), "{:?}", outcome.error);
+    assert_eq!(outcome.backend, "fake-franka");
+    let s2c = outcome
+        .report
+        .state_to_command_us
+        .expect("the in-process fake times every round trip");
+    assert!(s2c.p50 > 0.0 && s2c.p50 <= s2c.max, "{s2c:?}");
+}
+
+#[test]
+fn the_robot_vanishing_mid_motion_is_an_error_not_a_crash() {
+    let config = franka_config_for("127.0.0.17");
+    let fake = FakeFranka::start("127.0.0.17", 5, &config.arm.sim).unwrap();
+    let killer = std::thread::spawn(move || {
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        drop(fake);
+    });
+    let outcome = run(&config, 0.15, 0.0).unwrap();
+    killer.join().unwrap();
+    match outcome.error {
+        Some(ArmError::Panic(_) | ArmError::Connection(_) | ArmError::Other(_)) => {}
+        other => panic!("expected a contained failure, got {other:?}"),
+    }
+}
