@@ -13,6 +13,14 @@ use rt_controller::fake_franka::wire::robot_mode;
 use rt_controller::fake_franka::FakeFranka;
 use rt_controller::session::{run_job, RunOptions, RunOutcome};
 
+/// These tests run 1 kHz loops over loopback without real-time priority: one at a time, so
+/// that on a 2-core machine they do not starve each other into communication reflexes.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 fn franka_config_for(address: &str) -> ControllerConfig {
     let mut c = common::config("mock.toml");
     c.arm.backend = Backend::Franka;
@@ -44,6 +52,7 @@ fn wait_for_settled_pose(fake: &FakeFranka) -> Isometry3<f64> {
 
 #[test]
 fn libfranka_runs_a_cartesian_motion_to_completion_on_the_fake() {
+    let _serial = serial();
     let config = franka_config_for("127.0.0.11");
     let fake = FakeFranka::start("127.0.0.11", 5, &config.arm.sim).unwrap();
     let outcome = run(&config, 0.06, -0.04).unwrap();
@@ -68,6 +77,7 @@ fn libfranka_runs_a_cartesian_motion_to_completion_on_the_fake() {
 
 #[test]
 fn a_server_of_another_protocol_version_is_refused_with_a_readable_error() {
+    let _serial = serial();
     let config = franka_config_for("127.0.0.12");
     let fake = FakeFranka::start("127.0.0.12", 4, &config.arm.sim).unwrap();
     let err = run(&config, 0.05, 0.0).unwrap_err();
@@ -94,6 +104,7 @@ fn reflex_run(address: &str, policy: ReflexPolicy) -> (RunOutcome, FakeFranka) {
 
 #[test]
 fn an_injected_reflex_is_reported_and_the_stop_policy_leaves_the_arm_stopped() {
+    let _serial = serial();
     let (outcome, fake) = reflex_run("127.0.0.13", ReflexPolicy::Stop);
     match &outcome.error {
         Some(ArmError::Reflex { reflexes, .. }) => {
@@ -108,6 +119,7 @@ fn an_injected_reflex_is_reported_and_the_stop_policy_leaves_the_arm_stopped() {
 
 #[test]
 fn an_injected_reflex_is_recovered_automatically_under_the_recover_policy() {
+    let _serial = serial();
     let (outcome, fake) = reflex_run("127.0.0.14", ReflexPolicy::Recover);
     assert!(matches!(&outcome.error, Some(ArmError::Reflex { .. })));
     assert!(outcome.recovered);
@@ -117,6 +129,7 @@ fn an_injected_reflex_is_recovered_automatically_under_the_recover_policy() {
 
 #[test]
 fn five_percent_lost_state_packets_cause_no_reflex() {
+    let _serial = serial();
     let mut config = franka_config_for("127.0.0.15");
     config.arm.sim.faults.lost_cycle_probability = 0.05;
     config.arm.sim.faults.seed = 5;
@@ -139,6 +152,7 @@ fn five_percent_lost_state_packets_cause_no_reflex() {
 
 #[test]
 fn the_fake_franka_backend_reports_wire_level_state_to_command_latency() {
+    let _serial = serial();
     let mut config = common::config("fake-franka.toml");
     config.arm.fake_franka.bind = "127.0.0.16".into();
     let outcome = run(&config, 0.03, 0.0).unwrap();
@@ -153,6 +167,7 @@ fn the_fake_franka_backend_reports_wire_level_state_to_command_latency() {
 
 #[test]
 fn the_robot_vanishing_mid_motion_is_an_error_not_a_crash() {
+    let _serial = serial();
     let config = franka_config_for("127.0.0.17");
     let fake = FakeFranka::start("127.0.0.17", 5, &config.arm.sim).unwrap();
     let killer = std::thread::spawn(move || {
