@@ -376,9 +376,13 @@ fn stream_udp(
         let id = s.state.message_id as usize;
         if s.sim.faults().lose_cycle() {
             s.stats.states_dropped += 1;
-        } else if udp.send_to(&wire::encode(&s.state), client).is_ok() {
+        } else {
+            // Stamp before sending: on loopback the client may answer before send_to returns.
+            let bytes = wire::encode(&s.state);
             s.sent_at[id % SENT_RING] = now_ns();
-            s.stats.states_sent += 1;
+            if udp.send_to(&bytes, client).is_ok() {
+                s.stats.states_sent += 1;
+            }
         }
     }
 }

@@ -109,6 +109,7 @@ impl CartesianGenerator {
             self.input.target_acceleration[i] = 0.0;
         }
         self.input.control_interface = ControlInterface::Position;
+        self.input.synchronization = Synchronization::Phase;
         self.mode = GeneratorMode::ToPose;
         self.settled = true;
         self.trackig.reset();
@@ -150,6 +151,7 @@ impl CartesianGenerator {
             self.input.target_acceleration[i] = 0.0;
         }
         self.input.control_interface = ControlInterface::Position;
+        self.input.synchronization = Synchronization::Phase;
         self.mode = GeneratorMode::ToPose;
         self.settled = false;
     }
@@ -176,6 +178,8 @@ impl CartesianGenerator {
             self.track_target.acceleration[3 + i] = 0.0;
         }
         self.input.control_interface = ControlInterface::Position;
+        // Each axis follows the reference on its own (rsruckig's advice for tracking).
+        self.input.synchronization = Synchronization::None;
         self.mode = GeneratorMode::Tracking;
         self.settled = false;
     }
@@ -191,6 +195,7 @@ impl CartesianGenerator {
             self.input.target_acceleration[i] = 0.0;
         }
         self.input.control_interface = ControlInterface::Velocity;
+        self.input.synchronization = Synchronization::Phase;
         self.mode = GeneratorMode::Braking;
         self.settled = false;
     }
@@ -236,6 +241,7 @@ impl CartesianGenerator {
             self.input.current_acceleration[i] = 0.0;
         }
         self.input.control_interface = ControlInterface::Position;
+        self.input.synchronization = Synchronization::Phase;
         self.mode = GeneratorMode::ToPose;
         self.settled = true;
     }
