@@ -24,36 +24,62 @@ use rt_controller::motion::replay::ReplayPlan;
 use rt_controller::rt::now_ns;
 
 fn config() -> ControllerConfig {
-    load_toml(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/mock.toml")).unwrap()
+    load_toml(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/mock.toml"))
+        .unwrap()
 }
 
 fn arg(name: &str, default: usize) -> usize {
     let args: Vec<String> = std::env::args().collect();
-    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
 }
 
 /// Times `cycles` calls of the controller's `on_cycle` (the simulated arm ticks outside the
 /// timed region), optionally retargeting every 200 cycles.
-fn time_controller(config: &ControllerConfig, job: Job, cycles: usize, retarget: bool, times: &mut Vec<u64>) {
+fn time_controller(
+    config: &ControllerConfig,
+    job: Job,
+    cycles: usize,
+    retarget: bool,
+    times: &mut Vec<u64>,
+) {
     let mut sim = SimPanda::new(&config.arm.sim);
     let start = isometry_from_rows(&config.arm.sim.initial_pose).unwrap();
-    let mut controller = Controller::new(job, &config.limits, &config.workspace, GripperLink::new(0.08), Default::default());
+    let mut controller = Controller::new(
+        job,
+        &config.limits,
+        &config.workspace,
+        GripperLink::new(0.08),
+        Default::default(),
+    );
     sim.begin_motion().unwrap();
     controller.on_start(&sim.state());
     let inbox = controller.handles().targets;
     for k in 0..cycles {
         if retarget && k % 200 == 0 {
             let a = k as f64 / 200.0;
-            let offset = Vector3::new(0.04 * (a * 0.7).sin(), 0.04 * (a * 1.3).cos(), 0.02 * a.sin());
-            let rotation = UnitQuaternion::from_scaled_axis(Vector3::z() * 0.2 * a.cos()) * start.rotation;
-            let _ = inbox.push(Isometry3::from_parts((start.translation.vector + offset).into(), rotation));
+            let offset = Vector3::new(
+                0.04 * (a * 0.7).sin(),
+                0.04 * (a * 1.3).cos(),
+                0.02 * a.sin(),
+            );
+            let rotation =
+                UnitQuaternion::from_scaled_axis(Vector3::z() * 0.2 * a.cos()) * start.rotation;
+            let _ = inbox.push(Isometry3::from_parts(
+                (start.translation.vector + offset).into(),
+                rotation,
+            ));
         }
         let state = sim.state();
         let t0 = now_ns();
         let out = black_box(controller.on_cycle(&state, 1));
         times.push((now_ns() - t0).max(1));
         let (CycleOutput::Continue(pose) | CycleOutput::Finish(pose)) = out;
-        sim.tick(Some(&pose)).expect("the controller stays within the Panda's limits");
+        sim.tick(Some(&pose))
+            .expect("the controller stays within the Panda's limits");
     }
 }
 
@@ -96,16 +122,43 @@ fn main() {
     let runs = arg("--runs", 5);
     let config = config();
     let start = isometry_from_rows(&config.arm.sim.initial_pose).unwrap();
-    let replay = || Job::Replay { plan: ReplayPlan::circle(0.02, 2.0, cycles as f64 / 1000.0 + 1.0, &config.limits).unwrap() };
+    let replay = || Job::Replay {
+        plan: ReplayPlan::circle(0.02, 2.0, cycles as f64 / 1000.0 + 1.0, &config.limits).unwrap(),
+    };
     type Work<'a> = Box<dyn Fn(&mut Vec<u64>) + 'a>;
     let workloads: [(&str, Work); 4] = [
-        ("hold (settled)", Box::new(|t| time_controller(&config, Job::Hold { seconds: f64::INFINITY }, cycles, false, t))),
-        ("go-to, new target every 200 cycles", Box::new(|t| time_controller(&config, Job::GoTo { pose: start }, cycles, true, t))),
-        ("replay (tracker every cycle)", Box::new(|t| time_controller(&config, replay(), cycles, false, t))),
-        ("peer: bare rsruckig Trackig<6>", Box::new(|t| time_bare_trackig(cycles, t))),
+        (
+            "hold (settled)",
+            Box::new(|t| {
+                time_controller(
+                    &config,
+                    Job::Hold {
+                        seconds: f64::INFINITY,
+                    },
+                    cycles,
+                    false,
+                    t,
+                )
+            }),
+        ),
+        (
+            "go-to, new target every 200 cycles",
+            Box::new(|t| time_controller(&config, Job::GoTo { pose: start }, cycles, true, t)),
+        ),
+        (
+            "replay (tracker every cycle)",
+            Box::new(|t| time_controller(&config, replay(), cycles, false, t)),
+        ),
+        (
+            "peer: bare rsruckig Trackig<6>",
+            Box::new(|t| time_bare_trackig(cycles, t)),
+        ),
     ];
     println!("one control cycle's compute, {runs} runs × {cycles} cycles, µs");
-    println!("{:<38} | {:>7} {:>7} {:>7} {:>8} | {:>7} {:>7} {:>7} {:>8}", "", "raw p50", "p99", "p99.9", "max", "intr p50", "p99", "p99.9", "max");
+    println!(
+        "{:<38} | {:>7} {:>7} {:>7} {:>8} | {:>7} {:>7} {:>7} {:>8}",
+        "", "raw p50", "p99", "p99.9", "max", "intr p50", "p99", "p99.9", "max"
+    );
     let mut p50s = Vec::new();
     for (name, work) in &workloads {
         let all: Vec<Vec<u64>> = (0..runs)
@@ -122,7 +175,9 @@ fn main() {
         };
         let (p50, p99, p999) = (median(0), median(1), median(2));
         let max = raw.iter().map(|r| r[3]).fold(0.0, f64::max);
-        let fastest: Vec<u64> = (0..cycles).map(|k| all.iter().map(|t| t[k]).min().unwrap()).collect();
+        let fastest: Vec<u64> = (0..cycles)
+            .map(|k| all.iter().map(|t| t[k]).min().unwrap())
+            .collect();
         let intrinsic = percentiles(&fastest);
         println!(
             "{name:<38} | {p50:>7.2} {p99:>7.2} {p999:>7.2} {max:>8.2} | {:>8.2} {:>7.2} {:>7.2} {:>8.2}",
@@ -130,5 +185,8 @@ fn main() {
         );
         p50s.push(p50);
     }
-    println!("ratio replay cycle / bare tracker (raw p50): {:.2}", p50s[2] / p50s[3]);
+    println!(
+        "ratio replay cycle / bare tracker (raw p50): {:.2}",
+        p50s[2] / p50s[3]
+    );
 }

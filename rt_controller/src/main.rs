@@ -75,6 +75,9 @@ enum Command {
     CheckConfig,
 }
 
+/// Builds the run's job once the arm's start state is known.
+type JobBuilder = Box<dyn FnOnce(&rt_controller::arm::ArmState) -> anyhow::Result<Job>>;
+
 fn replay_job(path: &Path, config: &ControllerConfig) -> anyhow::Result<Job> {
     let csv = if path.is_dir() {
         path.join("trajectory.csv")
@@ -172,36 +175,35 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
         profile_dir: cli.profile.clone(),
         ..Default::default()
     };
-    let job_for: Box<dyn FnOnce(&rt_controller::arm::ArmState) -> anyhow::Result<Job>> =
-        match cli.command {
-            Command::CheckConfig => {
-                println!("{}: ok\n{config:#?}", cli.config.display());
-                return Ok(true);
-            }
-            Command::FakeFranka { bind } => {
-                serve_fake(&config, &bind)?;
-                return Ok(true);
-            }
-            Command::Replay { path } => {
-                let job = replay_job(&path, &config)?;
-                Box::new(move |_| Ok(job))
-            }
-            Command::Goto {
-                xyz,
-                relative,
-                rotate_deg,
-            } => Box::new(move |s| {
-                Ok(Job::GoTo {
-                    pose: goto_pose(&s.commanded, &xyz, relative, rotate_deg.as_deref()),
-                })
-            }),
-            Command::Hold { seconds } => Box::new(move |_| Ok(Job::Hold { seconds })),
-            Command::Profile { seconds, out } => {
-                options.profile_dir = Some(out);
-                let plan = ReplayPlan::circle(0.02, 2.0, seconds, &config.limits)?;
-                Box::new(move |_| Ok(Job::Replay { plan }))
-            }
-        };
+    let job_for: JobBuilder = match cli.command {
+        Command::CheckConfig => {
+            println!("{}: ok\n{config:#?}", cli.config.display());
+            return Ok(true);
+        }
+        Command::FakeFranka { bind } => {
+            serve_fake(&config, &bind)?;
+            return Ok(true);
+        }
+        Command::Replay { path } => {
+            let job = replay_job(&path, &config)?;
+            Box::new(move |_| Ok(job))
+        }
+        Command::Goto {
+            xyz,
+            relative,
+            rotate_deg,
+        } => Box::new(move |s| {
+            Ok(Job::GoTo {
+                pose: goto_pose(&s.commanded, &xyz, relative, rotate_deg.as_deref()),
+            })
+        }),
+        Command::Hold { seconds } => Box::new(move |_| Ok(Job::Hold { seconds })),
+        Command::Profile { seconds, out } => {
+            options.profile_dir = Some(out);
+            let plan = ReplayPlan::circle(0.02, 2.0, seconds, &config.limits)?;
+            Box::new(move |_| Ok(Job::Replay { plan }))
+        }
+    };
     let flag = options.stop.clone();
     ctrlc::set_handler(move || flag.store(true, Ordering::Release))
         .context("installing the Ctrl-C handler")?;

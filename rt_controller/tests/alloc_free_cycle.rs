@@ -137,7 +137,7 @@ impl CycleHandler for Retargeting {
     }
     fn on_cycle(&mut self, state: &ArmState, elapsed: u32) -> CycleOutput {
         self.cycle += 1;
-        if self.cycle % 200 == 0 && self.cycle < 10_500 {
+        if self.cycle.is_multiple_of(200) && self.cycle < 10_500 {
             let k = (self.cycle / 200) as f64;
             let offset = Vector3::new(
                 0.05 * (k * 0.7).sin(),

@@ -10,6 +10,18 @@ use rt_controller::demo_synth::pick_and_place;
 use rt_controller::motion::replay::ReplayPlan;
 use rt_controller::session::{run_job, RunOptions};
 
+/// Within 0.1 mm and 0.01° of `expected`.
+fn assert_close(what: &str, got: &Isometry3<f64>, expected: &Isometry3<f64>) {
+    let dt = translation_distance(got, expected);
+    let dr = rotation_distance(got, expected).to_degrees();
+    assert!(
+        dt <= 1e-4 && dr <= 0.01,
+        "{what} end off by {:.4} mm / {:.5}°",
+        dt * 1e3,
+        dr
+    );
+}
+
 fn replay_from(start_offset: Isometry3<f64>) {
     let mut config = common::fast_mock();
     let demo_start = common::start_pose(&config);
@@ -29,22 +41,8 @@ fn replay_from(start_offset: Isometry3<f64>) {
     assert_eq!(outcome.stats.gripper_requests as usize, events);
     let executed = outcome.start.commanded.inverse() * outcome.end.commanded;
     let measured = outcome.start.pose.inverse() * outcome.end.pose;
-    let dt = translation_distance(&executed, &demo_relative);
-    let dr = rotation_distance(&executed, &demo_relative).to_degrees();
-    assert!(
-        dt <= 1e-4 && dr <= 0.01,
-        "commanded end off by {:.4} mm / {:.5}°",
-        dt * 1e3,
-        dr
-    );
-    let dt = translation_distance(&measured, &demo_relative);
-    let dr = rotation_distance(&measured, &demo_relative).to_degrees();
-    assert!(
-        dt <= 1e-4 && dr <= 0.01,
-        "measured end off by {:.4} mm / {:.5}°",
-        dt * 1e3,
-        dr
-    );
+    assert_close("commanded", &executed, &demo_relative);
+    assert_close("measured", &measured, &demo_relative);
     assert!(
         (outcome.end.gripper_width_m - 0.08).abs() < 1e-6,
         "gripper reopened"

@@ -75,7 +75,8 @@ pub struct SimPanda {
     time_s: f64,
     motion_time_s: f64,
     in_motion: bool,
-    since_last_command_s: f64,
+    ticks: u64,
+    last_stamp: Option<u64>,
     lost_in_a_row: u32,
     reflex: Option<Reflex>,
     gripper: Arc<SimGripper>,
@@ -95,7 +96,8 @@ impl SimPanda {
             time_s: 0.0,
             motion_time_s: 0.0,
             in_motion: false,
-            since_last_command_s: 0.0,
+            ticks: 0,
+            last_stamp: None,
             lost_in_a_row: 0,
             reflex: None,
             gripper: SimGripper::new(
@@ -135,7 +137,7 @@ impl SimPanda {
         self.monitor.reset(&self.commanded);
         self.in_motion = true;
         self.motion_time_s = 0.0;
-        self.since_last_command_s = 0.0;
+        self.last_stamp = None;
         self.lost_in_a_row = 0;
         Ok(())
     }
@@ -163,6 +165,16 @@ impl SimPanda {
 
     /// One millisecond of simulated time with this cycle's command (`None`: it was lost).
     pub fn tick(&mut self, command: Option<&Isometry3<f64>>) -> Result<(), Reflex> {
+        let stamp = self.ticks + 1;
+        self.tick_stamped(command.map(|pose| (pose, stamp)))
+    }
+
+    /// One millisecond of simulated time with the newest command received, stamped with the
+    /// control cycle it was computed for (the fake Franka's message id). Velocities are taken
+    /// over the stamps' spacing, so a command that arrives a cycle late is judged by the time
+    /// it was meant for; a command not newer than the last one is ignored.
+    pub fn tick_stamped(&mut self, command: Option<(&Isometry3<f64>, u64)>) -> Result<(), Reflex> {
+        self.ticks += 1;
         self.time_s += CYCLE_S;
         self.gripper.step(CYCLE_S);
         let alpha = if self.lag_s > 0.0 {
@@ -172,8 +184,9 @@ impl SimPanda {
         };
         if self.in_motion {
             self.motion_time_s += CYCLE_S;
-            self.since_last_command_s += CYCLE_S;
-            let result = self.accept(command);
+            let fresh =
+                command.filter(|(_, stamp)| self.last_stamp.is_none_or(|last| *stamp > last));
+            let result = self.accept(fresh);
             if let Err(r) = result {
                 self.reflex = Some(r);
                 self.in_motion = false;
@@ -185,11 +198,11 @@ impl SimPanda {
         Ok(())
     }
 
-    fn accept(&mut self, command: Option<&Isometry3<f64>>) -> Result<(), Reflex> {
+    fn accept(&mut self, command: Option<(&Isometry3<f64>, u64)>) -> Result<(), Reflex> {
         if self.faults.reflex_due(self.motion_time_s) {
             return Err(Reflex::CartesianReflex);
         }
-        let Some(pose) = command else {
+        let Some((pose, stamp)) = command else {
             self.lost_in_a_row += 1;
             if self.lost_in_a_row >= MAX_LOST_IN_A_ROW {
                 return Err(Reflex::CommunicationConstraintsViolation);
@@ -205,11 +218,12 @@ impl SimPanda {
         if !finite {
             return Err(Reflex::CartesianPositionMotionGeneratorInvalidFrame);
         }
+        let cycles = self.last_stamp.map_or(1, |last| stamp - last);
         self.monitor
-            .observe(pose, self.since_last_command_s)
+            .observe(pose, cycles as f64 * CYCLE_S)
             .map_err(|v| Reflex::from_violation(&v))?;
         self.commanded = *pose;
-        self.since_last_command_s = 0.0;
+        self.last_stamp = Some(stamp);
         self.lost_in_a_row = 0;
         Ok(())
     }
@@ -277,5 +291,34 @@ mod tests {
             sim.tick(None),
             Err(Reflex::CommunicationConstraintsViolation)
         );
+    }
+
+    #[test]
+    fn late_commands_are_judged_by_their_stamps_not_their_arrival() {
+        let mut sim = SimPanda::new(&SimArmConfig::default());
+        let start = sim.state().commanded;
+        sim.begin_motion().unwrap();
+        // A smooth ramp to 0.1 m/s (acceleration 1 m/s²), one command per stamp.
+        let at = |k: u64| {
+            let t = k as f64 * CYCLE_S;
+            let x = if t < 0.1 {
+                0.5 * t * t
+            } else {
+                0.005 + 0.1 * (t - 0.1)
+            };
+            Isometry3::translation(x, 0.0, 0.0) * start
+        };
+        let mut stamp = 0;
+        for tick in 0..400u64 {
+            // For three ticks in every seven the commands arrive one cycle late: the first
+            // late tick brings nothing new, the next ones bring commands meant for a cycle
+            // earlier than their arrival.
+            let delay = u64::from((3..6).contains(&(tick % 7)));
+            stamp = tick + 1 - delay;
+            sim.tick_stamped(Some((&at(stamp), stamp))).unwrap();
+        }
+        assert!(stamp > 390);
+        // Judged by arrival instead, the late commands would look like velocity jumps.
+        assert!(sim.reflex().is_none());
     }
 }

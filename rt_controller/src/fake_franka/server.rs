@@ -416,7 +416,10 @@ fn step_arm(s: &mut Shared) {
         s.sim.end_motion();
         s.raise_reflex(Reflex::CartesianPositionMotionGeneratorInvalidFrame);
     }
-    match s.sim.tick(pose.as_ref().map(|(p, _)| p)) {
+    match s
+        .sim
+        .tick_stamped(pose.as_ref().map(|(p, c)| (p, c.message_id)))
+    {
         Err(reflex) => s.raise_reflex(reflex),
         Ok(()) => {
             if let Some((_, c)) = pose {

@@ -275,22 +275,7 @@ impl CartesianGenerator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use osil_shared::limits::KinematicBounds;
-
-    pub(crate) fn test_limits() -> CartesianLimits {
-        CartesianLimits {
-            translation: KinematicBounds {
-                velocity: 0.25,
-                acceleration: 2.0,
-                jerk: 200.0,
-            },
-            rotation: KinematicBounds {
-                velocity: 0.5,
-                acceleration: 4.0,
-                jerk: 400.0,
-            },
-        }
-    }
+    use crate::motion::test_limits;
 
     fn workspace() -> WorkspaceBox {
         WorkspaceBox {

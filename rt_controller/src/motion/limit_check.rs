@@ -124,7 +124,7 @@ impl FiniteDifferenceMonitor {
         ];
         for ((&value, (_, limit)), derivative) in values.iter().zip(bounds.named()).zip(derivatives)
         {
-            if !(value <= limit * (1.0 + self.relative_tolerance)) {
+            if value.is_nan() || value > limit * (1.0 + self.relative_tolerance) {
                 return Err(LimitViolation {
                     part,
                     derivative,

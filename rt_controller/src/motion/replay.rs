@@ -335,23 +335,8 @@ impl ReplayCursor {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::motion::test_limits;
     use nalgebra::Vector3;
-    use osil_shared::limits::KinematicBounds;
-
-    fn limits() -> CartesianLimits {
-        CartesianLimits {
-            translation: KinematicBounds {
-                velocity: 0.25,
-                acceleration: 2.0,
-                jerk: 200.0,
-            },
-            rotation: KinematicBounds {
-                velocity: 0.5,
-                acceleration: 4.0,
-                jerk: 400.0,
-            },
-        }
-    }
 
     fn step(dx: f64, dt: f64, width: f64) -> ReplayStep {
         ReplayStep {
@@ -367,7 +352,7 @@ mod tests {
         let plan = ReplayPlan::new(
             &[step(0.01, 0.01, 0.08), step(0.001, 0.1, 0.08)],
             0.08,
-            &limits(),
+            &test_limits(),
         )
         .unwrap();
         assert!((plan.duration_s() - 0.15).abs() < 1e-12);
@@ -379,7 +364,7 @@ mod tests {
     fn width_plateaus_become_grasp_and_release_events() {
         let widths = [0.08, 0.08, 0.06, 0.04, 0.03, 0.03, 0.03, 0.05, 0.08, 0.08];
         let steps: Vec<_> = widths[1..].iter().map(|&w| step(0.0, 0.033, w)).collect();
-        let plan = ReplayPlan::new(&steps, widths[0], &limits()).unwrap();
+        let plan = ReplayPlan::new(&steps, widths[0], &test_limits()).unwrap();
         let e = plan.gripper_events();
         assert_eq!(e.len(), 2);
         assert_eq!((e[0].waypoint, e[0].closing), (1, true));
@@ -395,7 +380,7 @@ mod tests {
             delta: Isometry3::new(Vector3::new(0.02, 0.0, 0.01), Vector3::z() * 0.2),
             gripper_width_m: 0.08,
         }];
-        let plan = ReplayPlan::new(&steps, 0.08, &limits()).unwrap();
+        let plan = ReplayPlan::new(&steps, 0.08, &test_limits()).unwrap();
         let mut cursor = ReplayCursor::new(start);
         let mut last = cursor.advance(&plan, 0.0);
         for _ in 0..600 {
@@ -408,7 +393,7 @@ mod tests {
 
     #[test]
     fn replay_leaving_the_workspace_is_refused() {
-        let plan = ReplayPlan::new(&[step(0.5, 1.0, 0.08)], 0.08, &limits()).unwrap();
+        let plan = ReplayPlan::new(&[step(0.5, 1.0, 0.08)], 0.08, &test_limits()).unwrap();
         let ws = WorkspaceBox {
             min: [0.0; 3],
             max: [0.6; 3],
