@@ -6,6 +6,7 @@
 //! Franka's column-major `[f64; 16]` appears only at the libfranka boundary and in IPC
 //! payloads; JSON holds 4×4 matrices row-major.
 
+pub mod camera;
 pub mod config;
 pub mod demo;
 pub mod limits;

@@ -103,6 +103,11 @@ pub fn rotation_distance(a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
     a.rotation.angle_to(&b.rotation)
 }
 
+/// The skew-symmetric matrix `[v]×` (so `[v]× w = v × w`).
+pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
 /// Rotation vector (axis × angle) of a unit quaternion, in radians, angle in [0, π].
 pub fn rotation_vector(q: &UnitQuaternion<f64>) -> Vector3<f64> {
     q.scaled_axis()

@@ -2,11 +2,7 @@
 //! `R = R_ref · exp(r)`.
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
-
-/// The skew-symmetric matrix `[v]×`.
-pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
-}
+use osil_shared::se3::skew;
 
 /// The right Jacobian of SO(3): body angular velocity `ω = J_r(r)·ṙ` for `R = R_ref·exp(r)`.
 pub fn right_jacobian(r: &Vector3<f64>) -> Matrix3<f64> {

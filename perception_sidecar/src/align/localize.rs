@@ -1,0 +1,378 @@
+//! Finding the keyframe's object in a live RGB-D frame without a given mask, and without
+//! model weights: remove the support plane, cluster what stands on it, and pick the cluster
+//! whose colour and size best match the keyframe's object. The neural localiser implements
+//! the same [`TargetLocalizer`] trait.
+
+use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
+use osil_shared::camera::CameraIntrinsics;
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use super::cloud::{valid_depth, DepthFilter};
+use super::frame::{Mask, RgbdFrame};
+use super::AlignError;
+
+/// Bins per colour channel of the chromaticity histogram.
+const BINS: usize = 4;
+
+/// What the localiser knows of the keyframe's object.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TargetSignature {
+    /// Normalised colour histogram (BINS³ bins).
+    pub histogram: Vec<f64>,
+    /// Extents along the principal axes, largest first (m, 2σ).
+    pub extents: [f64; 3],
+}
+
+impl TargetSignature {
+    /// The signature of an object given by its points and colours.
+    pub fn of(points: &[Point3<f64>], colors: &[[u8; 3]]) -> Self {
+        Self {
+            histogram: histogram(colors),
+            extents: extents(points),
+        }
+    }
+
+    /// Similarity in (0, 1]: colour histogram overlap times size agreement.
+    pub fn similarity(&self, other: &TargetSignature) -> f64 {
+        let colour: f64 = self
+            .histogram
+            .iter()
+            .zip(&other.histogram)
+            .map(|(a, b)| (a * b).sqrt())
+            .sum();
+        let size: f64 = self
+            .extents
+            .iter()
+            .zip(&other.extents)
+            .map(|(a, b)| (a.max(1e-3) / b.max(1e-3)).ln().abs())
+            .sum();
+        colour * (-size).exp()
+    }
+}
+
+fn histogram(colors: &[[u8; 3]]) -> Vec<f64> {
+    let mut h = vec![0.0; BINS * BINS * BINS];
+    for c in colors {
+        let bin = |x: u8| usize::from(x) * BINS / 256;
+        h[(bin(c[0]) * BINS + bin(c[1])) * BINS + bin(c[2])] += 1.0;
+    }
+    let n = colors.len().max(1) as f64;
+    h.iter_mut().for_each(|x| *x /= n);
+    h
+}
+
+fn extents(points: &[Point3<f64>]) -> [f64; 3] {
+    let n = points.len().max(1) as f64;
+    let mean = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let cov = points.iter().fold(Matrix3::zeros(), |a, p| {
+        let d = p.coords - mean;
+        a + d * d.transpose()
+    }) / n;
+    let mut e: Vec<f64> = SymmetricEigen::new(cov)
+        .eigenvalues
+        .iter()
+        .map(|l| 4.0 * l.max(0.0).sqrt())
+        .collect();
+    e.sort_by(|a, b| b.total_cmp(a));
+    [e[0], e[1], e[2]]
+}
+
+/// Finds the target object in a live frame.
+pub trait TargetLocalizer {
+    /// The live frame's mask of the object that `target` describes.
+    fn localize(
+        &self,
+        target: &TargetSignature,
+        live: &RgbdFrame,
+        camera: &CameraIntrinsics,
+    ) -> Result<Mask, AlignError>;
+}
+
+/// Settings of the weight-free localiser.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LocalizeParams {
+    /// Pixel stride of the scene scan (2 = every other row and column).
+    pub stride: u32,
+    /// Points within this distance of the support plane belong to it (m).
+    pub plane_inlier_m: f64,
+    /// Plane hypotheses tried.
+    pub plane_iterations: usize,
+    /// Neighbouring pixels whose depths differ by more than this are not connected (m).
+    pub cluster_jump_m: f64,
+    /// Smallest cluster considered, in scanned pixels.
+    pub min_cluster_pixels: usize,
+    /// Seed of the plane search.
+    pub seed: u64,
+}
+
+impl Default for LocalizeParams {
+    fn default() -> Self {
+        Self {
+            stride: 2,
+            plane_inlier_m: 0.006,
+            plane_iterations: 150,
+            cluster_jump_m: 0.012,
+            min_cluster_pixels: 40,
+            seed: 5,
+        }
+    }
+}
+
+/// The weight-free localiser: support plane, clusters, best colour and size match.
+#[derive(Debug, Clone)]
+pub struct GeometricLocalizer {
+    /// Settings.
+    pub params: LocalizeParams,
+    /// Which depth readings are valid.
+    pub depth: DepthFilter,
+}
+
+/// A plane `n·p + d = 0` with `n` pointing towards the camera.
+#[derive(Debug, Clone, Copy)]
+struct Plane {
+    normal: Vector3<f64>,
+    offset: f64,
+}
+
+impl Plane {
+    fn height(&self, p: &Point3<f64>) -> f64 {
+        self.normal.dot(&p.coords) + self.offset
+    }
+}
+
+/// One scanned pixel.
+struct Scan {
+    u: u32,
+    v: u32,
+    point: Point3<f64>,
+}
+
+/// The objects standing on the support plane, as clusters of scanned pixels.
+pub struct Scene {
+    stride: u32,
+    width: u32,
+    height: u32,
+    clusters: Vec<Vec<usize>>,
+    scans: Vec<Scan>,
+    plane: Option<Plane>,
+    plane_inlier_m: f64,
+}
+
+impl GeometricLocalizer {
+    fn fit_plane(&self, scans: &[Scan]) -> Option<Plane> {
+        let mut rng = SmallRng::seed_from_u64(self.params.seed);
+        let mut best: Option<(usize, Plane)> = None;
+        for _ in 0..self.params.plane_iterations {
+            let pick = |rng: &mut SmallRng| scans[rng.random_range(0..scans.len())].point;
+            let (a, b, c) = (pick(&mut rng), pick(&mut rng), pick(&mut rng));
+            let n = (b - a).cross(&(c - a));
+            if n.norm() < 1e-9 {
+                continue;
+            }
+            let mut normal = n.normalize();
+            if normal.dot(&a.coords) > 0.0 {
+                normal = -normal;
+            }
+            let plane = Plane {
+                normal,
+                offset: -normal.dot(&a.coords),
+            };
+            let inliers = scans
+                .iter()
+                .filter(|s| plane.height(&s.point).abs() < self.params.plane_inlier_m)
+                .count();
+            if best.as_ref().is_none_or(|(n, _)| inliers > *n) {
+                best = Some((inliers, plane));
+            }
+        }
+        // A support plane holds a good share of the view.
+        best.filter(|(n, _)| *n * 5 >= scans.len()).map(|(_, p)| p)
+    }
+
+    /// Scans the frame: support plane and object clusters.
+    pub fn scene(&self, live: &RgbdFrame, camera: &CameraIntrinsics) -> Result<Scene, AlignError> {
+        let (width, height) = live.dimensions();
+        let s = self.params.stride.max(1);
+        let mut scans = Vec::new();
+        for v in (0..height).step_by(s as usize) {
+            for u in (0..width).step_by(s as usize) {
+                if let Some(z) = valid_depth(live, camera, &self.depth, u, v) {
+                    scans.push(Scan {
+                        u,
+                        v,
+                        point: camera.back_project(f64::from(u), f64::from(v), z),
+                    });
+                }
+            }
+        }
+        if scans.len() < 100 {
+            return Err(AlignError::other(format!(
+                "only {} valid depth readings in the live frame",
+                scans.len()
+            )));
+        }
+        let plane = self.fit_plane(&scans);
+        let above =
+            |p: &Point3<f64>| plane.is_none_or(|pl| pl.height(p) > self.params.plane_inlier_m);
+        let (gw, gh) = (width.div_ceil(s) as usize, height.div_ceil(s) as usize);
+        let mut grid = vec![usize::MAX; gw * gh];
+        for (i, sc) in scans.iter().enumerate() {
+            if above(&sc.point) {
+                grid[(sc.v / s) as usize * gw + (sc.u / s) as usize] = i;
+            }
+        }
+        let mut label = vec![usize::MAX; scans.len()];
+        let mut clusters = Vec::new();
+        let mut stack = Vec::new();
+        for start in 0..grid.len() {
+            let seed = grid[start];
+            if seed == usize::MAX || label[seed] != usize::MAX {
+                continue;
+            }
+            let id = clusters.len();
+            let mut members = Vec::new();
+            label[seed] = id;
+            stack.push(start);
+            while let Some(cell) = stack.pop() {
+                let i = grid[cell];
+                members.push(i);
+                let (gx, gy) = ((cell % gw) as i64, (cell / gw) as i64);
+                for (dx, dy) in [
+                    (-1, -1),
+                    (0, -1),
+                    (1, -1),
+                    (-1, 0),
+                    (1, 0),
+                    (-1, 1),
+                    (0, 1),
+                    (1, 1),
+                ] {
+                    let (nx, ny) = (gx + dx, gy + dy);
+                    if nx < 0 || ny < 0 || nx >= gw as i64 || ny >= gh as i64 {
+                        continue;
+                    }
+                    let ncell = ny as usize * gw + nx as usize;
+                    let j = grid[ncell];
+                    if j != usize::MAX
+                        && label[j] == usize::MAX
+                        && (scans[j].point.z - scans[i].point.z).abs() < self.params.cluster_jump_m
+                    {
+                        label[j] = id;
+                        stack.push(ncell);
+                    }
+                }
+            }
+            clusters.push(members);
+        }
+        clusters.retain(|c| c.len() >= self.params.min_cluster_pixels);
+        Ok(Scene {
+            stride: s,
+            width,
+            height,
+            clusters,
+            scans,
+            plane,
+            plane_inlier_m: self.params.plane_inlier_m,
+        })
+    }
+}
+
+impl Scene {
+    /// Number of object clusters found.
+    pub fn len(&self) -> usize {
+        self.clusters.len()
+    }
+
+    /// Whether no object stands on the plane.
+    pub fn is_empty(&self) -> bool {
+        self.clusters.is_empty()
+    }
+
+    /// The signature of cluster `k` in `frame`.
+    pub fn signature(&self, k: usize, frame: &RgbdFrame) -> TargetSignature {
+        let points: Vec<Point3<f64>> = self.clusters[k]
+            .iter()
+            .map(|&i| self.scans[i].point)
+            .collect();
+        let colors: Vec<[u8; 3]> = self.clusters[k]
+            .iter()
+            .map(|&i| frame.color.get_pixel(self.scans[i].u, self.scans[i].v).0)
+            .collect();
+        TargetSignature::of(&points, &colors)
+    }
+
+    /// The cluster whose centre is nearest the image centre (the keyframe's subject when no
+    /// source mask is given).
+    pub fn most_central(&self) -> Option<usize> {
+        let (cx, cy) = (f64::from(self.width) / 2.0, f64::from(self.height) / 2.0);
+        (0..self.clusters.len()).min_by(|&a, &b| {
+            let d = |k: usize| {
+                let n = self.clusters[k].len() as f64;
+                let (su, sv) = self.clusters[k].iter().fold((0.0, 0.0), |(su, sv), &i| {
+                    (
+                        su + f64::from(self.scans[i].u),
+                        sv + f64::from(self.scans[i].v),
+                    )
+                });
+                (su / n - cx).powi(2) + (sv / n - cy).powi(2)
+            };
+            d(a).total_cmp(&d(b))
+        })
+    }
+
+    /// Full-resolution mask of cluster `k`: each scanned pixel's block, less what lies on
+    /// the plane or has no valid depth.
+    pub fn mask(
+        &self,
+        k: usize,
+        frame: &RgbdFrame,
+        camera: &CameraIntrinsics,
+        depth: &DepthFilter,
+    ) -> Mask {
+        let mut mask = Mask::empty(self.width, self.height);
+        for &i in &self.clusters[k] {
+            let sc = &self.scans[i];
+            for v in sc.v..(sc.v + self.stride).min(self.height) {
+                for u in sc.u..(sc.u + self.stride).min(self.width) {
+                    let Some(z) = valid_depth(frame, camera, depth, u, v) else {
+                        continue;
+                    };
+                    if (z - sc.point.z).abs() > 0.02 {
+                        continue;
+                    }
+                    let p = camera.back_project(f64::from(u), f64::from(v), z);
+                    if self
+                        .plane
+                        .is_none_or(|pl| pl.height(&p) > self.plane_inlier_m)
+                    {
+                        mask.pixels[(v * self.width + u) as usize] = true;
+                    }
+                }
+            }
+        }
+        mask
+    }
+}
+
+impl TargetLocalizer for GeometricLocalizer {
+    fn localize(
+        &self,
+        target: &TargetSignature,
+        live: &RgbdFrame,
+        camera: &CameraIntrinsics,
+    ) -> Result<Mask, AlignError> {
+        let scene = self.scene(live, camera)?;
+        let best = (0..scene.len())
+            .map(|k| (k, target.similarity(&scene.signature(k, live))))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .ok_or_else(|| {
+                AlignError::other(
+                    "target lost: no object stands on the support plane in the live frame",
+                )
+            })?;
+        Ok(scene.mask(best.0, live, camera, &self.depth))
+    }
+}

@@ -1,0 +1,144 @@
+//! Robust alignment: hypothesise-and-verify around GICP (the paper applies RANSAC "to
+//! improve robustness").
+//!
+//! Scheme: hypotheses start from the offset between the two clouds' robust (per-axis median)
+//! centres, turned about the camera's optical axis through the keyframe centre by
+//! `360°/hypotheses` steps (objects on a table turn about the vertical, which a wrist camera
+//! looking down sees as its optical axis). Each hypothesis is refined by GICP on a random
+//! subsample of the live points and scored on all of them by inlier fraction; among those
+//! within `tie_fitness` of the best the smallest rotation wins (symmetric objects); the winner is refined on all points and finally re-fitted with correspondences limited to
+//! a few inlier distances, so outliers no longer pull on it.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use super::gicp::{align, score, GicpParams, PreparedCloud};
+
+/// Robust-alignment settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RansacParams {
+    /// Run the hypothesise-and-verify stage (off: one GICP from the centre offset).
+    pub enabled: bool,
+    /// Turns about the optical axis tried as starting points.
+    pub hypotheses: usize,
+    /// Live points each hypothesis is refined on.
+    pub subsample: usize,
+    /// GICP iterations per hypothesis.
+    pub hypothesis_iterations: usize,
+    /// Hypotheses whose fitness is within this of the best count as equally good; the one
+    /// with the smallest rotation wins.
+    pub tie_fitness: f64,
+    /// Seed of the subsampling.
+    pub seed: u64,
+}
+
+impl Default for RansacParams {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            hypotheses: 6,
+            subsample: 300,
+            hypothesis_iterations: 12,
+            tie_fitness: 0.05,
+            seed: 11,
+        }
+    }
+}
+
+/// A robust alignment of the live cloud onto the keyframe cloud.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobustResult {
+    /// Maps live points into the keyframe camera frame.
+    pub live_to_keyframe: Isometry3<f64>,
+    /// Fraction of live points within the inlier distance of the keyframe cloud.
+    pub fitness: f64,
+    /// RMSE of the inliers (m).
+    pub rmse_m: f64,
+    /// GICP iterations, all stages together.
+    pub iterations: usize,
+    /// Whether the final GICP converged.
+    pub converged: bool,
+}
+
+fn median_centre(cloud: &PreparedCloud) -> Vector3<f64> {
+    let mut axes: [Vec<f64>; 3] = Default::default();
+    for i in 0..cloud.len() {
+        let p = cloud.point(i);
+        for (a, axis) in axes.iter_mut().enumerate() {
+            axis.push(p[a]);
+        }
+    }
+    Vector3::from_fn(|a, _| {
+        let v = &mut axes[a];
+        let mid = v.len() / 2;
+        *v.select_nth_unstable_by(mid, f64::total_cmp).1
+    })
+}
+
+/// Aligns `live` onto `keyframe` robustly.
+pub fn align_robust(
+    live: &PreparedCloud,
+    keyframe: &PreparedCloud,
+    gicp: &GicpParams,
+    ransac: &RansacParams,
+) -> RobustResult {
+    let (c_live, c_key) = (median_centre(live), median_centre(keyframe));
+    let start = |angle: f64| {
+        Translation3::from(c_key)
+            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle)
+            * Translation3::from(-c_live)
+    };
+    let mut iterations = 0;
+    let mut best = Isometry3::from_parts(
+        Translation3::from(c_key - c_live),
+        UnitQuaternion::identity(),
+    );
+    if ransac.enabled && ransac.hypotheses > 1 {
+        let mut rng = SmallRng::seed_from_u64(ransac.seed);
+        let subset: Vec<usize> = (0..ransac.subsample.min(live.len()))
+            .map(|_| rng.random_range(0..live.len()))
+            .collect();
+        let quick = GicpParams {
+            max_iterations: ransac.hypothesis_iterations,
+            ..*gicp
+        };
+        let mut scored = Vec::with_capacity(ransac.hypotheses);
+        for h in 0..ransac.hypotheses {
+            let angle = std::f64::consts::TAU * h as f64 / ransac.hypotheses as f64;
+            let r = align(live, keyframe, &start(angle), &quick, Some(&subset));
+            iterations += r.iterations;
+            scored.push((
+                score(live, keyframe, &r.transform, gicp.inlier_m).0,
+                r.transform,
+            ));
+        }
+        // Symmetric objects (cubes, cylinders) fit several turns equally well: among the
+        // hypotheses that fit about as well as the best, take the smallest rotation, since the
+        // arm approaches the keyframe in small steps.
+        let top = scored.iter().map(|s| s.0).fold(0.0, f64::max);
+        best = scored
+            .iter()
+            .filter(|s| s.0 >= top - ransac.tie_fitness)
+            .min_by(|a, b| a.1.rotation.angle().total_cmp(&b.1.rotation.angle()))
+            .map_or(best, |s| s.1);
+    }
+    let full = align(live, keyframe, &best, gicp, None);
+    iterations += full.iterations;
+    let tight = GicpParams {
+        max_correspondence_m: (3.0 * gicp.inlier_m).min(gicp.max_correspondence_m),
+        ..*gicp
+    };
+    let refit = align(live, keyframe, &full.transform, &tight, None);
+    iterations += refit.iterations;
+    let (fitness, rmse_m) = score(live, keyframe, &refit.transform, gicp.inlier_m);
+    RobustResult {
+        live_to_keyframe: refit.transform,
+        fitness,
+        rmse_m,
+        iterations,
+        converged: refit.converged,
+    }
+}

@@ -1,0 +1,170 @@
+//! GICP with RANSAC on synthetic clouds with known camera motions.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use perception_sidecar::align::cloud::Cloud;
+use perception_sidecar::align::gicp::{GicpParams, PreparedCloud};
+use perception_sidecar::align::ransac::{align_robust, RansacParams};
+use perception_sidecar::align::synthetic::{surface_view, Object, Shape};
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
+
+/// The keyframe camera looks at the object from 0.4 m, obliquely (three faces of a cube).
+fn keyframe_camera() -> Isometry3<f64> {
+    let look = UnitQuaternion::face_towards(&Vector3::new(-0.2, -0.25, -0.35), &Vector3::z());
+    // Optical frame: z forward, y down.
+    Isometry3::from_parts(
+        Translation3::new(0.2, 0.25, 0.35),
+        look * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
+    )
+}
+
+fn cube() -> Object {
+    Object {
+        shape: Shape::Cuboid {
+            half: Vector3::repeat(0.025),
+        },
+        pose: Isometry3::translation(0.0, 0.0, 0.025),
+        color: [200, 30, 30],
+    }
+}
+
+fn cup() -> Object {
+    Object {
+        shape: Shape::Cylinder {
+            radius: 0.04,
+            half_height: 0.05,
+        },
+        pose: Isometry3::translation(0.0, 0.0, 0.05),
+        color: [30, 30, 200],
+    }
+}
+
+/// 10° and 3 cm, as the peer comparison in REFERENCE.md.
+fn camera_motion() -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(0.02, -0.015, 0.015),
+        UnitQuaternion::from_scaled_axis(
+            Vector3::new(0.3, -0.5, 0.8).normalize() * 10f64.to_radians(),
+        ),
+    )
+}
+
+fn robust(live: &Cloud, keyframe: &Cloud) -> Isometry3<f64> {
+    let gicp = GicpParams::default();
+    let (l, k) = (
+        PreparedCloud::new(&live.points, gicp.neighbours),
+        PreparedCloud::new(&keyframe.points, gicp.neighbours),
+    );
+    align_robust(&l, &k, &gicp, &RansacParams::default())
+        .live_to_keyframe
+        .inverse()
+}
+
+/// Views of `object` from the keyframe camera and from the live camera `T_kf_live = Δ⁻¹`
+/// (so that live points are `Δ · keyframe points`).
+fn views(object: &Object, delta: &Isometry3<f64>, noise: f64) -> (Cloud, Cloud) {
+    let kf = keyframe_camera();
+    let live_cam = kf * delta.inverse();
+    (
+        surface_view(object, &kf, 2000, noise, 1),
+        surface_view(object, &live_cam, 2000, noise, 2),
+    )
+}
+
+/// (centroid error m, rotation error deg) of `estimate` against `truth`, for an object whose
+/// centre is `centre` in the keyframe camera frame.
+fn errors(estimate: &Isometry3<f64>, truth: &Isometry3<f64>, centre: &Point3<f64>) -> (f64, f64) {
+    (
+        (estimate * centre - truth * centre).norm(),
+        estimate.rotation.angle_to(&truth.rotation).to_degrees(),
+    )
+}
+
+fn centre_in_keyframe(object: &Object) -> Point3<f64> {
+    keyframe_camera().inverse() * Point3::from(object.pose.translation.vector)
+}
+
+#[test]
+fn noise_free_motion_is_recovered_to_a_tenth_of_a_millimetre() {
+    let object = cube();
+    let delta = camera_motion();
+    let keyframe = surface_view(&object, &keyframe_camera(), 2000, 0.0, 1);
+    let live = Cloud {
+        points: keyframe.points.iter().map(|p| delta * p).collect(),
+        colors: keyframe.colors.clone(),
+    };
+    let (dc, dr) = errors(
+        &robust(&live, &keyframe),
+        &delta,
+        &centre_in_keyframe(&object),
+    );
+    assert!(dc <= 1e-4 && dr <= 0.01, "{:.4} mm, {:.4}°", dc * 1e3, dr);
+}
+
+#[test]
+fn a_noisy_cube_from_one_view_is_within_a_millimetre_and_a_degree() {
+    let object = cube();
+    let delta = camera_motion();
+    let (keyframe, live) = views(&object, &delta, 0.001);
+    let (dc, dr) = errors(
+        &robust(&live, &keyframe),
+        &delta,
+        &centre_in_keyframe(&object),
+    );
+    assert!(dc <= 1e-3 && dr <= 1.0, "{:.3} mm, {:.3}°", dc * 1e3, dr);
+}
+
+#[test]
+fn a_noisy_cup_from_one_view_is_within_a_millimetre_and_a_degree_but_for_its_symmetry() {
+    let object = cup();
+    let delta = camera_motion();
+    let (keyframe, live) = views(&object, &delta, 0.001);
+    let estimate = robust(&live, &keyframe);
+    let centre = centre_in_keyframe(&object);
+    let (dc, _) = errors(&estimate, &delta, &centre);
+    // Rotation about the cup's own axis is unobservable from geometry: compare the axis.
+    let axis = keyframe_camera().inverse().rotation * Vector3::z();
+    let tilt = (estimate.rotation * axis)
+        .angle(&(delta.rotation * axis))
+        .to_degrees();
+    assert!(
+        dc <= 1e-3 && tilt <= 1.0,
+        "{:.3} mm, axis off by {:.3}°",
+        dc * 1e3,
+        tilt
+    );
+}
+
+#[test]
+fn thirty_percent_outliers_are_survived_with_ransac() {
+    let object = cube();
+    let delta = camera_motion();
+    let (keyframe, mut live) = views(&object, &delta, 0.001);
+    let mut rng = SmallRng::seed_from_u64(9);
+    let centre = live.centroid();
+    let outliers = live.len() * 3 / 7; // 30 % of the final cloud
+    for _ in 0..outliers {
+        let offset = Vector3::from_fn(|_, _| rng.random_range(-0.1..0.1));
+        live.points.push(centre + offset);
+        live.colors.push([0, 0, 0]);
+    }
+    let (dc, dr) = errors(
+        &robust(&live, &keyframe),
+        &delta,
+        &centre_in_keyframe(&object),
+    );
+    assert!(dc <= 1e-3 && dr <= 1.0, "{:.3} mm, {:.3}°", dc * 1e3, dr);
+}
+
+#[test]
+fn aligning_there_and_back_composes_to_the_identity() {
+    let object = cube();
+    let (a, b) = views(&object, &camera_motion(), 0.001);
+    let there = robust(&b, &a);
+    let back = robust(&a, &b);
+    let loop_ = there * back;
+    // Measured at the object: the loop's rotation error has a 0.5 m lever arm to the camera.
+    let centre = centre_in_keyframe(&object);
+    let (dc, dr) = errors(&loop_, &Isometry3::identity(), &centre);
+    assert!(dc < 1e-3 && dr < 0.5, "{:.3} mm, {:.3}°", dc * 1e3, dr);
+}

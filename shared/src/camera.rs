@@ -1,0 +1,140 @@
+//! The pinhole camera model of `camera.json` and back-projection in the OpenCV optical
+//! frame (x right, y down, z forward); pixel (u, v) has its centre at integer coordinates.
+
+use std::path::Path;
+
+use nalgebra::{Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// Intrinsics of an RGB-D camera whose depth is aligned to colour (`camera.json`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraIntrinsics {
+    /// Image width (pixels).
+    pub width: u32,
+    /// Image height (pixels).
+    pub height: u32,
+    /// Focal length along x (pixels).
+    pub fx: f64,
+    /// Focal length along y (pixels).
+    pub fy: f64,
+    /// Principal point x (pixels).
+    pub cx: f64,
+    /// Principal point y (pixels).
+    pub cy: f64,
+    /// Metres per depth unit (RealSense default 0.001).
+    pub depth_scale: f64,
+}
+
+/// A `camera.json` that cannot be used, naming the file and the field.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {message}", file.display())]
+pub struct CameraError {
+    /// The file.
+    pub file: std::path::PathBuf,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl CameraIntrinsics {
+    /// Reads and checks `camera.json`.
+    pub fn load(path: &Path) -> Result<Self, CameraError> {
+        let err = |message: String| CameraError {
+            file: path.to_path_buf(),
+            message,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+        let camera: Self = serde_json::from_str(&text).map_err(|e| err(e.to_string()))?;
+        camera
+            .check()
+            .map_err(|(field, why)| err(format!("field `{field}`: {why}")))?;
+        Ok(camera)
+    }
+
+    /// Checks every value is usable; returns the first bad field and why.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        if self.width == 0 || self.height == 0 {
+            return Err((
+                "width",
+                format!("image size {}×{} is empty", self.width, self.height),
+            ));
+        }
+        for (name, v) in [
+            ("fx", self.fx),
+            ("fy", self.fy),
+            ("depth_scale", self.depth_scale),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err((name, format!("must be positive, got {v}")));
+            }
+        }
+        for (name, v) in [("cx", self.cx), ("cy", self.cy)] {
+            if !v.is_finite() {
+                return Err((name, format!("must be finite, got {v}")));
+            }
+        }
+        Ok(())
+    }
+
+    /// The 3-D point (camera frame, metres) seen at pixel (u, v) at depth `z` metres.
+    pub fn back_project(&self, u: f64, v: f64, z: f64) -> Point3<f64> {
+        Point3::new((u - self.cx) * z / self.fx, (v - self.cy) * z / self.fy, z)
+    }
+
+    /// The pixel a camera-frame point projects to, if it lies in front of the camera.
+    pub fn project(&self, p: &Point3<f64>) -> Option<(f64, f64)> {
+        (p.z > 0.0).then(|| (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
+    }
+
+    /// Unit ray through pixel (u, v).
+    pub fn ray(&self, u: f64, v: f64) -> Vector3<f64> {
+        self.back_project(u, v, 1.0).coords.normalize()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn d435() -> CameraIntrinsics {
+        CameraIntrinsics {
+            width: 640,
+            height: 480,
+            fx: 615.0,
+            fy: 615.0,
+            cx: 319.5,
+            cy: 239.5,
+            depth_scale: 0.001,
+        }
+    }
+
+    #[test]
+    fn back_projection_inverts_projection() {
+        let c = d435();
+        let p = c.back_project(100.0, 400.0, 0.42);
+        let (u, v) = c.project(&p).unwrap();
+        assert!((u - 100.0).abs() < 1e-9 && (v - 400.0).abs() < 1e-9);
+        // Principal point looks straight ahead; x right, y down.
+        assert_eq!(
+            c.back_project(319.5, 239.5, 1.0),
+            Point3::new(0.0, 0.0, 1.0)
+        );
+        assert!(
+            c.back_project(400.0, 300.0, 1.0).x > 0.0 && c.back_project(400.0, 300.0, 1.0).y > 0.0
+        );
+        assert!(c.project(&Point3::new(0.0, 0.0, -1.0)).is_none());
+    }
+
+    #[test]
+    fn a_bad_camera_json_names_file_and_field() {
+        let dir = std::env::temp_dir().join(format!("osil-cam-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("camera.json");
+        std::fs::write(&path, r#"{"width":640,"height":480,"fx":-1,"fy":615,"cx":319.5,"cy":239.5,"depth_scale":0.001}"#).unwrap();
+        let e = CameraIntrinsics::load(&path).unwrap_err().to_string();
+        assert!(e.contains("camera.json") && e.contains("`fx`"), "{e}");
+        std::fs::write(&path, r#"{"width":640,"height":480}"#).unwrap();
+        let e = CameraIntrinsics::load(&path).unwrap_err().to_string();
+        assert!(e.contains("missing field `fx`"), "{e}");
+    }
+}
