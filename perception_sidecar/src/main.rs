@@ -1,12 +1,215 @@
-//! `perception_sidecar`: the perception process's command line (commands arrive with the
-//! alignment, link and sequencer work).
+//! `perception_sidecar`: the perception process's command line.
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Instant;
+
+use clap::{Parser, Subcommand};
+use osil_shared::camera::CameraIntrinsics;
+use osil_shared::config::load_toml;
+use osil_shared::se3::{isometry_to_rows, rotation_distance};
+use perception_sidecar::align::frame::{load_mask, stem_paths, RgbdFrame};
+use perception_sidecar::align::localize::GeometricLocalizer;
+use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
+use perception_sidecar::align::AlignError;
+use serde_json::json;
+
+/// The osil perception sidecar.
+#[derive(Parser)]
+#[command(version)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Estimate the camera motion ΔT_cam from a keyframe view (--source) to a live view
+    /// (--target) of the target object: T_O_cam(keyframe) = T_O_cam(live)·ΔT_cam.
+    /// A STEM names STEM.color.png (8-bit RGB) and STEM.depth.png (16-bit, aligned).
+    /// Without --source-mask the keyframe's object is the one nearest the image centre;
+    /// without --target-mask the live object is found by colour and size.
+    Align {
+        /// camera.json (intrinsics and depth scale).
+        #[arg(long)]
+        camera: PathBuf,
+        /// Keyframe frame stem.
+        #[arg(long)]
+        source: PathBuf,
+        /// Live frame stem.
+        #[arg(long)]
+        target: PathBuf,
+        /// Keyframe object mask (8-bit PNG, non-zero = object).
+        #[arg(long)]
+        source_mask: Option<PathBuf>,
+        /// Live object mask.
+        #[arg(long)]
+        target_mask: Option<PathBuf>,
+        /// Alignment settings (TOML; defaults otherwise).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+struct AlignArgs<'a> {
+    camera: &'a Path,
+    source: &'a Path,
+    target: &'a Path,
+    source_mask: Option<&'a Path>,
+    target_mask: Option<&'a Path>,
+    config: Option<&'a Path>,
+}
+
+fn run_align(a: &AlignArgs, json: bool) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let config: AlignConfig = match a.config {
+        Some(p) => load_toml(p)?,
+        None => AlignConfig::default(),
+    };
+    let camera = CameraIntrinsics::load(a.camera)?;
+    let source = RgbdFrame::load(a.source)?;
+    let target = RgbdFrame::load(a.target)?;
+    for (stem, frame) in [(a.source, &source), (a.target, &target)] {
+        if frame.dimensions() != (camera.width, camera.height) {
+            let (c, _) = stem_paths(stem);
+            return Err(AlignError::file(
+                &c,
+                format!(
+                    "size {:?} differs from camera.json's {}×{}",
+                    frame.dimensions(),
+                    camera.width,
+                    camera.height
+                ),
+            )
+            .into());
+        }
+    }
+    let localizer = GeometricLocalizer {
+        params: config.localize,
+        depth: config.keypoints.depth,
+    };
+    let (source_color, _) = stem_paths(a.source);
+    let (target_color, _) = stem_paths(a.target);
+    let source_mask = match a.source_mask {
+        Some(p) => load_mask(p, camera.width, camera.height)?,
+        None => {
+            let scene = localizer.scene(&source, &camera).map_err(|e| AlignError {
+                file: Some(source_color.clone()),
+                ..e
+            })?;
+            let k = scene.most_central().ok_or_else(|| {
+                AlignError::file(&source_color, "no object stands on the support plane")
+            })?;
+            scene.mask(k, &source, &camera, &config.keypoints.depth)
+        }
+    };
+    let target_mask = a
+        .target_mask
+        .map(|p| load_mask(p, camera.width, camera.height))
+        .transpose()?;
+    let t_loaded = Instant::now();
+    let keyframe = PreparedKeyframe::new(
+        &source,
+        &camera,
+        &source_mask,
+        &config,
+        a.source_mask.unwrap_or(&source_color),
+    )?;
+    let t_keyframe = Instant::now();
+    let live = match &target_mask {
+        Some(m) => LiveTarget::Mask(m),
+        None => LiveTarget::Localize(&localizer),
+    };
+    let result = align_live(
+        &keyframe,
+        &target,
+        &camera,
+        live,
+        &config,
+        a.target_mask.unwrap_or(&target_color),
+    )?;
+    let d = result.delta_cam;
+    let ms = |x: Instant, y: Instant| (y - x).as_secs_f64() * 1e3;
+    let translation_m = d.translation.vector.norm();
+    let rotation_deg = rotation_distance(&d, &nalgebra::Isometry3::identity()).to_degrees();
+    if json {
+        let t = result.timing_ms;
+        let out = json!({
+            "delta_cam": isometry_to_rows(&d),
+            "frobenius": result.frobenius(),
+            "translation_m": translation_m,
+            "rotation_deg": rotation_deg,
+            "fitness": result.fitness,
+            "rmse_m": result.rmse_m,
+            "iterations": result.iterations,
+            "source_points": result.source_points,
+            "target_points": result.target_points,
+            "timing_ms": {
+                "load": ms(t0, t_loaded),
+                "source_keypoints": ms(t_loaded, t_keyframe),
+                "localize": t.localize,
+                "target_keypoints": t.keypoints,
+                "prepare": t.prepare,
+                "register": t.register,
+                "total": ms(t0, Instant::now()),
+            },
+        });
+        println!("{out}");
+    } else {
+        println!("ΔT_cam (row-major):");
+        for row in isometry_to_rows(&d) {
+            println!(
+                "  [{:>10.6} {:>10.6} {:>10.6} {:>10.6}]",
+                row[0], row[1], row[2], row[3]
+            );
+        }
+        println!(
+            "‖ΔT−I‖_F {:.5}; {:.2} mm, {:.3}°; fitness {:.3}, RMSE {:.2} mm, {} iterations; {} source / {} target points; {:.1} ms",
+            result.frobenius(),
+            translation_m * 1e3,
+            rotation_deg,
+            result.fitness,
+            result.rmse_m * 1e3,
+            result.iterations,
+            result.source_points,
+            result.target_points,
+            ms(t0, Instant::now())
+        );
+    }
+    Ok(())
+}
 
 fn main() -> ExitCode {
-    eprintln!(
-        "perception_sidecar {}: no commands yet (alignment, link and sequencer come next)",
-        env!("CARGO_PKG_VERSION")
-    );
-    ExitCode::from(2)
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Align {
+            camera,
+            source,
+            target,
+            source_mask,
+            target_mask,
+            config,
+            json,
+        } => run_align(
+            &AlignArgs {
+                camera,
+                source,
+                target,
+                source_mask: source_mask.as_deref(),
+                target_mask: target_mask.as_deref(),
+                config: config.as_deref(),
+            },
+            *json,
+        ),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
 }

@@ -168,8 +168,8 @@ pub fn voxel_downsample(cloud: &Cloud, voxel_m: f64) -> Cloud {
             (nalgebra::Vector3::zeros(), [0; 3], 0)
         });
         cell.0 += p.coords;
-        for i in 0..3 {
-            cell.1[i] += u32::from(c[i]);
+        for (sum, &channel) in cell.1.iter_mut().zip(c) {
+            *sum += u32::from(channel);
         }
         cell.2 += 1;
     }

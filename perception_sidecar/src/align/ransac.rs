@@ -41,7 +41,7 @@ impl Default for RansacParams {
             enabled: true,
             hypotheses: 6,
             subsample: 300,
-            hypothesis_iterations: 12,
+            hypothesis_iterations: 8,
             tie_fitness: 0.05,
             seed: 11,
         }
@@ -61,6 +61,27 @@ pub struct RobustResult {
     pub iterations: usize,
     /// Whether the final GICP converged.
     pub converged: bool,
+}
+
+/// Inlier fraction of `transform` on the live points in `indices`.
+fn score_subset(
+    live: &PreparedCloud,
+    keyframe: &PreparedCloud,
+    transform: &Isometry3<f64>,
+    inlier_m: f64,
+    indices: &[usize],
+) -> f64 {
+    let limit = inlier_m * inlier_m;
+    let inliers = indices
+        .iter()
+        .filter(|&&i| {
+            keyframe
+                .nearest(&(transform * nalgebra::Point3::from(live.point(i))).coords)
+                .1
+                <= limit
+        })
+        .count();
+    inliers as f64 / indices.len().max(1) as f64
 }
 
 fn median_centre(cloud: &PreparedCloud) -> Vector3<f64> {
@@ -98,9 +119,14 @@ pub fn align_robust(
     );
     if ransac.enabled && ransac.hypotheses > 1 {
         let mut rng = SmallRng::seed_from_u64(ransac.seed);
-        let subset: Vec<usize> = (0..ransac.subsample.min(live.len()))
-            .map(|_| rng.random_range(0..live.len()))
-            .collect();
+        let mut draw = |n: usize| -> Vec<usize> {
+            (0..n.min(live.len()))
+                .map(|_| rng.random_range(0..live.len()))
+                .collect()
+        };
+        let subset = draw(ransac.subsample);
+        // Hypotheses are scored on other live points than they were refined on.
+        let check = draw(2 * ransac.subsample);
         let quick = GicpParams {
             max_iterations: ransac.hypothesis_iterations,
             ..*gicp
@@ -111,7 +137,7 @@ pub fn align_robust(
             let r = align(live, keyframe, &start(angle), &quick, Some(&subset));
             iterations += r.iterations;
             scored.push((
-                score(live, keyframe, &r.transform, gicp.inlier_m).0,
+                score_subset(live, keyframe, &r.transform, gicp.inlier_m, &check),
                 r.transform,
             ));
         }

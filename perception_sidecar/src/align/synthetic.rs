@@ -190,6 +190,9 @@ pub struct TableScene {
     pub objects: Vec<Object>,
 }
 
+/// The nearest surface along a ray: distance, normal, colour, object index (None: table).
+type Hit = (f64, Vector3<f64>, [u8; 3], Option<usize>);
+
 /// Renders colour, depth (D435-like noise σ = `noise_at_1m`·z², 1 mm quantisation) and one
 /// mask per object, for a camera at `t_world_cam` (optical frame).
 pub fn render(
@@ -211,7 +214,7 @@ pub fn render(
         for u in 0..w {
             let ray_cam = camera.back_project(f64::from(u), f64::from(v), 1.0).coords;
             let dir = t_world_cam.rotation * ray_cam;
-            let mut hit: Option<(f64, Vector3<f64>, [u8; 3], Option<usize>)> = None;
+            let mut hit: Option<Hit> = None;
             if dir.z < -1e-9 {
                 let t = -origin.z / dir.z;
                 hit = Some((t, Vector3::z(), scene.table_color, None));

@@ -1,0 +1,137 @@
+//! The whole `align` path for one live frame, from PNG bytes in memory to ΔT_cam
+//! (640×480, RANSAC on): decode colour and depth, target mask (given, or localised), keypoints,
+//! live preparation, registration. The keyframe side is prepared once, as in the alignment
+//! loop. Median and p90 over many repeats.
+//!
+//! `cargo bench -p perception_sidecar --bench align_path [-- --repeats N]`
+
+use std::io::Cursor;
+use std::time::Instant;
+
+use image::ImageFormat;
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use osil_shared::camera::CameraIntrinsics;
+use perception_sidecar::align::frame::RgbdFrame;
+use perception_sidecar::align::localize::GeometricLocalizer;
+use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
+use perception_sidecar::align::synthetic::{render, Object, Shape, TableScene};
+
+fn png(img: image::DynamicImage) -> Vec<u8> {
+    let mut out = Cursor::new(Vec::new());
+    img.write_to(&mut out, ImageFormat::Png).unwrap();
+    out.into_inner()
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let repeats = args
+        .iter()
+        .position(|a| a == "--repeats")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(40);
+    let camera = CameraIntrinsics {
+        width: 640,
+        height: 480,
+        fx: 615.0,
+        fy: 615.0,
+        cx: 319.5,
+        cy: 239.5,
+        depth_scale: 0.001,
+    };
+    let scene = TableScene {
+        table_color: [150, 140, 120],
+        objects: vec![
+            Object {
+                shape: Shape::Cuboid {
+                    half: Vector3::repeat(0.025),
+                },
+                pose: Isometry3::from_parts(
+                    Translation3::new(0.0, 0.0, 0.025),
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3),
+                ),
+                color: [200, 30, 30],
+            },
+            Object {
+                shape: Shape::Cylinder {
+                    radius: 0.035,
+                    half_height: 0.05,
+                },
+                pose: Isometry3::translation(0.11, 0.05, 0.05),
+                color: [30, 40, 190],
+            },
+        ],
+    };
+    let look = |eye: Vector3<f64>, at: Vector3<f64>| {
+        Isometry3::face_towards(&Point3::from(eye), &Point3::from(at), &-Vector3::z())
+    };
+    let (kf, kf_masks) = render(
+        &scene,
+        &camera,
+        &look(Vector3::new(0.0, -0.25, 0.33), Vector3::new(0.0, 0.0, 0.02)),
+        0.001,
+        1,
+    );
+    let (live, live_masks) = render(
+        &scene,
+        &camera,
+        &look(
+            Vector3::new(0.03, -0.23, 0.35),
+            Vector3::new(0.01, 0.01, 0.0),
+        ),
+        0.001,
+        2,
+    );
+    let (color_png, depth_png) = (
+        png(live.color.clone().into()),
+        png(live.depth.clone().into()),
+    );
+    let config = AlignConfig::default();
+    let what = std::path::Path::new("live");
+    let keyframe = PreparedKeyframe::new(&kf, &camera, &kf_masks[0], &config, what).unwrap();
+    let localizer = GeometricLocalizer {
+        params: config.localize,
+        depth: config.keypoints.depth,
+    };
+    println!("whole align path per live frame (640×480, RANSAC on, keyframe prepared once), {repeats} repeats, ms");
+    for (name, localise) in [("given target mask", false), ("localised target", true)] {
+        let mut times = Vec::new();
+        let mut stages = Vec::new();
+        for _ in 0..repeats {
+            let t = Instant::now();
+            let color = image::load_from_memory_with_format(&color_png, ImageFormat::Png)
+                .unwrap()
+                .to_rgb8();
+            let depth = image::load_from_memory_with_format(&depth_png, ImageFormat::Png)
+                .unwrap()
+                .into_luma16();
+            let frame = RgbdFrame { color, depth };
+            let decode = t.elapsed().as_secs_f64() * 1e3;
+            let target = if localise {
+                LiveTarget::Localize(&localizer)
+            } else {
+                LiveTarget::Mask(&live_masks[0])
+            };
+            let a = align_live(&keyframe, &frame, &camera, target, &config, what).unwrap();
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+            stages.push((decode, a.timing_ms));
+        }
+        let mut sorted = times.clone();
+        sorted.sort_by(f64::total_cmp);
+        let i = times
+            .iter()
+            .position(|&t| t == sorted[sorted.len() / 2])
+            .unwrap();
+        let (decode, s) = stages[i];
+        println!(
+            "{name:<20} median {:6.2}  p90 {:6.2}   (median run: decode {:.2}, localise {:.2}, keypoints {:.2}, prepare {:.2}, register {:.2})",
+            sorted[sorted.len() / 2],
+            sorted[sorted.len() * 9 / 10],
+            decode,
+            s.localize,
+            s.keypoints,
+            s.prepare,
+            s.register
+        );
+    }
+}

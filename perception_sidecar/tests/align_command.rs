@@ -1,0 +1,264 @@
+//! The `align` command end to end on rendered RGB-D frames of a table scene with a known
+//! camera motion, with and without masks, and its refusals of bad input.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use osil_shared::camera::CameraIntrinsics;
+use osil_shared::se3::isometry_from_rows;
+use perception_sidecar::align::synthetic::{render, Object, Shape, TableScene};
+
+fn camera() -> CameraIntrinsics {
+    CameraIntrinsics {
+        width: 640,
+        height: 480,
+        fx: 615.0,
+        fy: 615.0,
+        cx: 319.5,
+        cy: 239.5,
+        depth_scale: 0.001,
+    }
+}
+
+fn scene() -> TableScene {
+    let cuboid = |hx, hy, hz, x, y, yaw: f64, color| Object {
+        shape: Shape::Cuboid {
+            half: Vector3::new(hx, hy, hz),
+        },
+        pose: Isometry3::from_parts(
+            Translation3::new(x, y, hz),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+        ),
+        color,
+    };
+    TableScene {
+        table_color: [150, 140, 120],
+        objects: vec![
+            cuboid(0.025, 0.025, 0.025, 0.0, 0.0, 0.3, [200, 30, 30]),
+            Object {
+                shape: Shape::Cylinder {
+                    radius: 0.035,
+                    half_height: 0.05,
+                },
+                pose: Isometry3::translation(0.11, 0.05, 0.05),
+                color: [30, 40, 190],
+            },
+            cuboid(0.06, 0.03, 0.01, -0.1, 0.08, -0.4, [40, 170, 50]),
+        ],
+    }
+}
+
+/// A camera at `eye` looking at `at` (optical frame: z forward, y down in the image).
+fn look_at(eye: Vector3<f64>, at: Vector3<f64>) -> Isometry3<f64> {
+    Isometry3::face_towards(&Point3::from(eye), &Point3::from(at), &-Vector3::z())
+}
+
+struct Fixture {
+    dir: PathBuf,
+    truth: Isometry3<f64>,
+}
+
+/// Renders the keyframe and a live view whose camera moved 3 cm and turned ~8°.
+fn fixture(name: &str) -> Fixture {
+    let dir = std::env::temp_dir().join(format!("osil-align-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cam = camera();
+    std::fs::write(
+        dir.join("camera.json"),
+        serde_json::to_string(&cam).unwrap(),
+    )
+    .unwrap();
+    let t_w_kf = look_at(Vector3::new(0.0, -0.25, 0.33), Vector3::new(0.0, 0.0, 0.02));
+    let t_w_live = look_at(
+        Vector3::new(0.03, -0.23, 0.35),
+        Vector3::new(0.01, 0.01, 0.0),
+    );
+    let (kf, kf_masks) = render(&scene(), &cam, &t_w_kf, 0.001, 1);
+    let (live, live_masks) = render(&scene(), &cam, &t_w_live, 0.001, 2);
+    kf.save(&dir.join("kf")).unwrap();
+    live.save(&dir.join("live")).unwrap();
+    kf_masks[0].save(&dir.join("kf.mask.png")).unwrap();
+    live_masks[0].save(&dir.join("live.mask.png")).unwrap();
+    // T_O_cam(keyframe) = T_O_cam(live)·ΔT_cam.
+    Fixture {
+        dir,
+        truth: t_w_live.inverse() * t_w_kf,
+    }
+}
+
+fn align(f: &Fixture, extra: &[&str]) -> (i32, String, String) {
+    let d = |s: &str| f.dir.join(s).display().to_string();
+    let out = Command::new(env!("CARGO_BIN_EXE_perception_sidecar"))
+        .args([
+            "align",
+            "--camera",
+            &d("camera.json"),
+            "--source",
+            &d("kf"),
+            "--target",
+            &d("live"),
+            "--json",
+        ])
+        .args(extra.iter().map(|e| {
+            if e.starts_with("--") {
+                e.to_string()
+            } else {
+                d(e)
+            }
+        }))
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+/// Centre of the red cube in the keyframe camera frame.
+fn cube_centre() -> Point3<f64> {
+    look_at(Vector3::new(0.0, -0.25, 0.33), Vector3::new(0.0, 0.0, 0.02)).inverse()
+        * Point3::new(0.0, 0.0, 0.025)
+}
+
+fn check_accurate(f: &Fixture, stdout: &str, centre_mm: f64) -> serde_json::Value {
+    let v: serde_json::Value =
+        serde_json::from_str(stdout).unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    for key in [
+        "delta_cam",
+        "frobenius",
+        "translation_m",
+        "rotation_deg",
+        "fitness",
+        "rmse_m",
+        "iterations",
+        "source_points",
+        "target_points",
+        "timing_ms",
+    ] {
+        assert!(v.get(key).is_some(), "missing `{key}` in {v}");
+    }
+    let rows: [[f64; 4]; 4] = serde_json::from_value(v["delta_cam"].clone()).unwrap();
+    let d = isometry_from_rows(&rows).unwrap();
+    let c = cube_centre();
+    let dc = (d * c - f.truth * c).norm() * 1e3;
+    let dr = d.rotation.angle_to(&f.truth.rotation).to_degrees();
+    assert!(
+        dc <= centre_mm && dr <= 1.0,
+        "cube centre off by {dc:.3} mm, rotation by {dr:.3}°"
+    );
+    let frob = v["frobenius"].as_f64().unwrap();
+    assert!((frob - osil_shared::se3::frobenius_from_identity(&d)).abs() < 1e-9);
+    v
+}
+
+#[test]
+fn with_both_masks_the_camera_motion_is_recovered() {
+    let f = fixture("masks");
+    let (code, out, err) = align(
+        &f,
+        &[
+            "--source-mask",
+            "kf.mask.png",
+            "--target-mask",
+            "live.mask.png",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    let v = check_accurate(&f, &out, 1.0);
+    assert!(v["fitness"].as_f64().unwrap() > 0.8, "{v}");
+}
+
+#[test]
+fn without_a_target_mask_the_target_is_localised_among_other_objects() {
+    let f = fixture("localise");
+    let (code, out, err) = align(&f, &["--source-mask", "kf.mask.png"]);
+    assert_eq!(code, 0, "{err}");
+    check_accurate(&f, &out, 1.5);
+}
+
+#[test]
+fn without_any_mask_the_central_object_is_aligned() {
+    let f = fixture("nomask");
+    let (code, out, err) = align(&f, &[]);
+    assert_eq!(code, 0, "{err}");
+    check_accurate(&f, &out, 1.5);
+}
+
+fn assert_refused(f: &Fixture, extra: &[&str], file: &str, reason: &str) {
+    let (code, out, err) = align(f, extra);
+    assert_eq!(code, 2, "stdout {out} stderr {err}");
+    assert!(out.is_empty(), "no pose printed: {out}");
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    assert!(
+        err.contains(file) && err.contains(reason),
+        "expected `{file}` and `{reason}` in: {err}"
+    );
+}
+
+#[test]
+fn bad_inputs_are_refused_with_one_line_naming_the_file() {
+    let f = fixture("bad");
+    let p = |s: &str| f.dir.join(s);
+    assert_refused(
+        &f,
+        &["--source-mask", "missing.mask.png"],
+        "missing.mask.png",
+        "no such file",
+    );
+    image::GrayImage::new(640, 480)
+        .save(p("empty.mask.png"))
+        .unwrap();
+    assert_refused(
+        &f,
+        &["--source-mask", "empty.mask.png"],
+        "empty.mask.png",
+        "empty",
+    );
+    image::GrayImage::new(320, 240)
+        .save(p("small.mask.png"))
+        .unwrap();
+    assert_refused(
+        &f,
+        &["--target-mask", "small.mask.png"],
+        "small.mask.png",
+        "size",
+    );
+    // A mask over a few pixels only.
+    let mut tiny = image::GrayImage::new(640, 480);
+    for u in 0..4 {
+        tiny.put_pixel(320 + u, 240, image::Luma([255]));
+    }
+    tiny.save(p("tiny.mask.png")).unwrap();
+    assert_refused(
+        &f,
+        &["--source-mask", "tiny.mask.png"],
+        "tiny.mask.png",
+        "too few valid points",
+    );
+    // Depth of another size than colour.
+    std::fs::copy(p("kf.color.png"), p("odd.color.png")).unwrap();
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(320, 240)
+        .save(p("odd.depth.png"))
+        .unwrap();
+    let d = |s: &str| f.dir.join(s).display().to_string();
+    let out = Command::new(env!("CARGO_BIN_EXE_perception_sidecar"))
+        .args([
+            "align",
+            "--camera",
+            &d("camera.json"),
+            "--source",
+            &d("odd"),
+            "--target",
+            &d("live"),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        err.contains("odd.depth.png") && err.contains("differs"),
+        "{err}"
+    );
+}
