@@ -10,6 +10,8 @@
 use kiddo::{KdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, UnitQuaternion, Vector3, Vector6};
 use osil_shared::se3::skew;
+
+use super::neighbours::knn_all;
 use serde::{Deserialize, Serialize};
 
 /// GICP settings.
@@ -48,7 +50,16 @@ pub struct PreparedCloud {
     points: Vec<[f64; 3]>,
     tree: KdTree<f64, 3>,
     covariances: Vec<Matrix3<f64>>,
+    /// Each point's k nearest neighbours (flattened, `k` per point): the graph that warm-started
+    /// correspondence searches walk.
+    graph: Vec<u32>,
+    k: usize,
 }
+
+/// Most steps a warm-started correspondence search walks.
+const MAX_GRAPH_STEPS: usize = 16;
+/// After an update larger than this (m, rad), correspondences are searched in the tree again.
+const LARGE_STEP: (f64, f64) = (0.002, 0.01);
 
 /// The smallest cloud GICP accepts (covariances need neighbours).
 pub const MIN_POINTS: usize = 30;
@@ -59,13 +70,13 @@ impl PreparedCloud {
     pub fn new(points: &[Point3<f64>], neighbours: usize) -> Self {
         let points: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
         let tree = build_tree(&points);
-        let k = neighbours.clamp(3, points.len().max(3));
-        let covariances = points
-            .iter()
-            .map(|q| {
-                let nn = tree.nearest_n::<SquaredEuclidean>(q, k);
+        let k = neighbours.max(3).min(points.len().max(1));
+        let graph = knn_all(&points, &tree, k);
+        let covariances = graph
+            .chunks(k)
+            .map(|nn| {
                 regularise(&covariance(
-                    nn.iter().map(|m| Vector3::from(points[m.item as usize])),
+                    nn.iter().map(|&j| Vector3::from(points[j as usize])),
                 ))
             })
             .collect();
@@ -73,6 +84,8 @@ impl PreparedCloud {
             points,
             tree,
             covariances,
+            graph,
+            k,
         }
     }
 
@@ -89,6 +102,27 @@ impl PreparedCloud {
     /// Point `i`.
     pub fn point(&self, i: usize) -> Vector3<f64> {
         Vector3::from(self.points[i])
+    }
+
+    /// Nearest point to `q` found by walking the neighbour graph downhill from point `start`:
+    /// exact when `q` moved little since `start` was its nearest point, at a fraction of a
+    /// tree query's cost. (index, squared distance).
+    pub fn nearest_from(&self, q: &Vector3<f64>, start: usize) -> (usize, f64) {
+        let d2 = |i: usize| (Vector3::from(self.points[i]) - q).norm_squared();
+        let (mut best, mut best_d2) = (start, d2(start));
+        for _ in 0..MAX_GRAPH_STEPS {
+            let here = best;
+            for &n in &self.graph[here * self.k..(here + 1) * self.k] {
+                let d = d2(n as usize);
+                if d < best_d2 {
+                    (best, best_d2) = (n as usize, d);
+                }
+            }
+            if best == here {
+                break;
+            }
+        }
+        (best, best_d2)
     }
 
     /// Nearest point to `q`: (index, squared distance).
@@ -243,14 +277,22 @@ pub fn align(
             &all
         }
     };
+    // Each source point's last correspondence, from which the next search walks the graph.
+    let mut matches = vec![0usize; indices.len()];
+    let mut search_tree = true;
     for iteration in 1..=params.max_iterations {
         pairs.clear();
         let r = t.rotation.to_rotation_matrix();
         let (mut h, mut b) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros());
-        for &i in indices {
+        for (slot, &i) in indices.iter().enumerate() {
             let s = source.point(i);
             let q = r * s + t.translation.vector;
-            let (j, d2) = target.nearest(&q);
+            let (j, d2) = if search_tree {
+                target.nearest(&q)
+            } else {
+                target.nearest_from(&q, matches[slot])
+            };
+            matches[slot] = j;
             if d2 > max_d2 {
                 continue;
             }
@@ -311,6 +353,7 @@ pub fn align(
             };
         };
         t = next;
+        search_tree = dv > LARGE_STEP.0 || dw > LARGE_STEP.1;
         if dw < params.rotation_eps_rad && dv < params.translation_eps_m {
             return GicpResult {
                 transform: t,

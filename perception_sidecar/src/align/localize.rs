@@ -13,6 +13,8 @@ use super::cloud::{valid_depth, DepthFilter};
 use super::frame::{Mask, RgbdFrame};
 use super::AlignError;
 
+/// Scanned points each support-plane hypothesis is counted on.
+const PLANE_SAMPLE: usize = 2000;
 /// Bins per colour channel of the chromaticity histogram.
 const BINS: usize = 4;
 
@@ -164,6 +166,11 @@ pub struct Scene {
 impl GeometricLocalizer {
     fn fit_plane(&self, scans: &[Scan]) -> Option<Plane> {
         let mut rng = SmallRng::seed_from_u64(self.params.seed);
+        // Hypotheses are counted on a fixed random sample of the scan: the same ranking at a
+        // fraction of the cost of counting every pixel.
+        let sample: Vec<&Scan> = (0..PLANE_SAMPLE.min(scans.len()))
+            .map(|_| &scans[rng.random_range(0..scans.len())])
+            .collect();
         let mut best: Option<(usize, Plane)> = None;
         for _ in 0..self.params.plane_iterations {
             let pick = |rng: &mut SmallRng| scans[rng.random_range(0..scans.len())].point;
@@ -180,7 +187,7 @@ impl GeometricLocalizer {
                 normal,
                 offset: -normal.dot(&a.coords),
             };
-            let inliers = scans
+            let inliers = sample
                 .iter()
                 .filter(|s| plane.height(&s.point).abs() < self.params.plane_inlier_m)
                 .count();
@@ -189,7 +196,7 @@ impl GeometricLocalizer {
             }
         }
         // A support plane holds a good share of the view.
-        best.filter(|(n, _)| *n * 5 >= scans.len()).map(|(_, p)| p)
+        best.filter(|(n, _)| *n * 5 >= sample.len()).map(|(_, p)| p)
     }
 
     /// Scans the frame: support plane and object clusters.
