@@ -8,6 +8,8 @@
 //! prepared once per subtask and reused for every live frame.
 
 use kiddo::{KdTree, SquaredEuclidean};
+use std::ops::{AddAssign, SubAssign};
+
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, UnitQuaternion, Vector3, Vector6};
 use osil_shared::se3::skew;
 
@@ -243,14 +245,18 @@ pub fn score(
 struct Pair {
     source: Vector3<f64>,
     target: Vector3<f64>,
+    /// `(Rᵀ·C_t·R + C_s)⁻¹` at the linearisation point, in the source frame.
     information: Matrix3<f64>,
 }
 
-fn cost(pairs: &[Pair], t: &Isometry3<f64>) -> f64 {
+/// The cost of `t` on fixed pairs whose information matrices live in the frame of the
+/// source at rotation `frame` (the linearisation point).
+fn cost(pairs: &[Pair], t: &Isometry3<f64>, frame: &nalgebra::Rotation3<f64>) -> f64 {
+    let rt = frame.matrix().transpose();
     pairs
         .iter()
         .map(|p| {
-            let r = p.target - (t.rotation * p.source + t.translation.vector);
+            let r = rt * (p.target - (t.rotation * p.source + t.translation.vector));
             r.dot(&(p.information * r))
         })
         .sum()
@@ -296,20 +302,27 @@ pub fn align(
             if d2 > max_d2 {
                 continue;
             }
-            let combined =
-                target.covariances[j] + r.matrix() * source.covariances[i] * r.matrix().transpose();
+            // Linearised in the source frame: with r' = Rᵀ·r and M' = (Rᵀ·C_t·R + C_s)⁻¹,
+            // r'(δ) = r' + [s]×·ω − v for T·exp(δ), δ = (ω, v), and rᵀ·M·r = r'ᵀ·M'·r'.
+            let rt = r.matrix().transpose();
+            let combined = rt * target.covariances[j] * r.matrix() + source.covariances[i];
             let Some(information) = combined.try_inverse() else {
                 continue;
             };
-            let residual = target.point(j) - q;
-            // r(δ) = r + R[s]×·ω − R·v for T·exp(δ), δ = (ω, v).
-            let mut jac = nalgebra::Matrix3x6::<f64>::zeros();
-            jac.fixed_view_mut::<3, 3>(0, 0)
-                .copy_from(&(r.matrix() * skew(&s)));
-            jac.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-r.matrix()));
-            let jt_info = jac.transpose() * information;
-            h += jt_info * jac;
-            b += jt_info * residual;
+            let residual = rt * (target.point(j) - q);
+            let sk = skew(&s);
+            let m_sk = information * sk;
+            let m_r = information * residual;
+            let mut block = |row: usize, col: usize, m: &Matrix3<f64>| {
+                let mut view = h.fixed_view_mut::<3, 3>(row, col);
+                view += m;
+            };
+            block(0, 0, &(-(sk * m_sk)));
+            block(0, 3, &(-m_sk.transpose()));
+            block(3, 0, &(-m_sk));
+            block(3, 3, &information);
+            b.fixed_rows_mut::<3>(0).add_assign(&m_r.cross(&s));
+            b.fixed_rows_mut::<3>(3).sub_assign(&m_r);
             pairs.push(Pair {
                 source: s,
                 target: target.point(j),
@@ -323,7 +336,7 @@ pub fn align(
                 converged: false,
             };
         }
-        let current = cost(&pairs, &t);
+        let current = cost(&pairs, &t, &r);
         let mut accepted = None;
         for _ in 0..6 {
             let damped = h + Matrix6::identity() * (lambda * h.diagonal().max());
@@ -337,7 +350,7 @@ pub fn align(
             );
             let candidate =
                 t * Isometry3::from_parts(v.into(), UnitQuaternion::from_scaled_axis(w));
-            if cost(&pairs, &candidate) <= current {
+            if cost(&pairs, &candidate, &r) <= current {
                 lambda = (lambda / 10.0).max(1e-9);
                 accepted = Some((candidate, w.norm(), v.norm()));
                 break;
