@@ -9,12 +9,11 @@ use std::io::Cursor;
 use std::time::Instant;
 
 use image::ImageFormat;
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use osil_shared::camera::CameraIntrinsics;
+use nalgebra::Vector3;
 use perception_sidecar::align::frame::RgbdFrame;
 use perception_sidecar::align::localize::GeometricLocalizer;
 use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
-use perception_sidecar::align::synthetic::{render, Object, Shape, TableScene};
+use perception_sidecar::align::synthetic::{look_at, render, three_object_table};
 
 fn png(img: image::DynamicImage) -> Vec<u8> {
     let mut out = Cursor::new(Vec::new());
@@ -30,52 +29,19 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .and_then(|v| v.parse().ok())
         .unwrap_or(40);
-    let camera = CameraIntrinsics {
-        width: 640,
-        height: 480,
-        fx: 615.0,
-        fy: 615.0,
-        cx: 319.5,
-        cy: 239.5,
-        depth_scale: 0.001,
-    };
-    let scene = TableScene {
-        table_color: [150, 140, 120],
-        objects: vec![
-            Object {
-                shape: Shape::Cuboid {
-                    half: Vector3::repeat(0.025),
-                },
-                pose: Isometry3::from_parts(
-                    Translation3::new(0.0, 0.0, 0.025),
-                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3),
-                ),
-                color: [200, 30, 30],
-            },
-            Object {
-                shape: Shape::Cylinder {
-                    radius: 0.035,
-                    half_height: 0.05,
-                },
-                pose: Isometry3::translation(0.11, 0.05, 0.05),
-                color: [30, 40, 190],
-            },
-        ],
-    };
-    let look = |eye: Vector3<f64>, at: Vector3<f64>| {
-        Isometry3::face_towards(&Point3::from(eye), &Point3::from(at), &-Vector3::z())
-    };
+    let camera = osil_shared::camera::CameraIntrinsics::d435_640x480();
+    let scene = three_object_table();
     let (kf, kf_masks) = render(
         &scene,
         &camera,
-        &look(Vector3::new(0.0, -0.25, 0.33), Vector3::new(0.0, 0.0, 0.02)),
+        &look_at(Vector3::new(0.0, -0.25, 0.33), Vector3::new(0.0, 0.0, 0.02)),
         0.001,
         1,
     );
     let (live, live_masks) = render(
         &scene,
         &camera,
-        &look(
+        &look_at(
             Vector3::new(0.03, -0.23, 0.35),
             Vector3::new(0.01, 0.01, 0.0),
         ),

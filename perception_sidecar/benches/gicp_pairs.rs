@@ -16,7 +16,7 @@ use nalgebra::{Isometry3, Matrix4, Point3, Translation3, UnitQuaternion, Vector3
 use osil_shared::se3::isometry_from_matrix;
 use perception_sidecar::align::gicp::{GicpParams, PreparedCloud};
 use perception_sidecar::align::ransac::{align_robust, RansacParams};
-use perception_sidecar::align::synthetic::{surface_view, Object, Shape};
+use perception_sidecar::align::synthetic::{cup, small_cube, surface_view};
 
 fn arg(name: &str) -> Option<String> {
     let args: Vec<String> = std::env::args().collect();
@@ -46,23 +46,7 @@ fn read_xyz(path: &Path) -> Vec<Point3<f64>> {
 
 fn write_pairs(dir: &Path) {
     std::fs::create_dir_all(dir).unwrap();
-    let objects = [
-        Object {
-            shape: Shape::Cuboid {
-                half: Vector3::repeat(0.025),
-            },
-            pose: Isometry3::translation(0.0, 0.0, 0.025),
-            color: [200, 30, 30],
-        },
-        Object {
-            shape: Shape::Cylinder {
-                radius: 0.04,
-                half_height: 0.05,
-            },
-            pose: Isometry3::translation(0.0, 0.0, 0.05),
-            color: [30, 30, 200],
-        },
-    ];
+    let objects = [small_cube(), cup()];
     let mut k = 0;
     for (o, object) in objects.iter().enumerate() {
         for i in 0..5 {

@@ -4,55 +4,9 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use osil_shared::camera::CameraIntrinsics;
+use nalgebra::{Isometry3, Point3, Vector3};
 use osil_shared::se3::isometry_from_rows;
-use perception_sidecar::align::synthetic::{render, Object, Shape, TableScene};
-
-fn camera() -> CameraIntrinsics {
-    CameraIntrinsics {
-        width: 640,
-        height: 480,
-        fx: 615.0,
-        fy: 615.0,
-        cx: 319.5,
-        cy: 239.5,
-        depth_scale: 0.001,
-    }
-}
-
-fn scene() -> TableScene {
-    let cuboid = |hx, hy, hz, x, y, yaw: f64, color| Object {
-        shape: Shape::Cuboid {
-            half: Vector3::new(hx, hy, hz),
-        },
-        pose: Isometry3::from_parts(
-            Translation3::new(x, y, hz),
-            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
-        ),
-        color,
-    };
-    TableScene {
-        table_color: [150, 140, 120],
-        objects: vec![
-            cuboid(0.025, 0.025, 0.025, 0.0, 0.0, 0.3, [200, 30, 30]),
-            Object {
-                shape: Shape::Cylinder {
-                    radius: 0.035,
-                    half_height: 0.05,
-                },
-                pose: Isometry3::translation(0.11, 0.05, 0.05),
-                color: [30, 40, 190],
-            },
-            cuboid(0.06, 0.03, 0.01, -0.1, 0.08, -0.4, [40, 170, 50]),
-        ],
-    }
-}
-
-/// A camera at `eye` looking at `at` (optical frame: z forward, y down in the image).
-fn look_at(eye: Vector3<f64>, at: Vector3<f64>) -> Isometry3<f64> {
-    Isometry3::face_towards(&Point3::from(eye), &Point3::from(at), &-Vector3::z())
-}
+use perception_sidecar::align::synthetic::{look_at, render, three_object_table};
 
 struct Fixture {
     dir: PathBuf,
@@ -63,7 +17,7 @@ struct Fixture {
 fn fixture(name: &str) -> Fixture {
     let dir = std::env::temp_dir().join(format!("osil-align-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let cam = camera();
+    let cam = osil_shared::camera::CameraIntrinsics::d435_640x480();
     std::fs::write(
         dir.join("camera.json"),
         serde_json::to_string(&cam).unwrap(),
@@ -74,8 +28,8 @@ fn fixture(name: &str) -> Fixture {
         Vector3::new(0.03, -0.23, 0.35),
         Vector3::new(0.01, 0.01, 0.0),
     );
-    let (kf, kf_masks) = render(&scene(), &cam, &t_w_kf, 0.001, 1);
-    let (live, live_masks) = render(&scene(), &cam, &t_w_live, 0.001, 2);
+    let (kf, kf_masks) = render(&three_object_table(), &cam, &t_w_kf, 0.001, 1);
+    let (live, live_masks) = render(&three_object_table(), &cam, &t_w_live, 0.001, 2);
     kf.save(&dir.join("kf")).unwrap();
     live.save(&dir.join("live")).unwrap();
     kf_masks[0].save(&dir.join("kf.mask.png")).unwrap();

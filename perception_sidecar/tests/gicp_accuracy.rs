@@ -4,7 +4,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use perception_sidecar::align::cloud::Cloud;
 use perception_sidecar::align::gicp::{GicpParams, PreparedCloud};
 use perception_sidecar::align::ransac::{align_robust, RansacParams};
-use perception_sidecar::align::synthetic::{surface_view, Object, Shape};
+use perception_sidecar::align::synthetic::{cup, small_cube, surface_view, Object};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 
@@ -16,27 +16,6 @@ fn keyframe_camera() -> Isometry3<f64> {
         Translation3::new(0.2, 0.25, 0.35),
         look * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
     )
-}
-
-fn cube() -> Object {
-    Object {
-        shape: Shape::Cuboid {
-            half: Vector3::repeat(0.025),
-        },
-        pose: Isometry3::translation(0.0, 0.0, 0.025),
-        color: [200, 30, 30],
-    }
-}
-
-fn cup() -> Object {
-    Object {
-        shape: Shape::Cylinder {
-            radius: 0.04,
-            half_height: 0.05,
-        },
-        pose: Isometry3::translation(0.0, 0.0, 0.05),
-        color: [30, 30, 200],
-    }
 }
 
 /// 10° and 3 cm, as the peer comparison in REFERENCE.md.
@@ -84,34 +63,43 @@ fn centre_in_keyframe(object: &Object) -> Point3<f64> {
     keyframe_camera().inverse() * Point3::from(object.pose.translation.vector)
 }
 
+/// The robust alignment of `live` onto `keyframe` recovers `delta` within `max_m` at the
+/// object's centre and `max_deg`.
+fn assert_recovered(
+    object: &Object,
+    live: &Cloud,
+    keyframe: &Cloud,
+    delta: &Isometry3<f64>,
+    max_m: f64,
+    max_deg: f64,
+) {
+    let (dc, dr) = errors(&robust(live, keyframe), delta, &centre_in_keyframe(object));
+    assert!(
+        dc <= max_m && dr <= max_deg,
+        "{:.4} mm, {:.4}°",
+        dc * 1e3,
+        dr
+    );
+}
+
 #[test]
 fn noise_free_motion_is_recovered_to_a_tenth_of_a_millimetre() {
-    let object = cube();
+    let object = small_cube();
     let delta = camera_motion();
     let keyframe = surface_view(&object, &keyframe_camera(), 2000, 0.0, 1);
     let live = Cloud {
         points: keyframe.points.iter().map(|p| delta * p).collect(),
         colors: keyframe.colors.clone(),
     };
-    let (dc, dr) = errors(
-        &robust(&live, &keyframe),
-        &delta,
-        &centre_in_keyframe(&object),
-    );
-    assert!(dc <= 1e-4 && dr <= 0.01, "{:.4} mm, {:.4}°", dc * 1e3, dr);
+    assert_recovered(&object, &live, &keyframe, &delta, 1e-4, 0.01);
 }
 
 #[test]
 fn a_noisy_cube_from_one_view_is_within_a_millimetre_and_a_degree() {
-    let object = cube();
+    let object = small_cube();
     let delta = camera_motion();
     let (keyframe, live) = views(&object, &delta, 0.001);
-    let (dc, dr) = errors(
-        &robust(&live, &keyframe),
-        &delta,
-        &centre_in_keyframe(&object),
-    );
-    assert!(dc <= 1e-3 && dr <= 1.0, "{:.3} mm, {:.3}°", dc * 1e3, dr);
+    assert_recovered(&object, &live, &keyframe, &delta, 1e-3, 1.0);
 }
 
 #[test]
@@ -137,7 +125,7 @@ fn a_noisy_cup_from_one_view_is_within_a_millimetre_and_a_degree_but_for_its_sym
 
 #[test]
 fn thirty_percent_outliers_are_survived_with_ransac() {
-    let object = cube();
+    let object = small_cube();
     let delta = camera_motion();
     let (keyframe, mut live) = views(&object, &delta, 0.001);
     let mut rng = SmallRng::seed_from_u64(9);
@@ -148,17 +136,12 @@ fn thirty_percent_outliers_are_survived_with_ransac() {
         live.points.push(centre + offset);
         live.colors.push([0, 0, 0]);
     }
-    let (dc, dr) = errors(
-        &robust(&live, &keyframe),
-        &delta,
-        &centre_in_keyframe(&object),
-    );
-    assert!(dc <= 1e-3 && dr <= 1.0, "{:.3} mm, {:.3}°", dc * 1e3, dr);
+    assert_recovered(&object, &live, &keyframe, &delta, 1e-3, 1.0);
 }
 
 #[test]
 fn aligning_there_and_back_composes_to_the_identity() {
-    let object = cube();
+    let object = small_cube();
     let (a, b) = views(&object, &camera_motion(), 0.001);
     let there = robust(&b, &a);
     let back = robust(&a, &b);

@@ -37,6 +37,20 @@ pub struct CameraError {
 }
 
 impl CameraIntrinsics {
+    /// Typical intrinsics of a RealSense D435's colour stream at 640×480, with depth aligned
+    /// to it in 1 mm units (the simulated camera's and the tests' default).
+    pub fn d435_640x480() -> Self {
+        Self {
+            width: 640,
+            height: 480,
+            fx: 615.0,
+            fy: 615.0,
+            cx: 319.5,
+            cy: 239.5,
+            depth_scale: 0.001,
+        }
+    }
+
     /// Reads and checks `camera.json`.
     pub fn load(path: &Path) -> Result<Self, CameraError> {
         let err = |message: String| CameraError {
@@ -96,21 +110,9 @@ impl CameraIntrinsics {
 mod tests {
     use super::*;
 
-    fn d435() -> CameraIntrinsics {
-        CameraIntrinsics {
-            width: 640,
-            height: 480,
-            fx: 615.0,
-            fy: 615.0,
-            cx: 319.5,
-            cy: 239.5,
-            depth_scale: 0.001,
-        }
-    }
-
     #[test]
     fn back_projection_inverts_projection() {
-        let c = d435();
+        let c = CameraIntrinsics::d435_640x480();
         let p = c.back_project(100.0, 400.0, 0.42);
         let (u, v) = c.project(&p).unwrap();
         assert!((u - 100.0).abs() < 1e-9 && (v - 400.0).abs() < 1e-9);

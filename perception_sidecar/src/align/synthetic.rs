@@ -259,3 +259,65 @@ pub fn camera_above(x: f64, y: f64, height: f64, yaw: f64) -> Isometry3<f64> {
     let turn = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
     Isometry3::from_parts(Vector3::new(x, y, height).into(), turn * down)
 }
+
+/// A camera at `eye` looking at `at` (optical frame: z forward, image y down).
+pub fn look_at(eye: Vector3<f64>, at: Vector3<f64>) -> Isometry3<f64> {
+    Isometry3::face_towards(&Point3::from(eye), &Point3::from(at), &-Vector3::z())
+}
+
+/// A 5 cm red cube standing on the table at the origin.
+pub fn small_cube() -> Object {
+    Object {
+        shape: Shape::Cuboid {
+            half: Vector3::repeat(0.025),
+        },
+        pose: Isometry3::translation(0.0, 0.0, 0.025),
+        color: [200, 30, 30],
+    }
+}
+
+/// A cup-sized blue cylinder (radius 4 cm, 10 cm tall) standing on the table at the origin.
+pub fn cup() -> Object {
+    Object {
+        shape: Shape::Cylinder {
+            radius: 0.04,
+            half_height: 0.05,
+        },
+        pose: Isometry3::translation(0.0, 0.0, 0.05),
+        color: [30, 30, 200],
+    }
+}
+
+/// A table with the red cube at the origin (turned 0.3 rad), a blue can beside it and a flat
+/// green box: the target first, then two distractors.
+pub fn three_object_table() -> TableScene {
+    let turned = |o: Object, x: f64, y: f64, yaw: f64| Object {
+        pose: Isometry3::from_parts(
+            nalgebra::Translation3::new(x, y, o.pose.translation.z),
+            nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+        ),
+        ..o
+    };
+    let can = Object {
+        shape: Shape::Cylinder {
+            radius: 0.035,
+            half_height: 0.05,
+        },
+        ..cup()
+    };
+    let flat = Object {
+        shape: Shape::Cuboid {
+            half: Vector3::new(0.06, 0.03, 0.01),
+        },
+        pose: Isometry3::translation(0.0, 0.0, 0.01),
+        color: [40, 170, 50],
+    };
+    TableScene {
+        table_color: [150, 140, 120],
+        objects: vec![
+            turned(small_cube(), 0.0, 0.0, 0.3),
+            turned(can, 0.11, 0.05, 0.0),
+            turned(flat, -0.1, 0.08, -0.4),
+        ],
+    }
+}
