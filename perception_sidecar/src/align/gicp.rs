@@ -61,7 +61,7 @@ pub struct PreparedCloud {
 /// Most steps a warm-started correspondence search walks.
 const MAX_GRAPH_STEPS: usize = 16;
 /// After an update larger than this (m, rad), correspondences are searched in the tree again.
-const LARGE_STEP: (f64, f64) = (0.002, 0.01);
+const LARGE_STEP: (f64, f64) = (0.01, 0.1);
 
 /// The smallest cloud GICP accepts (covariances need neighbours).
 pub const MIN_POINTS: usize = 30;
@@ -205,7 +205,7 @@ pub fn smallest_eigenvector(a: &Matrix3<f64>) -> Vector3<f64> {
 }
 
 /// The outcome of one GICP run.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct GicpResult {
     /// Maps source points onto the target.
     pub transform: Isometry3<f64>,
@@ -213,6 +213,37 @@ pub struct GicpResult {
     pub iterations: usize,
     /// Whether the update fell below the thresholds.
     pub converged: bool,
+    /// The last correspondence of each source point used (a warm start for the next run).
+    pub matches: Vec<usize>,
+}
+
+/// [`score`] with each point's correspondence searched from `matches` (a run's final ones)
+/// along the neighbour graph instead of in the tree.
+pub fn score_near(
+    source: &PreparedCloud,
+    target: &PreparedCloud,
+    transform: &Isometry3<f64>,
+    inlier_m: f64,
+    matches: &[usize],
+) -> (f64, f64) {
+    let limit = inlier_m * inlier_m;
+    let (mut inliers, mut sum) = (0usize, 0.0);
+    for (i, &m) in matches.iter().enumerate().take(source.len()) {
+        let (_, d2) = target.nearest_from(&(transform * Point3::from(source.point(i))).coords, m);
+        if d2 <= limit {
+            inliers += 1;
+            sum += d2;
+        }
+    }
+    let fitness = inliers as f64 / source.len().max(1) as f64;
+    (
+        fitness,
+        if inliers > 0 {
+            (sum / inliers as f64).sqrt()
+        } else {
+            f64::INFINITY
+        },
+    )
 }
 
 /// How well `transform` maps the source onto the target: (inlier fraction, RMSE of inliers).
@@ -263,13 +294,15 @@ fn cost(pairs: &[Pair], t: &Isometry3<f64>, frame: &nalgebra::Rotation3<f64>) ->
 }
 
 /// Aligns `source` onto `target` from `init`, using the source points in `subset` (all if
-/// `None`). Returns the transform mapping source points into the target's frame.
+/// `None`); `warm` gives each of those points' correspondence from a previous run near `init`
+/// (else the first iteration searches the tree). Returns the transform mapping source points into the target's frame.
 pub fn align(
     source: &PreparedCloud,
     target: &PreparedCloud,
     init: &Isometry3<f64>,
     params: &GicpParams,
     subset: Option<&[usize]>,
+    warm: Option<&[usize]>,
 ) -> GicpResult {
     let max_d2 = params.max_correspondence_m * params.max_correspondence_m;
     let mut t = *init;
@@ -284,12 +317,15 @@ pub fn align(
         }
     };
     // Each source point's last correspondence, from which the next search walks the graph.
-    let mut matches = vec![0usize; indices.len()];
-    let mut search_tree = true;
+    let (mut matches, mut search_tree) = match warm {
+        Some(w) if w.len() == indices.len() => (w.to_vec(), false),
+        _ => (vec![0usize; indices.len()], true),
+    };
     for iteration in 1..=params.max_iterations {
         pairs.clear();
         let r = t.rotation.to_rotation_matrix();
         let (mut h, mut b) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros());
+        let mut current = 0.0;
         for (slot, &i) in indices.iter().enumerate() {
             let s = source.point(i);
             let q = r * s + t.translation.vector;
@@ -313,6 +349,7 @@ pub fn align(
             let sk = skew(&s);
             let m_sk = information * sk;
             let m_r = information * residual;
+            current += residual.dot(&m_r);
             let mut block = |row: usize, col: usize, m: &Matrix3<f64>| {
                 let mut view = h.fixed_view_mut::<3, 3>(row, col);
                 view += m;
@@ -334,9 +371,10 @@ pub fn align(
                 transform: t,
                 iterations: iteration,
                 converged: false,
+                matches,
             };
         }
-        let current = cost(&pairs, &t, &r);
+
         let mut accepted = None;
         for _ in 0..6 {
             let damped = h + Matrix6::identity() * (lambda * h.diagonal().max());
@@ -363,6 +401,7 @@ pub fn align(
                 transform: t,
                 iterations: iteration,
                 converged: true,
+                matches,
             };
         };
         t = next;
@@ -372,6 +411,7 @@ pub fn align(
                 transform: t,
                 iterations: iteration,
                 converged: true,
+                matches,
             };
         }
     }
@@ -379,6 +419,7 @@ pub fn align(
         transform: t,
         iterations: params.max_iterations,
         converged: false,
+        matches,
     }
 }
 

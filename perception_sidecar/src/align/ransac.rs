@@ -14,7 +14,7 @@ use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use super::gicp::{align, score, GicpParams, PreparedCloud};
+use super::gicp::{align, score_near, GicpParams, PreparedCloud};
 
 /// Robust-alignment settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -134,7 +134,7 @@ pub fn align_robust(
         let mut scored = Vec::with_capacity(ransac.hypotheses);
         for h in 0..ransac.hypotheses {
             let angle = std::f64::consts::TAU * h as f64 / ransac.hypotheses as f64;
-            let r = align(live, keyframe, &start(angle), &quick, Some(&subset));
+            let r = align(live, keyframe, &start(angle), &quick, Some(&subset), None);
             iterations += r.iterations;
             scored.push((
                 score_subset(live, keyframe, &r.transform, gicp.inlier_m, &check),
@@ -151,15 +151,28 @@ pub fn align_robust(
             .min_by(|a, b| a.1.rotation.angle().total_cmp(&b.1.rotation.angle()))
             .map_or(best, |s| s.1);
     }
-    let full = align(live, keyframe, &best, gicp, None);
+    let full = align(live, keyframe, &best, gicp, None, None);
     iterations += full.iterations;
     let tight = GicpParams {
         max_correspondence_m: (3.0 * gicp.inlier_m).min(gicp.max_correspondence_m),
         ..*gicp
     };
-    let refit = align(live, keyframe, &full.transform, &tight, None);
+    let refit = align(
+        live,
+        keyframe,
+        &full.transform,
+        &tight,
+        None,
+        Some(&full.matches),
+    );
     iterations += refit.iterations;
-    let (fitness, rmse_m) = score(live, keyframe, &refit.transform, gicp.inlier_m);
+    let (fitness, rmse_m) = score_near(
+        live,
+        keyframe,
+        &refit.transform,
+        gicp.inlier_m,
+        &refit.matches,
+    );
     RobustResult {
         live_to_keyframe: refit.transform,
         fitness,
