@@ -155,3 +155,34 @@ fn a_target_outside_the_workspace_is_rejected_and_never_approached() {
     assert_eq!(handler.inner.stats().targets_rejected, 1);
     assert_eq!(handler.inner.stats().targets_accepted, 0);
 }
+
+#[test]
+fn a_replay_ending_beyond_the_workspace_stops_on_its_boundary_within_limits() {
+    // Found by the property test above: 15.7 cm of replay along −x from x = 0.307 ends 0.4 mm
+    // beyond the workspace's x ≥ 0.15; Ruckig refused that final target and the controller
+    // used to stop dead (167 m/s²). The target is now clamped into the workspace.
+    let config = common::fast_mock();
+    let steps: Vec<_> = (0..10)
+        .map(|_| ReplayStep {
+            dt_s: 0.0,
+            delta: Isometry3::translation(-0.01574, 0.0, 0.0),
+            gripper_width_m: 0.08,
+        })
+        .collect();
+    let plan = ReplayPlan::new(&steps, 0.08, &config.limits).unwrap();
+    let controller = Controller::new(
+        Job::Replay { plan },
+        &config.limits,
+        &config.workspace,
+        GripperLink::new(0.08),
+        common::never(),
+    );
+    let (result, handler) = run_checked(controller, Vec::new());
+    assert!(result.is_ok(), "mock raised {result:?}");
+    assert!(
+        handler.violation.is_none(),
+        "limit exceeded: {:?}",
+        handler.violation
+    );
+    assert_eq!(handler.inner.stats().generator_failures, 0);
+}

@@ -217,9 +217,12 @@ impl CycleHandler for Controller {
         let pose = match self.generator.step(elapsed_cycles) {
             Ok(p) => p,
             Err(_) => {
+                // Never stop dead (a velocity jump): brake within the limits from here on.
                 self.stats.generator_failures += 1;
                 self.generator.brake();
-                self.generator.pose()
+                self.generator
+                    .step(elapsed_cycles)
+                    .unwrap_or_else(|_| self.generator.pose())
             }
         };
         if self.job_done() && self.generator.is_settled() {

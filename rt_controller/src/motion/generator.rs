@@ -138,12 +138,16 @@ impl CartesianGenerator {
         log(&(self.reference.inverse() * q))
     }
 
-    /// Plans a jerk-limited motion from the current state to `target`, ending at rest.
+    /// Plans a jerk-limited motion from the current state to `target` (its position clamped
+    /// into the workspace), ending at rest.
     pub fn set_target(&mut self, target: &Isometry3<f64>) {
         self.rebase();
         let r = self.relative_rotation(&target.rotation);
         for i in 0..3 {
-            self.input.target_position[i] = target.translation.vector[i];
+            // A target beyond the workspace is planned to its nearest point inside: Ruckig
+            // refuses targets outside its position limits.
+            let (lo, hi) = self.position_bounds(i);
+            self.input.target_position[i] = target.translation.vector[i].clamp(lo, hi);
             self.input.target_position[3 + i] = r[i];
         }
         for i in 0..6 {
@@ -154,6 +158,21 @@ impl CartesianGenerator {
         self.input.synchronization = Synchronization::Phase;
         self.mode = GeneratorMode::ToPose;
         self.settled = false;
+    }
+
+    /// The workspace bounds of translation axis `i`.
+    fn position_bounds(&self, i: usize) -> (f64, f64) {
+        let lo = self
+            .input
+            .min_position
+            .as_ref()
+            .map_or(f64::NEG_INFINITY, |m| m[i]);
+        let hi = self
+            .input
+            .max_position
+            .as_ref()
+            .map_or(f64::INFINITY, |m| m[i]);
+        (lo, hi)
     }
 
     /// Follows a moving reference: where it is now and where it will be `ahead_s` later.
