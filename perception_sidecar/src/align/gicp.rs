@@ -63,6 +63,11 @@ const MAX_GRAPH_STEPS: usize = 16;
 /// After an update larger than this (m, rad), correspondences are searched in the tree again.
 const LARGE_STEP: (f64, f64) = (0.01, 0.1);
 
+/// A step lowering the cost by less than this fraction …
+const CREEP_GAIN: f64 = 1e-4;
+/// … while under this many times the stop thresholds ends the run as converged.
+const CREEP_STEPS: f64 = 10.0;
+
 /// The smallest cloud GICP accepts (covariances need neighbours).
 pub const MIN_POINTS: usize = 30;
 
@@ -388,14 +393,20 @@ pub fn align(
             );
             let candidate =
                 t * Isometry3::from_parts(v.into(), UnitQuaternion::from_scaled_axis(w));
-            if cost(&pairs, &candidate, &r) <= current {
+            let next_cost = cost(&pairs, &candidate, &r);
+            if next_cost <= current {
                 lambda = (lambda / 10.0).max(1e-9);
-                accepted = Some((candidate, w.norm(), v.norm()));
+                accepted = Some((
+                    candidate,
+                    w.norm(),
+                    v.norm(),
+                    (current - next_cost) / current.max(1e-300),
+                ));
                 break;
             }
             lambda *= 10.0;
         }
-        let Some((next, dw, dv)) = accepted else {
+        let Some((next, dw, dv, gain)) = accepted else {
             // No step lowers the cost: a minimum for these correspondences.
             return GicpResult {
                 transform: t,
@@ -406,7 +417,13 @@ pub fn align(
         };
         t = next;
         search_tree = dv > LARGE_STEP.0 || dw > LARGE_STEP.1;
-        if dw < params.rotation_eps_rad && dv < params.translation_eps_m {
+        let small = dw < params.rotation_eps_rad && dv < params.translation_eps_m;
+        // Creeping along a direction the cost does not see (a cylinder's axis, a plane's
+        // extent): steps a few times the thresholds that no longer lower the cost.
+        let creeping = gain < CREEP_GAIN
+            && dw < CREEP_STEPS * params.rotation_eps_rad
+            && dv < CREEP_STEPS * params.translation_eps_m;
+        if small || creeping {
             return GicpResult {
                 transform: t,
                 iterations: iteration,
