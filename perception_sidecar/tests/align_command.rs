@@ -179,6 +179,8 @@ fn bad_inputs_are_refused_with_one_line_naming_the_file() {
         "small.mask.png",
         "size",
     );
+    std::fs::write(p("bad.toml"), "[gicp]\nneighbours = 1\n").unwrap();
+    assert_refused(&f, &["--config", "bad.toml"], "bad.toml", "gicp.neighbours");
     // A mask over a few pixels only.
     let mut tiny = image::GrayImage::new(640, 480);
     for u in 0..4 {

@@ -137,6 +137,12 @@ fn print_outcome(outcome: &RunOutcome) {
         outcome.stats.targets_rejected,
         outcome.stats.gripper_requests
     );
+    if outcome.gripper_failures > 0 {
+        eprintln!(
+            "warning: {} gripper motions failed",
+            outcome.gripper_failures
+        );
+    }
     println!("{}", outcome.report);
     if let Some(e) = &outcome.error {
         eprintln!(

@@ -47,6 +47,8 @@ pub struct RunOutcome {
     pub error: Option<ArmError>,
     /// Whether automatic error recovery ran after a reflex.
     pub recovered: bool,
+    /// Gripper calls that failed (the gripper thread logs each).
+    pub gripper_failures: u64,
     /// What real-time setup achieved.
     pub rt: RtSetup,
 }
@@ -147,7 +149,7 @@ pub fn run_on(
         job,
         &config.limits,
         &config.workspace,
-        gripper_link,
+        gripper_link.clone(),
         options.stop.clone(),
     );
     let rt_config = config.rt.clone();
@@ -188,6 +190,7 @@ pub fn run_on(
     };
     gripper_stop.store(true, Ordering::Release);
     let _ = gripper_thread.join();
+    let gripper_failures = gripper_link.failures();
     let (mut folded, dropped) = folder.finish();
     if let Some(fake) = &fake {
         for ns in fake.drain_round_trips() {
@@ -212,6 +215,7 @@ pub fn run_on(
         report,
         error: result.err(),
         recovered,
+        gripper_failures,
         rt,
     })
 }

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
 /// Intrinsics of an RGB-D camera whose depth is aligned to colour (`camera.json`).
@@ -98,11 +98,6 @@ impl CameraIntrinsics {
     /// The pixel a camera-frame point projects to, if it lies in front of the camera.
     pub fn project(&self, p: &Point3<f64>) -> Option<(f64, f64)> {
         (p.z > 0.0).then(|| (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
-    }
-
-    /// Unit ray through pixel (u, v).
-    pub fn ray(&self, u: f64, v: f64) -> Vector3<f64> {
-        self.back_project(u, v, 1.0).coords.normalize()
     }
 }
 

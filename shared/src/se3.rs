@@ -108,11 +108,6 @@ pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
-/// Rotation vector (axis × angle) of a unit quaternion, in radians, angle in [0, π].
-pub fn rotation_vector(q: &UnitQuaternion<f64>) -> Vector3<f64> {
-    q.scaled_axis()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

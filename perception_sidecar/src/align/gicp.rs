@@ -222,8 +222,9 @@ pub struct GicpResult {
     pub matches: Vec<usize>,
 }
 
-/// [`score`] with each point's correspondence searched from `matches` (a run's final ones)
-/// along the neighbour graph instead of in the tree.
+/// How well `transform` maps the source onto the target: (inlier fraction, RMSE of inliers),
+/// each point's correspondence walked on the neighbour graph from `matches` (a run's final
+/// ones).
 pub fn score_near(
     source: &PreparedCloud,
     target: &PreparedCloud,
@@ -235,33 +236,6 @@ pub fn score_near(
     let (mut inliers, mut sum) = (0usize, 0.0);
     for (i, &m) in matches.iter().enumerate().take(source.len()) {
         let (_, d2) = target.nearest_from(&(transform * Point3::from(source.point(i))).coords, m);
-        if d2 <= limit {
-            inliers += 1;
-            sum += d2;
-        }
-    }
-    let fitness = inliers as f64 / source.len().max(1) as f64;
-    (
-        fitness,
-        if inliers > 0 {
-            (sum / inliers as f64).sqrt()
-        } else {
-            f64::INFINITY
-        },
-    )
-}
-
-/// How well `transform` maps the source onto the target: (inlier fraction, RMSE of inliers).
-pub fn score(
-    source: &PreparedCloud,
-    target: &PreparedCloud,
-    transform: &Isometry3<f64>,
-    inlier_m: f64,
-) -> (f64, f64) {
-    let limit = inlier_m * inlier_m;
-    let (mut inliers, mut sum) = (0usize, 0.0);
-    for i in 0..source.len() {
-        let (_, d2) = target.nearest(&(transform * Point3::from(source.point(i))).coords);
         if d2 <= limit {
             inliers += 1;
             sum += d2;

@@ -252,14 +252,6 @@ pub fn render(
     (RgbdFrame { color, depth }, masks)
 }
 
-/// A camera `height` above the table point (x, y), looking straight down, image x along the
-/// world's −y… turned by `yaw` about the vertical.
-pub fn camera_above(x: f64, y: f64, height: f64, yaw: f64) -> Isometry3<f64> {
-    let down = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-    let turn = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
-    Isometry3::from_parts(Vector3::new(x, y, height).into(), turn * down)
-}
-
 /// A camera at `eye` looking at `at` (optical frame: z forward, image y down).
 pub fn look_at(eye: Vector3<f64>, at: Vector3<f64>) -> Isometry3<f64> {
     Isometry3::face_towards(&Point3::from(eye), &Point3::from(at), &-Vector3::z())

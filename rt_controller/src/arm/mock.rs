@@ -34,11 +34,6 @@ impl MockArm {
         }
     }
 
-    /// The simulation itself (tests inspect it).
-    pub fn sim(&self) -> &SimPanda {
-        &self.sim
-    }
-
     fn busy_wait(d: Duration) {
         let until = now_ns() + d.as_nanos() as u64;
         while now_ns() < until {

@@ -40,15 +40,6 @@ pub struct LimitViolation {
     pub limit: f64,
 }
 
-/// Largest finite-difference norms seen so far.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Peaks {
-    /// Translation: velocity, acceleration, jerk.
-    pub translation: [f64; 3],
-    /// Rotation: velocity, acceleration, jerk.
-    pub rotation: [f64; 3],
-}
-
 #[derive(Debug, Clone, Copy, Default)]
 struct Derivatives {
     velocity: Vector3<f64>,
@@ -64,7 +55,6 @@ pub struct FiniteDifferenceMonitor {
     last_dt: f64,
     translation: Derivatives,
     rotation: Derivatives,
-    peaks: Peaks,
 }
 
 impl FiniteDifferenceMonitor {
@@ -77,7 +67,6 @@ impl FiniteDifferenceMonitor {
             last_dt: 0.001,
             translation: Derivatives::default(),
             rotation: Derivatives::default(),
-            peaks: Peaks::default(),
         }
     }
 
@@ -95,10 +84,6 @@ impl FiniteDifferenceMonitor {
         let r = Self::advance(&mut self.rotation, angular, spacing);
         self.last_pose = *pose;
         self.last_dt = dt;
-        for i in 0..3 {
-            self.peaks.translation[i] = self.peaks.translation[i].max(t[i]);
-            self.peaks.rotation[i] = self.peaks.rotation[i].max(r[i]);
-        }
         self.check(MotionPart::Translation, &t, &self.limits.translation)?;
         self.check(MotionPart::Rotation, &r, &self.limits.rotation)
     }
@@ -134,11 +119,6 @@ impl FiniteDifferenceMonitor {
             }
         }
         Ok(())
-    }
-
-    /// The largest norms seen since the last reset.
-    pub fn peaks(&self) -> Peaks {
-        self.peaks
     }
 }
 
