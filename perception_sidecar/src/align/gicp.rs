@@ -418,16 +418,13 @@ pub fn align(
 mod tests {
     use super::*;
     use nalgebra::SymmetricEigen;
+    use rand::rngs::SmallRng;
+    use rand::{Rng, SeedableRng};
 
     #[test]
     fn closed_form_smallest_eigenvector_matches_the_iterative_one() {
-        let mut seed = 1u64;
-        let mut next = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut rng = SmallRng::seed_from_u64(1);
+        let mut next = || rng.random::<f64>() - 0.5;
         for _ in 0..500 {
             let m = Matrix3::from_fn(|_, _| next());
             // Plane-like covariances (one small eigenvalue) as GICP sees them, and general ones.

@@ -118,16 +118,13 @@ pub fn knn_all(points: &[[f64; 3]], tree: &KdTree<f64, 3>, k: usize) -> Vec<u32>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::rngs::SmallRng;
+    use rand::{Rng, SeedableRng};
 
     #[test]
     fn grid_neighbours_are_the_exact_nearest_ones() {
-        let mut seed = 7u64;
-        let mut next = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = SmallRng::seed_from_u64(7);
+        let mut next = || rng.random::<f64>();
         // A curved surface patch plus a few far-away stragglers.
         let mut points: Vec<[f64; 3]> = (0..1500)
             .map(|_| {
