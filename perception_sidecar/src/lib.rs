@@ -3,3 +3,4 @@
 //! controller side it talks to lives in `rt_controller`.
 
 pub mod align;
+pub mod link;

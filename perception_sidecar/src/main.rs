@@ -5,6 +5,8 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::{Parser, Subcommand};
+
+mod link_commands;
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::config::load_toml;
 use osil_shared::se3::{isometry_to_rows, rotation_distance};
@@ -48,6 +50,33 @@ enum Command {
         /// Alignment settings (TOML; defaults otherwise).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Drive a controller that serves the link (`rt_controller --config FILE serve`).
+    Link {
+        /// The controller's configuration (its [link] instance names the services).
+        #[arg(long)]
+        config: PathBuf,
+        #[command(subcommand)]
+        action: link_commands::LinkAction,
+    },
+    /// Measure the link: start `rt_controller serve --echo` with FILE, then time (a) the
+    /// iceoryx2 transport against its busy-polling echo port and (b) correction → command.
+    BenchLink {
+        /// The controller's configuration (mock arm).
+        #[arg(long)]
+        config: PathBuf,
+        /// Transport probes to time.
+        #[arg(long, default_value_t = 100_000)]
+        messages: usize,
+        /// Corrections to time (50 per second).
+        #[arg(long, default_value_t = 500)]
+        corrections: usize,
+        /// The rt_controller binary (default: the one beside this binary).
+        #[arg(long)]
+        controller: Option<PathBuf>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -204,11 +233,25 @@ fn main() -> ExitCode {
             },
             *json,
         ),
+        Command::Link { config, action } => link_commands::run_link(config, action),
+        Command::BenchLink {
+            config,
+            messages,
+            corrections,
+            controller,
+            json,
+        } => link_commands::run_bench(
+            config,
+            controller.as_deref(),
+            *messages,
+            *corrections,
+            *json,
+        ),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
+            eprintln!("error: {e:#}");
             ExitCode::from(2)
         }
     }

@@ -12,7 +12,7 @@ use osil_shared::demo::read_trajectory;
 use rt_controller::control::Job;
 use rt_controller::fake_franka::FakeFranka;
 use rt_controller::motion::replay::ReplayPlan;
-use rt_controller::session::{run_job, RunOptions, RunOutcome};
+use rt_controller::session::{run_job, serve, RunOptions, RunOutcome};
 
 /// The osil real-time controller: drives a Franka (or the mock arm, or libfranka-rs against
 /// the fake Franka) at 1 kHz with jerk-limited Cartesian motion, and reports its latency.
@@ -64,6 +64,14 @@ enum Command {
         /// Output directory.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Serve the perception sidecar over the iceoryx2 link (services osil/<link.instance>/…)
+    /// until Ctrl-C: hold the arm, carry out its commands, track its ΔT corrections, publish
+    /// the robot state every cycle, brake and hold when its heartbeat stops.
+    Serve {
+        /// Also run the busy-polling echo port that `perception_sidecar bench-link` measures.
+        #[arg(long)]
+        echo: bool,
     },
     /// Serve the wire-level fake Franka (FCI protocol of libfranka-rs 0.9) until Ctrl-C.
     FakeFranka {
@@ -189,6 +197,18 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
         Command::FakeFranka { bind } => {
             serve_fake(&config, &bind)?;
             return Ok(true);
+        }
+        Command::Serve { echo } => {
+            let flag = options.stop.clone();
+            ctrlc::set_handler(move || flag.store(true, Ordering::Release))
+                .context("installing the Ctrl-C handler")?;
+            println!(
+                "serving osil/{} on the {:?} arm; Ctrl-C to stop",
+                config.link.instance, config.arm.backend
+            );
+            let outcome = serve(&config, &options, echo)?;
+            print_outcome(&outcome);
+            return Ok(outcome.error.is_none());
         }
         Command::Replay { path } => {
             let job = replay_job(&path, &config)?;

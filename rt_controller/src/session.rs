@@ -2,23 +2,28 @@
 //! workspace, start the gripper and profiling threads, run the 1 kHz loop on a real-time
 //! thread, apply the reflex policy, and fold the latency report.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
 use anyhow::{bail, Context};
-use osil_shared::config::{Backend, ControllerConfig, FrankaConfig, RealtimePolicy, ReflexPolicy};
+use osil_shared::config::{
+    Backend, ControllerConfig, FrankaConfig, Pacing, RealtimePolicy, ReflexPolicy,
+};
+use osil_shared::ipc::Reason;
 
 use crate::arm::franka::FrankaArm;
 use crate::arm::gripper::GripperLink;
 use crate::arm::mock::MockArm;
 use crate::arm::{Arm, ArmError, ArmState};
-use crate::control::{Controller, ControllerStats, Job};
+use crate::control::{Controller, ControllerStats, Job, ServedController};
 use crate::fake_franka::FakeFranka;
-use crate::profile::fold::FolderThread;
+use crate::ipc::echo::EchoPort;
+use crate::ipc::{LinkThread, RtBridge};
+use crate::profile::fold::{FolderThread, IpcLatency, LatencyReport};
 use crate::profile::plot::write_latency_png;
-use crate::profile::{sample_ring, LatencyReport};
+use crate::profile::{sample_ring, CycleRecorder};
 use crate::rt::{now_ns, setup_current_thread, RtSetup};
 
 /// How to run and report.
@@ -117,6 +122,80 @@ fn check_job(job: &Job, start: &ArmState, config: &ControllerConfig) -> anyhow::
     Ok(())
 }
 
+/// The threads around the 1 kHz loop: the gripper thread and the profile folder.
+struct Support {
+    gripper_link: Arc<GripperLink>,
+    gripper_stop: Arc<AtomicBool>,
+    gripper_thread: JoinHandle<()>,
+    folder: FolderThread,
+    heartbeat: Arc<AtomicU64>,
+}
+
+impl Support {
+    /// Starts the gripper thread (with the arm's gripper, if any) and the profile folder;
+    /// returns the recorder the loop writes into.
+    fn start(
+        arm: &mut dyn Arm,
+        start: &ArmState,
+        config: &ControllerConfig,
+    ) -> anyhow::Result<(Self, CycleRecorder)> {
+        let gripper_link = GripperLink::new(start.gripper_width_m);
+        let gripper_stop = Arc::new(AtomicBool::new(false));
+        let gripper_thread = {
+            let (link, stop) = (gripper_link.clone(), gripper_stop.clone());
+            let gripper = arm.take_gripper();
+            std::thread::Builder::new()
+                .name("gripper".into())
+                .spawn(move || match gripper {
+                    Some(mut g) => link.serve(g.as_mut(), &stop),
+                    None => link.serve_without_gripper(&stop),
+                })?
+        };
+        let (recorder, source) = sample_ring(config.profile.ring_capacity);
+        let heartbeat = recorder.heartbeat();
+        let support = Self {
+            gripper_link,
+            gripper_stop,
+            gripper_thread,
+            folder: FolderThread::spawn(source),
+            heartbeat,
+        };
+        Ok((support, recorder))
+    }
+
+    /// Stops the threads; returns the latency report (written to `profile_dir` if given)
+    /// and the number of failed gripper calls.
+    fn finish(
+        self,
+        backend: &'static str,
+        fake: Option<&FakeFranka>,
+        ipc: Option<IpcLatency>,
+        profile_dir: Option<&Path>,
+    ) -> anyhow::Result<(LatencyReport, u64)> {
+        self.gripper_stop.store(true, Ordering::Release);
+        let _ = self.gripper_thread.join();
+        let gripper_failures = self.gripper_link.failures();
+        let (mut folded, dropped) = self.folder.finish();
+        if let Some(fake) = fake {
+            for ns in fake.drain_round_trips() {
+                folded.add_state_to_command(ns);
+            }
+        }
+        let mut report = folded.report(backend, dropped);
+        report.ipc = ipc;
+        if let Some(dir) = profile_dir {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            let json = dir.join("latency.json");
+            std::fs::write(&json, serde_json::to_string_pretty(&report)?)
+                .with_context(|| format!("writing {}", json.display()))?;
+            let png = dir.join("latency.png");
+            write_latency_png(&png, &folded, backend)
+                .map_err(|e| anyhow::anyhow!("writing {}: {e}", png.display()))?;
+        }
+        Ok((report, gripper_failures))
+    }
+}
+
 /// Runs the job that `make_job` builds from the arm's start state, on an already built arm.
 pub fn run_on(
     built: BuiltArm,
@@ -130,30 +209,15 @@ pub fn run_on(
     let job = make_job(&start)?;
     check_job(&job, &start, config)?;
 
-    let gripper_link = GripperLink::new(start.gripper_width_m);
-    let gripper_stop = Arc::new(AtomicBool::new(false));
-    let gripper_thread = {
-        let (link, stop) = (gripper_link.clone(), gripper_stop.clone());
-        let gripper = arm.take_gripper();
-        std::thread::Builder::new()
-            .name("gripper".into())
-            .spawn(move || match gripper {
-                Some(mut g) => link.serve(g.as_mut(), &stop),
-                None => link.serve_without_gripper(&stop),
-            })?
-    };
-
-    let (mut recorder, source) = sample_ring(config.profile.ring_capacity);
-    let folder = FolderThread::spawn(source);
+    let (support, mut recorder) = Support::start(arm.as_mut(), &start, config)?;
     let mut controller = Controller::new(
         job,
         &config.limits,
         &config.workspace,
-        gripper_link.clone(),
+        support.gripper_link.clone(),
         options.stop.clone(),
     );
     let rt_config = config.rt.clone();
-    let heartbeat = recorder.heartbeat();
     let rt_thread = std::thread::Builder::new()
         .name("rt-control".into())
         .spawn(move || {
@@ -161,7 +225,7 @@ pub fn run_on(
             let result = arm.control(&mut controller, &mut recorder);
             (arm, controller.stats(), result, setup)
         })?;
-    let (result, stats, end, recovered, rt) = match supervise(rt_thread, &heartbeat)? {
+    let (result, stats, end, recovered, rt) = match supervise(rt_thread, &support.heartbeat)? {
         Some((mut arm, stats, result, rt)) => {
             let mut recovered = false;
             if let Err(ArmError::Reflex { .. }) = &result {
@@ -188,25 +252,8 @@ pub fn run_on(
             RtSetup::default(),
         ),
     };
-    gripper_stop.store(true, Ordering::Release);
-    let _ = gripper_thread.join();
-    let gripper_failures = gripper_link.failures();
-    let (mut folded, dropped) = folder.finish();
-    if let Some(fake) = &fake {
-        for ns in fake.drain_round_trips() {
-            folded.add_state_to_command(ns);
-        }
-    }
-    let report = folded.report(backend, dropped);
-    if let Some(dir) = &options.profile_dir {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let json = dir.join("latency.json");
-        std::fs::write(&json, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("writing {}", json.display()))?;
-        let png = dir.join("latency.png");
-        write_latency_png(&png, &folded, backend)
-            .map_err(|e| anyhow::anyhow!("writing {}: {e}", png.display()))?;
-    }
+    let (report, gripper_failures) =
+        support.finish(backend, fake.as_ref(), None, options.profile_dir.as_deref())?;
     Ok(RunOutcome {
         backend,
         start,
@@ -220,18 +267,124 @@ pub fn run_on(
     })
 }
 
+/// Serves the sidecar over the link until `options.stop` is set: holds the arm, carries out
+/// commands, tracks corrections, publishes the robot state every cycle. With `echo`, also
+/// runs the transport benchmark's busy-polling echo port.
+pub fn serve(
+    config: &ControllerConfig,
+    options: &RunOptions,
+    echo: bool,
+) -> anyhow::Result<RunOutcome> {
+    if config.arm.backend == Backend::Mock && config.arm.sim.pacing != Pacing::Realtime {
+        bail!("serving needs arm.sim.pacing = \"realtime\": the sidecar lives on the wall clock");
+    }
+    let BuiltArm { mut arm, fake } = build_arm(config)?;
+    let backend = arm.name();
+    let start = arm.read_state()?;
+    let bridge = RtBridge::new();
+    let link = LinkThread::spawn(config, bridge.clone())?;
+    let echo_port = if echo {
+        Some(EchoPort::spawn(&config.link.instance)?)
+    } else {
+        None
+    };
+    let (support, mut recorder) = Support::start(arm.as_mut(), &start, config)?;
+    let inner = Controller::new(
+        Job::Hold {
+            seconds: f64::INFINITY,
+        },
+        &config.limits,
+        &config.workspace,
+        support.gripper_link.clone(),
+        options.stop.clone(),
+    );
+    let mut served = ServedController::new(inner, config, bridge.clone());
+    let rt_config = config.rt.clone();
+    let recovery = config.recovery.clone();
+    let stop = options.stop.clone();
+    let rt_thread = std::thread::Builder::new()
+        .name("rt-control".into())
+        .spawn(move || {
+            let setup = setup_current_thread(&rt_config);
+            let mut recoveries = 0;
+            let result = loop {
+                let error = match arm.control(&mut served, &mut recorder) {
+                    Ok(()) => break Ok(()),
+                    Err(e) => e,
+                };
+                let reason = match error {
+                    ArmError::Reflex { .. } => Reason::Reflex,
+                    _ => Reason::ArmFailed,
+                };
+                served.report_arm_fault(reason, &error.to_string());
+                let may_recover = reason == Reason::Reflex
+                    && recovery.on_reflex == ReflexPolicy::Recover
+                    && recoveries < recovery.max_recoveries
+                    && !stop.load(Ordering::Acquire);
+                if !may_recover || arm.recover().is_err() {
+                    break Err(error);
+                }
+                recoveries += 1;
+            };
+            (arm, served, result, setup)
+        })?;
+    let supervised = supervise(rt_thread, &support.heartbeat)?;
+    let (result, end, counts, stats, rt) = match supervised {
+        Some((mut arm, served, result, rt)) => (
+            result,
+            arm.read_state().unwrap_or(start),
+            served.correction_counts(),
+            served.stats(),
+            rt,
+        ),
+        None => (
+            Err(stalled_error()),
+            start,
+            (0, 0),
+            ControllerStats::default(),
+            RtSetup::default(),
+        ),
+    };
+    if let Some(port) = echo_port {
+        port.finish();
+    }
+    let summary = link.finish();
+    let ipc = summary.report(
+        counts.0,
+        counts.1,
+        bridge.states_dropped.load(Ordering::Relaxed),
+    );
+    let (report, gripper_failures) = support.finish(
+        backend,
+        fake.as_ref(),
+        Some(ipc),
+        options.profile_dir.as_deref(),
+    )?;
+    Ok(RunOutcome {
+        backend,
+        start,
+        end,
+        stats,
+        report,
+        error: result.err(),
+        recovered: false,
+        gripper_failures,
+        rt,
+    })
+}
+
 /// How long the loop may go without a cycle before the session gives up on it.
 const STALL_NS: u64 = 2_000_000_000;
 
-type ControlResult = (Box<dyn Arm>, ControllerStats, Result<(), ArmError>, RtSetup);
+type ControlResult<H> = (Box<dyn Arm>, H, Result<(), ArmError>, RtSetup);
 
 /// Waits for the control thread; `None` if it stopped cycling for [`STALL_NS`] without
 /// returning (libfranka-rs can block forever when the robot vanishes mid-motion; the robot
 /// itself stops once commands stop arriving). The stuck thread is left behind.
-fn supervise(
-    handle: JoinHandle<ControlResult>,
+fn supervise<H>(
+    handle: JoinHandle<ControlResult<H>>,
     heartbeat: &AtomicU64,
-) -> anyhow::Result<Option<ControlResult>> {
+) -> anyhow::Result<Option<ControlResult<H>>> {
     let started = now_ns();
     while !handle.is_finished() {
         let last = heartbeat.load(Ordering::Relaxed).max(started);

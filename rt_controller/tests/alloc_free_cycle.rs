@@ -266,3 +266,201 @@ fn under_libfranka_our_cycle_allocates_nothing_and_libfranka_is_measured() {
         "libfranka-rs allocates per cycle; if this changed, update the README"
     );
 }
+
+/// A sidecar on the link, in a thread of this test: heartbeats, an alignment with good and bad
+/// corrections, a go-to, a chunked replay with a gripper event, a gripper move, stop and hold.
+/// Returns (robot states received, corrections applied, corrections rejected, done reports).
+fn scripted_sidecar(instance: &str, stop: Arc<AtomicBool>) -> (u64, u64, u64, u64) {
+    use osil_shared::clock::now_ns;
+    use osil_shared::ipc::*;
+    use osil_shared::se3::{isometry_from_franka, isometry_to_franka};
+    use std::time::{Duration, Instant};
+
+    let link = Link::open(instance, "test-sidecar").unwrap();
+    let command = link.publisher(&COMMAND).unwrap();
+    let correction = link.publisher(&CORRECTION).unwrap();
+    let heartbeat = link.publisher(&SIDECAR_HEARTBEAT).unwrap();
+    let states = link.subscriber(&ROBOT_STATE).unwrap();
+    let statuses = link.subscriber(&STATUS).unwrap();
+    let t0 = Instant::now();
+    let (mut received, mut done) = (0u64, 0u64);
+    let mut latest: Option<RobotState> = None;
+    let mut seq = 0u64;
+    let mut step = 0u32;
+    let mut send = |kind: CommandKind, edit: &dyn Fn(&mut Command)| {
+        seq += 1;
+        let mut c = Command::new(seq, 1, kind);
+        edit(&mut c);
+        publish(&command, c).unwrap();
+    };
+    while t0.elapsed() < Duration::from_millis(7000) {
+        std::thread::sleep(Duration::from_millis(5));
+        while let Ok(Some(s)) = states.receive() {
+            received += 1;
+            latest = Some(*s);
+        }
+        while let Ok(Some(s)) = statuses.receive() {
+            if s.phase == Phase::Done.code() {
+                done += 1;
+            }
+        }
+        let now = now_ns();
+        publish(
+            &heartbeat,
+            Heartbeat {
+                seq: step as u64,
+                time_ns: now,
+                pid: 0,
+                reserved: 0,
+            },
+        )
+        .unwrap();
+        let ms = t0.elapsed().as_millis() as u32;
+        let Some(state) = latest else { continue };
+        let pose = isometry_from_franka(&state.o_t_ee).unwrap();
+        match (step, ms) {
+            (0, 200..) => {
+                send(CommandKind::Align, &|_| {});
+                step = 1;
+            }
+            (1, 300..=2000) => {
+                // A correction every 5 ms toward 3 cm along x from the start; every 7th is bad.
+                let goal = Isometry3::translation(0.337, 0.0, 0.487) * pose.rotation;
+                let mut delta = isometry_to_franka(&(pose.inverse() * goal));
+                let mut capture = state.time_ns;
+                match ms % 7 {
+                    0 => delta[12] = f64::NAN,
+                    1 => capture = capture.saturating_sub(1_500_000_000),
+                    _ => {}
+                }
+                let c = Correction {
+                    seq: ms as u64,
+                    capture_time_ns: capture,
+                    sent_ns: now,
+                    subtask: 1,
+                    converged: 0,
+                    delta_ee: delta,
+                };
+                publish(&correction, c).unwrap();
+            }
+            (1, 2001..) => {
+                let target = isometry_to_franka(&(Isometry3::translation(0.02, 0.0, 0.0) * pose));
+                send(CommandKind::GoTo, &|c| c.pose = target);
+                step = 2;
+            }
+            (2, 3000..) => {
+                // 150 waypoints over 1.5 s, 4 cm along y, the gripper closing half-way.
+                let start = pose;
+                let count = 150usize.div_ceil(REPLAY_CHUNK_LEN) as u32;
+                for k in 0..count {
+                    send(CommandKind::ReplayChunk, &|c| {
+                        c.seq = 1000;
+                        c.chunk_index = k;
+                        c.chunk_count = count;
+                        let first = k as usize * REPLAY_CHUNK_LEN;
+                        let last = 150.min(first + REPLAY_CHUNK_LEN);
+                        c.waypoint_count = (last - first) as u32;
+                        for (slot, i) in (first..last).enumerate() {
+                            let p =
+                                Isometry3::translation(0.0, i as f64 * 0.04 / 150.0, 0.0) * start;
+                            c.waypoints[slot] = Waypoint {
+                                t_s: i as f64 * 0.01,
+                                o_t_ee: isometry_to_franka(&p),
+                                gripper_width_m: if i < 75 { 0.08 } else { 0.04 },
+                            };
+                        }
+                    });
+                }
+                step = 3;
+            }
+            (3, 5500..) => {
+                send(CommandKind::Gripper, &|c| c.gripper_width_m = 0.08);
+                step = 4;
+            }
+            (4, 6200..) => {
+                send(CommandKind::Stop, &|_| {});
+                step = 5;
+            }
+            (5, 6400..) => {
+                send(CommandKind::Hold, &|_| {});
+                step = 6;
+            }
+            _ => {}
+        }
+    }
+    stop.store(true, Ordering::Release);
+    let s = latest.unwrap();
+    (
+        received,
+        s.corrections_accepted,
+        s.corrections_rejected,
+        done,
+    )
+}
+
+#[test]
+fn the_served_cycle_with_the_link_attached_allocates_nothing() {
+    use rt_controller::control::ServedController;
+    use rt_controller::ipc::{LinkThread, RtBridge};
+
+    let mut config = common::config("mock.toml");
+    config.link.instance = format!("alloc-test-{}", std::process::id());
+    let bridge = RtBridge::new();
+    let link = LinkThread::spawn(&config, bridge.clone()).unwrap();
+    let gripper = GripperLink::new(0.08);
+    let stop = Arc::new(AtomicBool::new(false));
+    let inner = Controller::new(
+        Job::Hold {
+            seconds: f64::INFINITY,
+        },
+        &config.limits,
+        &config.workspace,
+        gripper.clone(),
+        stop.clone(),
+    );
+    let served = ServedController::new(inner, &config, bridge.clone());
+    let instance = config.link.instance.clone();
+    let sidecar = {
+        let stop = stop.clone();
+        std::thread::spawn(move || scripted_sidecar(&instance, stop))
+    };
+    let mut arm = MockArm::new(&config.arm.sim);
+    let gripper_stop = Arc::new(AtomicBool::new(false));
+    let gripper_handle = {
+        let (link, stop) = (gripper.clone(), gripper_stop.clone());
+        let mut g = arm.take_gripper().unwrap();
+        std::thread::spawn(move || link.serve(g.as_mut(), &stop))
+    };
+    let (mut recorder, _source) = sample_ring(config.profile.ring_capacity);
+    let (allocations, cycles) = std::thread::spawn(move || {
+        let mut served = served;
+        let (result, n) = count_on_this_thread(|| arm.control(&mut served, &mut recorder));
+        result.unwrap();
+        (n, served.stats().cycles)
+    })
+    .join()
+    .unwrap();
+    let (states, accepted, rejected, done) = sidecar.join().unwrap();
+    gripper_stop.store(true, Ordering::Release);
+    gripper_handle.join().unwrap();
+    let summary = link.finish();
+    println!(
+        "{cycles} cycles; sidecar saw {states} states, {accepted} corrections applied, {rejected} rejected, {done} done; link: {} commands, {} corrections",
+        summary.commands_received, summary.corrections_received
+    );
+    // The link really carried traffic both ways, or the zero proves nothing.
+    assert!(cycles >= 6000, "only {cycles} cycles");
+    assert!(
+        states >= 5000,
+        "the sidecar received only {states} robot states"
+    );
+    assert!(
+        accepted >= 50 && rejected >= 10,
+        "{accepted} applied, {rejected} rejected"
+    );
+    assert!(done >= 4, "only {done} commands reported done");
+    assert_eq!(
+        allocations, 0,
+        "the served cycle allocated {allocations} times over {cycles} cycles"
+    );
+}

@@ -307,6 +307,57 @@ impl Default for ProfileConfig {
     }
 }
 
+/// The iceoryx2 link to the sidecar.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkConfig {
+    /// Service names are `osil/<instance>/<topic>`: one instance per rig (or test run).
+    pub instance: String,
+    /// No sidecar heartbeat for this long (ms) → brake to rest and hold.
+    pub heartbeat_timeout_ms: f64,
+    /// Period of the controller's link thread (µs): how often it polls the sidecar's topics.
+    pub poll_period_us: u64,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self {
+            instance: "default".into(),
+            heartbeat_timeout_ms: 100.0,
+            poll_period_us: 200,
+        }
+    }
+}
+
+/// How ΔT corrections move the tracking target.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackingConfig {
+    /// Fraction of each ΔT applied (geodesically): 1.0 is the paper's full step; below 1
+    /// the incremental strategy that damps overshoot and noise.
+    pub gain: f64,
+    /// Largest translation one correction may ask for (m); larger ones are rejected.
+    pub max_step_m: f64,
+    /// Largest rotation one correction may ask for (degrees).
+    pub max_step_deg: f64,
+    /// Corrections from images older than this (ms) are rejected.
+    pub max_age_ms: f64,
+}
+
+impl Default for TrackingConfig {
+    fn default() -> Self {
+        Self {
+            gain: 0.5,
+            max_step_m: 0.15,
+            max_step_deg: 45.0,
+            max_age_ms: 500.0,
+        }
+    }
+}
+
+/// How far back (ms) the controller keeps its pose history for corrections' capture times.
+pub const POSE_HISTORY_MS: f64 = 2000.0;
+
 /// The controller's whole configuration (`config/mock.toml`, `config/franka.toml`, …).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -328,6 +379,12 @@ pub struct ControllerConfig {
     /// Latency profiling.
     #[serde(default)]
     pub profile: ProfileConfig,
+    /// The link to the sidecar.
+    #[serde(default)]
+    pub link: LinkConfig,
+    /// ΔT correction tracking.
+    #[serde(default)]
+    pub tracking: TrackingConfig,
 }
 
 impl Validate for ControllerConfig {
@@ -410,6 +467,49 @@ impl Validate for ControllerConfig {
                 "must be at least 1024 samples".into(),
             );
         }
+        if let Err(why) = crate::ipc::check_instance(&self.link.instance) {
+            return bad("link.instance", why);
+        }
+        if !(self.link.heartbeat_timeout_ms >= 10.0 && self.link.heartbeat_timeout_ms <= 5000.0) {
+            return bad(
+                "link.heartbeat_timeout_ms",
+                format!("must be 10–5000 ms, got {}", self.link.heartbeat_timeout_ms),
+            );
+        }
+        if !(20..=10_000).contains(&self.link.poll_period_us) {
+            return bad(
+                "link.poll_period_us",
+                format!("must be 20–10000 µs, got {}", self.link.poll_period_us),
+            );
+        }
+        let t = &self.tracking;
+        if !(t.gain > 0.0 && t.gain <= 1.0) {
+            return bad(
+                "tracking.gain",
+                format!("must be in (0, 1], got {}", t.gain),
+            );
+        }
+        if !(t.max_step_m > 0.0 && t.max_step_m <= 0.5) {
+            return bad(
+                "tracking.max_step_m",
+                format!("must be in (0, 0.5] m, got {}", t.max_step_m),
+            );
+        }
+        if !(t.max_step_deg > 0.0 && t.max_step_deg <= 90.0) {
+            return bad(
+                "tracking.max_step_deg",
+                format!("must be in (0, 90] degrees, got {}", t.max_step_deg),
+            );
+        }
+        if !(t.max_age_ms > 0.0 && t.max_age_ms < POSE_HISTORY_MS) {
+            return bad(
+                "tracking.max_age_ms",
+                format!(
+                    "must be in (0, {POSE_HISTORY_MS}) ms (the pose history's span), got {}",
+                    t.max_age_ms
+                ),
+            );
+        }
         Ok(())
     }
 }
@@ -474,6 +574,28 @@ max = [0.8, 0.6, 0.8]
         assert!(e.to_string().contains("margin"), "{e}");
         let e = parse(&GOOD.replace("version = 1", "version = 2")).unwrap_err();
         assert_eq!(e.field.as_deref(), Some("version"));
+    }
+
+    #[test]
+    fn link_and_tracking_errors_are_named() {
+        let text = format!("{GOOD}[link]\ninstance = \"rig a\"\n");
+        assert_eq!(
+            parse(&text).unwrap_err().field.as_deref(),
+            Some("link.instance")
+        );
+        let text = format!("{GOOD}[tracking]\ngain = 1.5\n");
+        assert_eq!(
+            parse(&text).unwrap_err().field.as_deref(),
+            Some("tracking.gain")
+        );
+        let text = format!("{GOOD}[tracking]\nmax_age_ms = 5000\n");
+        assert_eq!(
+            parse(&text).unwrap_err().field.as_deref(),
+            Some("tracking.max_age_ms")
+        );
+        let c = parse(GOOD).unwrap();
+        assert_eq!(c.link.instance, "default");
+        assert_eq!(c.tracking.gain, 0.5);
     }
 
     #[test]

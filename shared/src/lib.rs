@@ -7,7 +7,9 @@
 //! payloads; JSON holds 4×4 matrices row-major.
 
 pub mod camera;
+pub mod clock;
 pub mod config;
 pub mod demo;
+pub mod ipc;
 pub mod limits;
 pub mod se3;

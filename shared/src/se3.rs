@@ -3,6 +3,11 @@
 
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
 
+/// The identity pose in Franka's column-major layout.
+pub const IDENTITY_FRANKA: [f64; 16] = [
+    1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+];
+
 /// Largest deviation of `RᵀR` from the identity that still counts as a rotation.
 pub const ORTHOGONALITY_TOLERANCE: f64 = 1e-6;
 

@@ -78,6 +78,7 @@ pub struct Controller {
     handles: ControllerHandles,
     gripper: Arc<GripperLink>,
     stopping: bool,
+    generator_failed: bool,
     stats: ControllerStats,
 }
 
@@ -102,6 +103,7 @@ impl Controller {
             },
             gripper,
             stopping: false,
+            generator_failed: false,
             stats: ControllerStats::default(),
         }
     }
@@ -152,12 +154,11 @@ impl Controller {
         }
         let sample = cursor.advance(plan, f64::from(elapsed_cycles) * CYCLE_S);
         if let Some(event) = sample.gripper {
-            self.stats.gripper_requests += 1;
-            self.gripper.request(GripperRequest {
+            cursor.set_paused(true);
+            self.request_gripper(GripperRequest {
                 width_m: event.target_width_m,
                 grasp: event.closing,
             });
-            cursor.set_paused(true);
         }
         if sample.finished {
             // The reference has reached the last waypoint: settle exactly on it.
@@ -175,11 +176,9 @@ impl Controller {
             Phase::Replaying(_) => false,
         }
     }
-}
 
-impl CycleHandler for Controller {
-    fn on_start(&mut self, state: &ArmState) {
-        self.generator.reset_at(&state.commanded);
+    /// Starts the current job from `state` (the generator keeps its motion state).
+    fn enter_job(&mut self, state: &ArmState) {
         self.phase = match &self.job {
             Job::Hold { seconds } => {
                 let cycles = if seconds.is_finite() {
@@ -199,6 +198,70 @@ impl CycleHandler for Controller {
         };
     }
 
+    /// Replaces the running job with `job`, started from `state` and from the generator's
+    /// present motion (so a new job never jumps). Returns the old job: the caller disposes of
+    /// it off the real-time thread (dropping a replay frees memory).
+    pub fn begin(&mut self, job: Job, state: &ArmState) -> Job {
+        let old = std::mem::replace(&mut self.job, job);
+        self.enter_job(state);
+        old
+    }
+
+    /// Brakes to rest within the limits and holds there (the job is abandoned).
+    pub fn brake(&mut self) {
+        self.generator.brake();
+        self.phase = Phase::Moving;
+    }
+
+    /// Moves toward `target` from the present motion (a tracking correction).
+    pub fn retarget(&mut self, target: &Isometry3<f64>) {
+        self.generator.set_target(target);
+        self.phase = Phase::Moving;
+    }
+
+    /// Asks the gripper thread for a motion (wait-free); false if its queue is full.
+    pub fn request_gripper(&mut self, request: GripperRequest) -> bool {
+        self.stats.gripper_requests += 1;
+        self.gripper.request(request)
+    }
+
+    /// Whether the gripper is still moving.
+    pub fn gripper_busy(&self) -> bool {
+        self.gripper.is_busy()
+    }
+
+    /// How many gripper motions have failed.
+    pub fn gripper_failures(&self) -> u64 {
+        self.gripper.failures()
+    }
+
+    /// The gripper width the gripper thread last read (m).
+    pub fn gripper_width_m(&self) -> f64 {
+        self.gripper.width_m()
+    }
+
+    /// Whether the job is finished and the arm is at rest at its end.
+    pub fn is_done(&self) -> bool {
+        self.job_done() && self.generator.is_settled()
+    }
+
+    /// Whether the trajectory generator failed in the last cycle (the controller braked).
+    pub fn generator_failed_this_cycle(&self) -> bool {
+        self.generator_failed
+    }
+
+    /// Whether a stop (Ctrl-C) was requested through the handles.
+    pub fn is_stopping(&self) -> bool {
+        self.stopping
+    }
+}
+
+impl CycleHandler for Controller {
+    fn on_start(&mut self, state: &ArmState) {
+        self.generator.reset_at(&state.commanded);
+        self.enter_job(state);
+    }
+
     fn on_cycle(&mut self, _state: &ArmState, elapsed_cycles: u32) -> CycleOutput {
         self.stats.cycles += 1;
         if self.handles.stop.load(Ordering::Relaxed) && !self.stopping {
@@ -214,18 +277,20 @@ impl CycleHandler for Controller {
             Phase::Replaying(_) => self.advance_replay(elapsed_cycles),
             Phase::Moving => {}
         }
+        self.generator_failed = false;
         let pose = match self.generator.step(elapsed_cycles) {
             Ok(p) => p,
             Err(_) => {
                 // Never stop dead (a velocity jump): brake within the limits from here on.
                 self.stats.generator_failures += 1;
+                self.generator_failed = true;
                 self.generator.brake();
                 self.generator
                     .step(elapsed_cycles)
                     .unwrap_or_else(|_| self.generator.pose())
             }
         };
-        if self.job_done() && self.generator.is_settled() {
+        if self.is_done() {
             CycleOutput::Finish(pose)
         } else {
             CycleOutput::Continue(pose)

@@ -1,5 +1,10 @@
-//! The controller's per-cycle logic ([`controller::Controller`]) and the jobs it runs.
+//! The controller's per-cycle logic ([`controller::Controller`]) and the jobs it runs; the
+//! incremental ΔT tracking of sidecar corrections ([`tracking`]); and the controller as a
+//! server steered over the link ([`served::ServedController`]).
 
 pub mod controller;
+pub mod served;
+pub mod tracking;
 
 pub use controller::{Controller, ControllerHandles, ControllerStats, Job};
+pub use served::ServedController;

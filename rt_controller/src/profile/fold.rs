@@ -78,6 +78,37 @@ pub struct LatencyReport {
     /// Heap allocations per cycle inside libfranka-rs, where measured.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub libfranka_allocations_per_cycle: Option<f64>,
+    /// The link to the sidecar, when the controller served one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ipc: Option<IpcLatency>,
+}
+
+/// The iceoryx2 link's figures over a served run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct IpcLatency {
+    /// Commands received (replay chunks one by one).
+    pub commands_received: u64,
+    /// Commands refused before they reached the cycle.
+    pub commands_refused: u64,
+    /// Corrections received.
+    pub corrections_received: u64,
+    /// Corrections the cycle applied.
+    pub corrections_accepted: u64,
+    /// Corrections the cycle refused.
+    pub corrections_rejected: u64,
+    /// Robot states published.
+    pub states_published: u64,
+    /// Robot states lost because the link thread fell behind.
+    pub states_dropped: u64,
+    /// Sidecar publishes a correction → the link thread takes it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub correction_transport_us: Option<Percentiles>,
+    /// Sidecar publishes a correction → the first cycle commanding toward it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub correction_to_command_us: Option<Percentiles>,
+    /// A cycle → its robot state published on the link.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub state_publish_us: Option<Percentiles>,
 }
 
 impl fmt::Display for LatencyReport {
@@ -91,6 +122,28 @@ impl fmt::Display for LatencyReport {
         write!(f, "  wake-up lateness   {}", self.wakeup_lateness_us)?;
         if let Some(s) = &self.state_to_command_us {
             write!(f, "\n  state → command    {s}")?;
+        }
+        if let Some(ipc) = &self.ipc {
+            write!(
+                f,
+                "\n  link: {} commands ({} refused), {} corrections ({} applied, {} rejected), {} states published, {} dropped",
+                ipc.commands_received,
+                ipc.commands_refused,
+                ipc.corrections_received,
+                ipc.corrections_accepted,
+                ipc.corrections_rejected,
+                ipc.states_published,
+                ipc.states_dropped
+            )?;
+            for (name, p) in [
+                ("correction transport", &ipc.correction_transport_us),
+                ("correction → command", &ipc.correction_to_command_us),
+                ("state publish      ", &ipc.state_publish_us),
+            ] {
+                if let Some(p) = p {
+                    write!(f, "\n  {name} {p}")?;
+                }
+            }
         }
         Ok(())
     }
@@ -189,6 +242,7 @@ impl LatencyFolder {
             state_to_command_us: (!self.state_to_command.is_empty())
                 .then(|| Percentiles::from_ns(&self.state_to_command)),
             libfranka_allocations_per_cycle: None,
+            ipc: None,
         }
     }
 }

@@ -4,16 +4,7 @@
 
 use osil_shared::config::RtConfig;
 
-/// Nanoseconds on `CLOCK_MONOTONIC`.
-pub fn now_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+pub use osil_shared::clock::now_ns;
 
 /// Sleeps until `deadline_ns` on `CLOCK_MONOTONIC` (`clock_nanosleep` with `TIMER_ABSTIME`),
 /// resuming after signals; at most a few retries, so the call is bounded.

@@ -1,0 +1,241 @@
+//! `bench-link`: the link's two latencies, kept apart.
+//!
+//! (a) Transport: probes to the controller process's busy-polling echo port and back, over
+//! iceoryx2 — one-way (ping sent → echoed, one clock on one host) and round trip.
+//! (b) Control path: a correction published → the first command out of the 1 kHz cycle
+//! that moves toward it (the controller stamps that cycle in `robot_state`).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command as Process, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use hdrhistogram::Histogram;
+use nalgebra::Isometry3;
+use osil_shared::clock::now_ns;
+use osil_shared::config::{load_toml, ControllerConfig};
+use osil_shared::ipc::{self, publish, Link, Phase, Probe};
+use serde::Serialize;
+
+use super::SidecarLink;
+
+/// Probes sent before measuring (page faults, connection setup, caches).
+const WARM_UP: usize = 2_000;
+/// A probe not echoed within this time counts as lost.
+const PROBE_TIMEOUT: Duration = Duration::from_millis(200);
+/// Corrections per second in the control-path part.
+const CORRECTION_RATE_HZ: f64 = 50.0;
+
+/// Percentiles of one figure.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Summary {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th percentile.
+    pub p99_9: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Summary {
+    fn from_ns(h: &Histogram<u64>, unit_ns: f64) -> Self {
+        let at = |q: f64| h.value_at_quantile(q) as f64 / unit_ns;
+        Self {
+            p50: at(0.5),
+            p99: at(0.99),
+            p99_9: at(0.999),
+            max: h.max() as f64 / unit_ns,
+        }
+    }
+}
+
+/// What `bench-link --json` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// Probes measured.
+    pub messages: usize,
+    /// Probes never echoed.
+    pub lost: usize,
+    /// Ping sent → echo port received it (µs).
+    pub one_way_us: Summary,
+    /// Ping sent → pong received (µs).
+    pub round_trip_us: Summary,
+    /// Corrections measured.
+    pub corrections: usize,
+    /// Correction published → first changed command out of the cycle (ms).
+    pub correction_to_command_ms: Summary,
+    /// The controller's arm backend.
+    pub backend: String,
+}
+
+/// A controller process started for the benchmark; stopped with SIGINT when dropped.
+struct ControllerProcess(Child);
+
+impl ControllerProcess {
+    fn start(binary: &Path, config: &Path) -> anyhow::Result<Self> {
+        let child = Process::new(binary)
+            .arg("--config")
+            .arg(config)
+            .args(["serve", "--echo"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .with_context(|| format!("starting {}", binary.display()))?;
+        Ok(Self(child))
+    }
+}
+
+impl Drop for ControllerProcess {
+    fn drop(&mut self) {
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { libc::kill(self.0.id() as libc::pid_t, libc::SIGINT) };
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// The `rt_controller` binary beside this one (both are built into one target directory).
+pub fn sibling_controller() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating this executable")?;
+    let path = exe.with_file_name("rt_controller");
+    if !path.exists() {
+        bail!(
+            "{} not found: build it with `cargo build --release -p rt_controller` (or pass --controller)",
+            path.display()
+        );
+    }
+    Ok(path)
+}
+
+fn histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds")
+}
+
+/// Runs the benchmark against a controller started from `controller` with `config`.
+pub fn run(
+    controller: &Path,
+    config_path: &Path,
+    messages: usize,
+    corrections: usize,
+) -> anyhow::Result<BenchReport> {
+    let config: ControllerConfig = load_toml(config_path)?;
+    let instance = &config.link.instance;
+    let _process = ControllerProcess::start(controller, config_path)?;
+    let mut link = SidecarLink::connect(instance)?;
+    link.wait_for_controller(Duration::from_secs(20))
+        .context("the controller did not come up")?;
+    let (one_way, round_trip, lost) = transport(instance, messages)?;
+    let to_command = control_path(&mut link, corrections)?;
+    Ok(BenchReport {
+        messages,
+        lost,
+        one_way_us: Summary::from_ns(&one_way, 1e3),
+        round_trip_us: Summary::from_ns(&round_trip, 1e3),
+        corrections,
+        correction_to_command_ms: Summary::from_ns(&to_command, 1e6),
+        backend: format!("{:?}", config.arm.backend).to_lowercase(),
+    })
+}
+
+/// Ping-pong with the echo port; one probe in flight at a time.
+fn transport(
+    instance: &str,
+    messages: usize,
+) -> anyhow::Result<(Histogram<u64>, Histogram<u64>, usize)> {
+    let link = Link::open(instance, "osil-bench-link")?;
+    let ping = link.publisher(&ipc::ECHO_PING)?;
+    let pong = link.subscriber(&ipc::ECHO_PONG)?;
+    let (mut one_way, mut round_trip) = (histogram(), histogram());
+    let mut lost = 0;
+    // The echo port may connect to our publisher a moment after we open it.
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while probe(&ping, &pong, 0).is_none() {
+        if Instant::now() > deadline {
+            bail!("the controller's echo port does not answer (is it `serve --echo`?)");
+        }
+    }
+    for seq in 1..=(WARM_UP + messages) as u64 {
+        match probe(&ping, &pong, seq) {
+            Some((sent, echoed, back)) if seq as usize > WARM_UP => {
+                one_way.record(echoed.saturating_sub(sent).max(1))?;
+                round_trip.record(back.saturating_sub(sent).max(1))?;
+            }
+            Some(_) => {}
+            None => lost += 1,
+        }
+    }
+    Ok((one_way, round_trip, lost))
+}
+
+/// Sends probe `seq` and busy-polls for its echo: (sent, echoed, received) times.
+fn probe(
+    ping: &ipc::Publisher<Probe>,
+    pong: &ipc::Subscriber<Probe>,
+    seq: u64,
+) -> Option<(u64, u64, u64)> {
+    let sent = now_ns();
+    publish(
+        ping,
+        Probe {
+            seq,
+            sent_ns: sent,
+            echoed_ns: 0,
+        },
+    )
+    .ok()?;
+    let give_up = Instant::now() + PROBE_TIMEOUT;
+    loop {
+        if let Ok(Some(sample)) = pong.receive() {
+            if sample.seq == seq {
+                return Some((sent, sample.echoed_ns, now_ns()));
+            }
+        } else if Instant::now() > give_up {
+            return None;
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// Aligns, then sends small corrections (±0.5 mm about the start) and times each one to the
+/// cycle that applied it.
+fn control_path(link: &mut SidecarLink, corrections: usize) -> anyhow::Result<Histogram<u64>> {
+    let subtask = 1;
+    let align = link.align(subtask)?;
+    link.await_phase(align, &[Phase::Aligning], Duration::from_secs(2))?;
+    let mut to_command = histogram();
+    let period = Duration::from_secs_f64(1.0 / CORRECTION_RATE_HZ);
+    for i in 0..corrections {
+        let started = Instant::now();
+        let state = link.wait_for_controller(Duration::from_secs(1))?;
+        let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+        let delta = Isometry3::translation(0.0, 0.0, sign * 5e-4);
+        let sent = now_ns();
+        let seq = link.send_correction(subtask, &delta, state.time_ns, false)?;
+        let applied = link.wait_for_state(
+            Duration::from_secs(1),
+            "the correction to be applied",
+            |s| s.correction_seq == seq || s.corrections_rejected > state.corrections_rejected,
+        )?;
+        if applied.correction_seq != seq {
+            bail!(
+                "correction {seq} was rejected: {}",
+                ipc::Reason::from_code(applied.last_rejection).map_or("unknown", ipc::Reason::name)
+            );
+        }
+        to_command.record(applied.correction_applied_ns.saturating_sub(sent).max(1))?;
+        std::thread::sleep(period.saturating_sub(started.elapsed()));
+    }
+    let hold = link.hold(subtask)?;
+    link.await_done(hold, Duration::from_secs(5))?;
+    Ok(to_command)
+}

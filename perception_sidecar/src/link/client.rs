@@ -1,0 +1,356 @@
+//! The client API of the link, as the sequencer uses it.
+//!
+//! ```no_run
+//! # use perception_sidecar::link::SidecarLink;
+//! # use std::time::Duration;
+//! let mut link = SidecarLink::connect("default")?;
+//! let state = link.wait_for_controller(Duration::from_secs(5))?;
+//! let align = link.align(1)?;
+//! link.await_phase(align, &[osil_shared::ipc::Phase::Aligning], Duration::from_secs(1))?;
+//! # Ok::<(), perception_sidecar::link::LinkClientError>(())
+//! ```
+
+use std::time::{Duration, Instant};
+
+use nalgebra::Isometry3;
+use osil_shared::clock::now_ns;
+use osil_shared::demo::DemoSample;
+use osil_shared::ipc::{
+    self, newest, publish, Command, CommandKind, Correction, Heartbeat, Link, LinkError, Phase,
+    Publisher, Reason, RobotState, Status, Subscriber, Waypoint, MAX_REPLAY_WAYPOINTS,
+    REPLAY_CHUNK_LEN,
+};
+use osil_shared::se3::isometry_to_franka;
+
+use super::heartbeat::HeartbeatThread;
+
+/// How often waiting calls look at the link.
+const POLL: Duration = Duration::from_micros(500);
+
+/// What went wrong on the link.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkClientError {
+    /// The link could not be opened.
+    #[error(transparent)]
+    Open(#[from] LinkError),
+    /// Publishing failed.
+    #[error("sending {what}: {detail}")]
+    Send {
+        /// What was being sent.
+        what: &'static str,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// Nothing came in time.
+    #[error("timed out after {0:?} waiting for {1}")]
+    Timeout(Duration, String),
+    /// The controller refused or failed the command.
+    #[error("command {seq} failed: {reason}: {detail}")]
+    Fault {
+        /// The command.
+        seq: u64,
+        /// Why, as a code name.
+        reason: &'static str,
+        /// Why, in words.
+        detail: String,
+    },
+    /// The replay has too many or too few waypoints.
+    #[error("a replay needs 2–{MAX_REPLAY_WAYPOINTS} waypoints, got {0}")]
+    ReplayLength(usize),
+}
+
+/// The sidecar's connection to the controller.
+pub struct SidecarLink {
+    correction: Publisher<Correction>,
+    command: Publisher<Command>,
+    robot_state: Subscriber<RobotState>,
+    status: Subscriber<Status>,
+    controller_heartbeat: Subscriber<Heartbeat>,
+    _heartbeat: HeartbeatThread,
+    _link: Link,
+    next_seq: u64,
+    latest_state: Option<RobotState>,
+    latest_status: Option<Status>,
+    controller_seen: Option<Instant>,
+}
+
+impl SidecarLink {
+    /// Opens the link for `instance` and starts the heartbeat. Leftovers of a killed
+    /// sidecar are cleaned up on the way.
+    pub fn connect(instance: &str) -> Result<Self, LinkClientError> {
+        let link = Link::open(instance, "osil-sidecar")?;
+        Ok(Self {
+            correction: link.publisher(&ipc::CORRECTION)?,
+            command: link.publisher(&ipc::COMMAND)?,
+            robot_state: link.subscriber(&ipc::ROBOT_STATE)?,
+            status: link.subscriber(&ipc::STATUS)?,
+            controller_heartbeat: link.subscriber(&ipc::CONTROLLER_HEARTBEAT)?,
+            _heartbeat: HeartbeatThread::start(instance)?,
+            _link: link,
+            // Numbers from the clock: a restarted sidecar never reuses an old number.
+            next_seq: now_ns(),
+            latest_state: None,
+            latest_status: None,
+            controller_seen: None,
+        })
+    }
+
+    /// Takes what arrived: robot states (keeping the newest), the controller heartbeat.
+    fn drain(&mut self) {
+        if let Some(s) = newest(&self.robot_state, ipc::ROBOT_STATE.buffer + 1) {
+            self.latest_state = Some(s);
+            self.controller_seen = Some(Instant::now());
+        }
+        if newest(
+            &self.controller_heartbeat,
+            ipc::CONTROLLER_HEARTBEAT.buffer + 1,
+        )
+        .is_some()
+        {
+            self.controller_seen = Some(Instant::now());
+        }
+    }
+
+    /// The newest robot state (None before the first).
+    pub fn latest_state(&mut self) -> Option<RobotState> {
+        self.drain();
+        self.latest_state
+    }
+
+    /// How long ago the controller was last heard from (None: never).
+    pub fn controller_silence(&mut self) -> Option<Duration> {
+        self.drain();
+        self.controller_seen.map(|t| t.elapsed())
+    }
+
+    /// Waits until the controller publishes its state; returns that state.
+    pub fn wait_for_controller(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<RobotState, LinkClientError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(s) = self.latest_state() {
+                return Ok(s);
+            }
+            if Instant::now() > deadline {
+                return Err(LinkClientError::Timeout(
+                    timeout,
+                    "the controller's robot state".into(),
+                ));
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+
+    /// Waits for a newly arriving robot state that satisfies `pred`.
+    pub fn wait_for_state(
+        &mut self,
+        timeout: Duration,
+        what: &str,
+        mut pred: impl FnMut(&RobotState) -> bool,
+    ) -> Result<RobotState, LinkClientError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            for _ in 0..=ipc::ROBOT_STATE.buffer {
+                let Ok(Some(sample)) = self.robot_state.receive() else {
+                    break;
+                };
+                let s = *sample;
+                self.latest_state = Some(s);
+                self.controller_seen = Some(Instant::now());
+                if pred(&s) {
+                    return Ok(s);
+                }
+            }
+            if Instant::now() > deadline {
+                return Err(LinkClientError::Timeout(timeout, what.into()));
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+
+    /// Statuses that arrived since the last call, oldest first.
+    pub fn statuses(&mut self) -> Vec<Status> {
+        let mut out = Vec::new();
+        for _ in 0..=ipc::STATUS.buffer {
+            match self.status.receive() {
+                Ok(Some(s)) => out.push(*s),
+                _ => break,
+            }
+        }
+        if let Some(last) = out.last() {
+            self.latest_status = Some(*last);
+        }
+        out
+    }
+
+    /// The newest status seen (after [`Self::statuses`] or a wait).
+    pub fn latest_status(&mut self) -> Option<Status> {
+        self.statuses();
+        self.latest_status
+    }
+
+    /// Waits for a status about command `seq` in one of `phases`; a fault about it (one
+    /// that is not merely a rejected correction) ends the wait with an error.
+    pub fn await_phase(
+        &mut self,
+        seq: u64,
+        phases: &[Phase],
+        timeout: Duration,
+    ) -> Result<Status, LinkClientError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            for s in self.statuses() {
+                if s.command_seq != seq {
+                    continue;
+                }
+                let phase = Phase::from_code(s.phase);
+                if phase.is_some_and(|p| phases.contains(&p)) {
+                    return Ok(s);
+                }
+                if phase == Some(Phase::Fault) {
+                    return Err(LinkClientError::Fault {
+                        seq,
+                        reason: Reason::from_code(s.reason).map_or("unknown", Reason::name),
+                        detail: s.detail_text(),
+                    });
+                }
+            }
+            if Instant::now() > deadline {
+                let names: Vec<_> = phases.iter().map(|p| p.name()).collect();
+                return Err(LinkClientError::Timeout(
+                    timeout,
+                    format!("command {seq} to reach {}", names.join(" or ")),
+                ));
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+
+    /// Waits until command `seq` is done.
+    pub fn await_done(&mut self, seq: u64, timeout: Duration) -> Result<Status, LinkClientError> {
+        self.await_phase(seq, &[Phase::Done], timeout)
+    }
+
+    fn take_seq(&mut self) -> u64 {
+        self.next_seq += 1;
+        self.next_seq
+    }
+
+    fn send(&mut self, mut command: Command) -> Result<u64, LinkClientError> {
+        command.sent_ns = now_ns();
+        publish(&self.command, command).map_err(|detail| LinkClientError::Send {
+            what: "a command",
+            detail,
+        })?;
+        Ok(command.seq)
+    }
+
+    fn simple(&mut self, subtask: u32, kind: CommandKind) -> Result<u64, LinkClientError> {
+        let seq = self.take_seq();
+        self.send(Command::new(seq, subtask, kind))
+    }
+
+    /// Asks the controller to brake and hold (clears a stop); returns the command number.
+    pub fn hold(&mut self, subtask: u32) -> Result<u64, LinkClientError> {
+        self.simple(subtask, CommandKind::Hold)
+    }
+
+    /// Asks the controller to brake to rest and hold.
+    pub fn stop(&mut self, subtask: u32) -> Result<u64, LinkClientError> {
+        self.simple(subtask, CommandKind::Stop)
+    }
+
+    /// Starts the alignment of `subtask`: the controller accepts its corrections from now on.
+    pub fn align(&mut self, subtask: u32) -> Result<u64, LinkClientError> {
+        self.simple(subtask, CommandKind::Align)
+    }
+
+    /// Moves the TCP to `pose` (`O_T_EE`).
+    pub fn goto(&mut self, subtask: u32, pose: &Isometry3<f64>) -> Result<u64, LinkClientError> {
+        let mut c = Command::new(self.take_seq(), subtask, CommandKind::GoTo);
+        c.pose = isometry_to_franka(pose);
+        self.send(c)
+    }
+
+    /// Moves the gripper to `width_m`, grasping (closing with force) when `grasp`.
+    pub fn gripper(
+        &mut self,
+        subtask: u32,
+        width_m: f64,
+        grasp: bool,
+    ) -> Result<u64, LinkClientError> {
+        let mut c = Command::new(self.take_seq(), subtask, CommandKind::Gripper);
+        c.gripper_width_m = width_m;
+        c.gripper_grasp = u32::from(grasp);
+        self.send(c)
+    }
+
+    /// Replays demo samples (their relative motions, widths and timing) from the arm's pose,
+    /// sent in chunks of [`REPLAY_CHUNK_LEN`] under one command number.
+    pub fn replay(&mut self, subtask: u32, samples: &[DemoSample]) -> Result<u64, LinkClientError> {
+        if !(2..=MAX_REPLAY_WAYPOINTS).contains(&samples.len()) {
+            return Err(LinkClientError::ReplayLength(samples.len()));
+        }
+        let seq = self.take_seq();
+        let chunks = samples.chunks(REPLAY_CHUNK_LEN);
+        let count = chunks.len() as u32;
+        for (index, chunk) in chunks.enumerate() {
+            let mut c = Command::new(seq, subtask, CommandKind::ReplayChunk);
+            c.chunk_index = index as u32;
+            c.chunk_count = count;
+            c.waypoint_count = chunk.len() as u32;
+            for (slot, s) in c.waypoints.iter_mut().zip(chunk) {
+                *slot = Waypoint {
+                    t_s: s.t_s,
+                    o_t_ee: isometry_to_franka(&s.pose),
+                    gripper_width_m: s.gripper_width_m,
+                };
+            }
+            self.send(c)?;
+        }
+        Ok(seq)
+    }
+
+    /// Sends a ΔT_ee correction (raw column-major matrix: the controller checks it) for an
+    /// image captured at `capture_time_ns`; returns its number.
+    pub fn send_correction_matrix(
+        &mut self,
+        subtask: u32,
+        delta_ee: [f64; 16],
+        capture_time_ns: u64,
+        converged: bool,
+    ) -> Result<u64, LinkClientError> {
+        let seq = self.take_seq();
+        let correction = Correction {
+            seq,
+            capture_time_ns,
+            sent_ns: now_ns(),
+            subtask,
+            converged: u32::from(converged),
+            delta_ee,
+        };
+        publish(&self.correction, correction).map_err(|detail| LinkClientError::Send {
+            what: "a correction",
+            detail,
+        })?;
+        Ok(seq)
+    }
+
+    /// Sends a ΔT_ee correction for an image captured at `capture_time_ns`.
+    pub fn send_correction(
+        &mut self,
+        subtask: u32,
+        delta_ee: &Isometry3<f64>,
+        capture_time_ns: u64,
+        converged: bool,
+    ) -> Result<u64, LinkClientError> {
+        self.send_correction_matrix(
+            subtask,
+            isometry_to_franka(delta_ee),
+            capture_time_ns,
+            converged,
+        )
+    }
+}

@@ -1,0 +1,9 @@
+//! The sidecar's end of the iceoryx2 link: the client API the sequencer uses
+//! ([`client::SidecarLink`]: send corrections and commands, await status, read the latest
+//! robot state, with a heartbeat running beside it) and the link benchmark ([`bench`]).
+
+pub mod bench;
+pub mod client;
+mod heartbeat;
+
+pub use client::{LinkClientError, SidecarLink};

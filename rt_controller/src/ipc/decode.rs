@@ -1,0 +1,299 @@
+//! Checking sidecar commands before they reach the cycle: unknown codes, non-rigid poses,
+//! targets outside the workspace and broken replays are refused here, with a reason.
+//! Replays arrive in chunks and are assembled and planned here (this allocates; the link
+//! thread is not real-time).
+
+use nalgebra::Isometry3;
+use osil_shared::config::{ControllerConfig, WorkspaceBox};
+use osil_shared::demo::DemoSample;
+use osil_shared::ipc::{Command, CommandKind, Reason, MAX_REPLAY_WAYPOINTS, REPLAY_CHUNK_LEN};
+use osil_shared::limits::CartesianLimits;
+use osil_shared::se3::isometry_from_franka;
+
+use super::bridge::{Action, RtCommand};
+use crate::motion::replay::ReplayPlan;
+
+/// A refused command: why, in a code and in words.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Refusal {
+    /// The command's number.
+    pub seq: u64,
+    /// Its subtask.
+    pub subtask: u32,
+    /// The reason code.
+    pub reason: Reason,
+    /// The reason in words.
+    pub detail: String,
+}
+
+/// Turns command payloads into checked [`RtCommand`]s.
+pub struct CommandDecoder {
+    limits: CartesianLimits,
+    workspace: WorkspaceBox,
+    max_gripper_width_m: f64,
+    replay: Option<PartialReplay>,
+}
+
+struct PartialReplay {
+    seq: u64,
+    chunks_seen: u32,
+    chunk_count: u32,
+    samples: Vec<DemoSample>,
+}
+
+impl CommandDecoder {
+    /// A decoder for the configured limits, workspace and gripper.
+    pub fn new(config: &ControllerConfig) -> Self {
+        Self {
+            limits: config.limits,
+            workspace: config.workspace,
+            max_gripper_width_m: config.arm.sim.gripper_max_width_m,
+            replay: None,
+        }
+    }
+
+    /// Checks one payload. `commanded` is the arm's latest commanded pose (a replay's
+    /// workspace check starts there). `Ok(None)`: a replay chunk that is not the last.
+    pub fn decode(
+        &mut self,
+        command: &Command,
+        commanded: &Isometry3<f64>,
+    ) -> Result<Option<RtCommand>, Refusal> {
+        let refuse = |reason: Reason, detail: String| Refusal {
+            seq: command.seq,
+            subtask: command.subtask,
+            reason,
+            detail,
+        };
+        let Some(kind) = CommandKind::from_code(command.kind) else {
+            return Err(refuse(
+                Reason::BadCommand,
+                format!("unknown command kind {}", command.kind),
+            ));
+        };
+        let action = match kind {
+            CommandKind::Hold => Action::Hold,
+            CommandKind::Stop => Action::Stop,
+            CommandKind::Align => Action::Align,
+            CommandKind::GoTo => {
+                let pose = isometry_from_franka(&command.pose)
+                    .map_err(|e| refuse(Reason::NotRigid, format!("goto pose: {e}")))?;
+                let p = pose.translation.vector;
+                if !self.workspace.contains(&[p.x, p.y, p.z]) {
+                    return Err(refuse(
+                        Reason::OutsideWorkspace,
+                        format!("goto target [{:.3}, {:.3}, {:.3}] m", p.x, p.y, p.z),
+                    ));
+                }
+                Action::GoTo(pose)
+            }
+            CommandKind::Gripper => {
+                let w = command.gripper_width_m;
+                if !(w.is_finite() && (0.0..=self.max_gripper_width_m).contains(&w)) {
+                    return Err(refuse(
+                        Reason::BadCommand,
+                        format!(
+                            "gripper width {w} m outside 0–{} m",
+                            self.max_gripper_width_m
+                        ),
+                    ));
+                }
+                Action::Gripper {
+                    width_m: w,
+                    grasp: command.gripper_grasp != 0,
+                }
+            }
+            CommandKind::ReplayChunk => match self.add_chunk(command) {
+                Err(detail) => {
+                    self.replay = None;
+                    return Err(refuse(Reason::BadReplay, detail));
+                }
+                Ok(None) => return Ok(None),
+                Ok(Some(samples)) => {
+                    let plan = ReplayPlan::from_samples(&samples, &self.limits)
+                        .and_then(|plan| {
+                            plan.check_workspace(commanded, &self.workspace)?;
+                            Ok(plan)
+                        })
+                        .map_err(|e| refuse(Reason::BadReplay, e.to_string()))?;
+                    Action::Replay(plan)
+                }
+            },
+        };
+        Ok(Some(RtCommand {
+            seq: command.seq,
+            subtask: command.subtask,
+            action,
+        }))
+    }
+
+    /// Adds a chunk; returns the whole replay's samples when this was its last chunk.
+    fn add_chunk(&mut self, c: &Command) -> Result<Option<Vec<DemoSample>>, String> {
+        let max_chunks = (MAX_REPLAY_WAYPOINTS / REPLAY_CHUNK_LEN) as u32;
+        if c.chunk_count == 0 || c.chunk_count > max_chunks {
+            return Err(format!(
+                "chunk_count {} outside 1–{max_chunks}",
+                c.chunk_count
+            ));
+        }
+        if c.waypoint_count as usize > REPLAY_CHUNK_LEN {
+            return Err(format!(
+                "waypoint_count {} above {REPLAY_CHUNK_LEN}",
+                c.waypoint_count
+            ));
+        }
+        if c.chunk_index == 0 {
+            self.replay = Some(PartialReplay {
+                seq: c.seq,
+                chunks_seen: 0,
+                chunk_count: c.chunk_count,
+                samples: Vec::with_capacity(c.chunk_count as usize * REPLAY_CHUNK_LEN),
+            });
+        }
+        let Some(partial) = self.replay.as_mut() else {
+            return Err(format!(
+                "chunk {} of replay {} arrived without its first chunk",
+                c.chunk_index, c.seq
+            ));
+        };
+        if partial.seq != c.seq
+            || partial.chunk_count != c.chunk_count
+            || partial.chunks_seen != c.chunk_index
+        {
+            return Err(format!(
+                "chunk {} of replay {} does not follow chunk {} of replay {} (a chunk was lost?)",
+                c.chunk_index,
+                c.seq,
+                partial.chunks_seen.saturating_sub(1),
+                partial.seq
+            ));
+        }
+        for (i, w) in c.waypoints[..c.waypoint_count as usize].iter().enumerate() {
+            let pose = isometry_from_franka(&w.o_t_ee)
+                .map_err(|e| format!("chunk {} waypoint {i}: {e}", c.chunk_index))?;
+            if !(w.t_s.is_finite() && w.gripper_width_m.is_finite()) {
+                return Err(format!(
+                    "chunk {} waypoint {i}: non-finite time or width",
+                    c.chunk_index
+                ));
+            }
+            partial.samples.push(DemoSample {
+                index: partial.samples.len() as u64,
+                t_s: w.t_s,
+                pose,
+                gripper_width_m: w.gripper_width_m,
+            });
+        }
+        partial.chunks_seen += 1;
+        if partial.chunks_seen < partial.chunk_count {
+            return Ok(None);
+        }
+        Ok(self.replay.take().map(|p| p.samples))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use osil_shared::config::parse_toml;
+    use osil_shared::ipc::Waypoint;
+    use osil_shared::se3::isometry_to_franka;
+    use std::path::Path;
+
+    fn decoder() -> CommandDecoder {
+        let text = include_str!("../../../config/mock.toml");
+        let config: ControllerConfig = parse_toml(Path::new("config/mock.toml"), text).unwrap();
+        CommandDecoder::new(&config)
+    }
+
+    fn start() -> Isometry3<f64> {
+        Isometry3::translation(0.4, 0.0, 0.4)
+    }
+
+    /// A replay of `n` waypoints, 10 ms apart, 0.1 mm per step along x, in chunks.
+    fn replay_chunks(seq: u64, n: usize) -> Vec<Command> {
+        let count = n.div_ceil(REPLAY_CHUNK_LEN);
+        (0..count)
+            .map(|k| {
+                let mut c = Command::new(seq, 1, CommandKind::ReplayChunk);
+                c.chunk_index = k as u32;
+                c.chunk_count = count as u32;
+                let first = k * REPLAY_CHUNK_LEN;
+                let last = n.min(first + REPLAY_CHUNK_LEN);
+                c.waypoint_count = (last - first) as u32;
+                for (slot, i) in (first..last).enumerate() {
+                    c.waypoints[slot] = Waypoint {
+                        t_s: i as f64 * 0.01,
+                        o_t_ee: isometry_to_franka(&Isometry3::translation(
+                            i as f64 * 1e-4,
+                            0.0,
+                            0.0,
+                        )),
+                        gripper_width_m: 0.08,
+                    };
+                }
+                c
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_chunked_replay_is_assembled_in_order() {
+        let mut d = decoder();
+        let chunks = replay_chunks(7, 150);
+        assert_eq!(chunks.len(), 3);
+        assert!(d.decode(&chunks[0], &start()).unwrap().is_none());
+        assert!(d.decode(&chunks[1], &start()).unwrap().is_none());
+        let cmd = d.decode(&chunks[2], &start()).unwrap().unwrap();
+        let Action::Replay(plan) = cmd.action else {
+            panic!("not a replay")
+        };
+        assert_eq!(plan.len(), 150);
+        assert!((plan.relative_end().translation.x - 149e-4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_lost_chunk_refuses_the_replay() {
+        let mut d = decoder();
+        let chunks = replay_chunks(7, 150);
+        d.decode(&chunks[0], &start()).unwrap();
+        let e = d.decode(&chunks[2], &start()).unwrap_err();
+        assert_eq!(e.reason, Reason::BadReplay);
+        assert!(e.detail.contains("lost"), "{}", e.detail);
+        // The next complete replay still goes through.
+        let fresh = replay_chunks(8, 10);
+        assert!(d.decode(&fresh[0], &start()).unwrap().is_some());
+    }
+
+    #[test]
+    fn bad_commands_are_refused_with_reasons() {
+        let mut d = decoder();
+        let mut c = Command::new(1, 0, CommandKind::GoTo);
+        c.pose = isometry_to_franka(&Isometry3::translation(2.0, 0.0, 0.3));
+        assert_eq!(
+            d.decode(&c, &start()).unwrap_err().reason,
+            Reason::OutsideWorkspace
+        );
+        c.pose[0] = 1.2;
+        assert_eq!(d.decode(&c, &start()).unwrap_err().reason, Reason::NotRigid);
+        c.kind = 99;
+        assert_eq!(
+            d.decode(&c, &start()).unwrap_err().reason,
+            Reason::BadCommand
+        );
+        let mut g = Command::new(2, 0, CommandKind::Gripper);
+        g.gripper_width_m = f64::NAN;
+        assert_eq!(
+            d.decode(&g, &start()).unwrap_err().reason,
+            Reason::BadCommand
+        );
+        let far = replay_chunks(3, 10);
+        let outside = Isometry3::translation(0.84, 0.0, 0.4);
+        let mut long = far[0];
+        long.waypoints[9].o_t_ee = isometry_to_franka(&Isometry3::translation(0.05, 0.0, 0.0));
+        assert_eq!(
+            d.decode(&long, &outside).unwrap_err().reason,
+            Reason::BadReplay
+        );
+    }
+}

@@ -1,0 +1,76 @@
+//! The transport benchmark's echo port: a thread that busy-polls `echo/ping` and answers
+//! each probe on `echo/pong` with its receive time. It runs only when asked for
+//! (`rt_controller serve --echo`): busy polling takes a whole core.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::thread::JoinHandle;
+
+use anyhow::Context;
+use osil_shared::ipc::{self, publish, Link};
+
+use crate::rt::now_ns;
+
+/// Polls between two looks at the stop flag.
+const POLLS_PER_STOP_CHECK: u32 = 4096;
+
+/// The running echo port.
+pub struct EchoPort {
+    stop: Arc<AtomicBool>,
+    handle: JoinHandle<u64>,
+}
+
+impl EchoPort {
+    /// Opens the echo topics for `instance` and starts answering.
+    pub fn spawn(instance: &str) -> anyhow::Result<Self> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let (ready_tx, ready_rx) = mpsc::channel();
+        let instance = instance.to_string();
+        let handle = std::thread::Builder::new()
+            .name("ipc-echo".into())
+            .spawn(move || {
+                let opened = Link::open(&instance, "osil-controller-echo").and_then(|link| {
+                    let ping = link.subscriber(&ipc::ECHO_PING)?;
+                    let pong = link.publisher(&ipc::ECHO_PONG)?;
+                    Ok((link, ping, pong))
+                });
+                let (_link, ping, pong) = match opened {
+                    Ok(ports) => {
+                        let _ = ready_tx.send(Ok(()));
+                        ports
+                    }
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e));
+                        return 0;
+                    }
+                };
+                let mut echoed = 0u64;
+                while !flag.load(Ordering::Relaxed) {
+                    for _ in 0..POLLS_PER_STOP_CHECK {
+                        match ping.receive() {
+                            Ok(Some(sample)) => {
+                                let mut probe = *sample;
+                                probe.echoed_ns = now_ns();
+                                if publish(&pong, probe).is_ok() {
+                                    echoed += 1;
+                                }
+                            }
+                            _ => std::hint::spin_loop(),
+                        }
+                    }
+                }
+                echoed
+            })?;
+        ready_rx
+            .recv()
+            .context("the echo thread ended before opening its ports")??;
+        Ok(Self { stop, handle })
+    }
+
+    /// Stops answering; returns how many probes were echoed.
+    pub fn finish(self) -> u64 {
+        self.stop.store(true, Ordering::Release);
+        self.handle.join().unwrap_or(0)
+    }
+}

@@ -1,0 +1,355 @@
+//! The link thread: owns the controller's iceoryx2 ports, polls the sidecar's topics every
+//! `link.poll_period_us`, checks commands, forwards corrections, publishes the cycle's robot
+//! states and status reports, and sends the controller's heartbeat at 20 Hz.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::thread::JoinHandle;
+
+use anyhow::Context;
+use hdrhistogram::Histogram;
+use nalgebra::Isometry3;
+use osil_shared::config::ControllerConfig;
+use osil_shared::ipc::{
+    self, publish, Command, Correction, Heartbeat, Link, Phase, Publisher, RobotState, Status,
+    Subscriber,
+};
+use osil_shared::se3::isometry_from_franka;
+
+use super::bridge::RtBridge;
+use super::decode::{CommandDecoder, Refusal};
+use crate::profile::fold::{IpcLatency, Percentiles};
+use crate::rt::{now_ns, sleep_until};
+
+/// Controller heartbeat period (20 Hz).
+const HEARTBEAT_PERIOD_NS: u64 = 50_000_000;
+/// Most samples taken from one topic per poll (keeps each poll bounded).
+const RECEIVE_BUDGET: usize = 64;
+/// Corrections remembered to match their send times with the cycle that applied them.
+const FORWARDED_MEMORY: usize = 64;
+
+/// What the link thread measured and counted over a run.
+#[derive(Debug, Clone)]
+pub struct LinkSummary {
+    /// Commands received (replay chunks counted one by one).
+    pub commands_received: u64,
+    /// Commands refused before reaching the cycle.
+    pub commands_refused: u64,
+    /// Corrections received.
+    pub corrections_received: u64,
+    /// Robot states published.
+    pub states_published: u64,
+    /// Correction published by the sidecar → taken off the link here (ns).
+    pub correction_transport_ns: Histogram<u64>,
+    /// Correction published by the sidecar → the cycle that first commanded toward it (ns).
+    pub correction_to_command_ns: Histogram<u64>,
+    /// Cycle → its robot state published on the link (ns).
+    pub state_publish_ns: Histogram<u64>,
+}
+
+impl LinkSummary {
+    /// The report's link section; the counts the cycle keeps are passed in.
+    pub fn report(
+        &self,
+        corrections_accepted: u64,
+        corrections_rejected: u64,
+        states_dropped: u64,
+    ) -> IpcLatency {
+        let percentiles = |h: &Histogram<u64>| (!h.is_empty()).then(|| Percentiles::from_ns(h));
+        IpcLatency {
+            commands_received: self.commands_received,
+            commands_refused: self.commands_refused,
+            corrections_received: self.corrections_received,
+            corrections_accepted,
+            corrections_rejected,
+            states_published: self.states_published,
+            states_dropped,
+            correction_transport_us: percentiles(&self.correction_transport_ns),
+            correction_to_command_us: percentiles(&self.correction_to_command_ns),
+            state_publish_us: percentiles(&self.state_publish_ns),
+        }
+    }
+
+    fn new() -> Self {
+        let histogram = || Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
+        Self {
+            commands_received: 0,
+            commands_refused: 0,
+            corrections_received: 0,
+            states_published: 0,
+            correction_transport_ns: histogram(),
+            correction_to_command_ns: histogram(),
+            state_publish_ns: histogram(),
+        }
+    }
+}
+
+struct Ports {
+    robot_state: Publisher<RobotState>,
+    status: Publisher<Status>,
+    heartbeat: Publisher<Heartbeat>,
+    command: Subscriber<Command>,
+    correction: Subscriber<Correction>,
+    sidecar_heartbeat: Subscriber<Heartbeat>,
+    // Keeps the node (and with it the ports' resources) alive.
+    _link: Link,
+}
+
+impl Ports {
+    fn open(instance: &str) -> anyhow::Result<Self> {
+        let link = Link::open(instance, "osil-controller")?;
+        Ok(Self {
+            robot_state: link.publisher(&ipc::ROBOT_STATE)?,
+            status: link.publisher(&ipc::STATUS)?,
+            heartbeat: link.publisher(&ipc::CONTROLLER_HEARTBEAT)?,
+            command: link.subscriber(&ipc::COMMAND)?,
+            correction: link.subscriber(&ipc::CORRECTION)?,
+            sidecar_heartbeat: link.subscriber(&ipc::SIDECAR_HEARTBEAT)?,
+            _link: link,
+        })
+    }
+}
+
+/// The running link thread.
+pub struct LinkThread {
+    stop: Arc<AtomicBool>,
+    handle: JoinHandle<LinkSummary>,
+}
+
+impl LinkThread {
+    /// Opens the ports (on the new thread: iceoryx2 ports stay on the thread that made them)
+    /// and starts polling; fails if the ports cannot be opened.
+    pub fn spawn(config: &ControllerConfig, bridge: Arc<RtBridge>) -> anyhow::Result<Self> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let (ready_tx, ready_rx) = mpsc::channel();
+        let instance = config.link.instance.clone();
+        let period_ns = config.link.poll_period_us * 1000;
+        let decoder = CommandDecoder::new(config);
+        let flag = stop.clone();
+        let handle = std::thread::Builder::new()
+            .name("ipc-link".into())
+            .spawn(move || {
+                let ports = match Ports::open(&instance) {
+                    Ok(p) => {
+                        let _ = ready_tx.send(Ok(()));
+                        p
+                    }
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e));
+                        return LinkSummary::new();
+                    }
+                };
+                Poller::new(ports, bridge, decoder).run(&flag, period_ns)
+            })?;
+        ready_rx
+            .recv()
+            .context("the link thread ended before opening its ports")?
+            .with_context(|| format!("opening the iceoryx2 link osil/{}", config.link.instance))?;
+        Ok(Self { stop, handle })
+    }
+
+    /// Stops the thread after a last poll and returns its summary.
+    pub fn finish(self) -> LinkSummary {
+        self.stop.store(true, Ordering::Release);
+        self.handle.join().unwrap_or_else(|_| LinkSummary::new())
+    }
+}
+
+struct Poller {
+    ports: Ports,
+    bridge: Arc<RtBridge>,
+    decoder: CommandDecoder,
+    summary: LinkSummary,
+    commanded: Isometry3<f64>,
+    /// The last status the cycle reported: its counters go into the link's own refusals.
+    last_status: Option<Status>,
+    status_seq: u64,
+    forwarded: VecDeque<(u64, u64)>,
+    applied_seq: u64,
+    heartbeat_seq: u64,
+    last_heartbeat_ns: u64,
+}
+
+impl Poller {
+    fn new(ports: Ports, bridge: Arc<RtBridge>, decoder: CommandDecoder) -> Self {
+        Self {
+            ports,
+            bridge,
+            decoder,
+            summary: LinkSummary::new(),
+            commanded: Isometry3::identity(),
+            last_status: None,
+            status_seq: 0,
+            forwarded: VecDeque::with_capacity(FORWARDED_MEMORY),
+            applied_seq: 0,
+            heartbeat_seq: 0,
+            last_heartbeat_ns: 0,
+        }
+    }
+
+    fn run(mut self, stop: &AtomicBool, period_ns: u64) -> LinkSummary {
+        let mut next = now_ns();
+        loop {
+            let stopping = stop.load(Ordering::Acquire);
+            self.poll_once();
+            if stopping {
+                return self.summary;
+            }
+            next += period_ns;
+            let now = now_ns();
+            if next < now {
+                next = now + period_ns;
+            }
+            sleep_until(next);
+        }
+    }
+
+    fn poll_once(&mut self) {
+        let now = now_ns();
+        for _ in 0..RECEIVE_BUDGET {
+            match self.ports.sidecar_heartbeat.receive() {
+                Ok(Some(_)) => self.bridge.saw_sidecar(now),
+                _ => break,
+            }
+        }
+        self.take_commands(now);
+        self.take_corrections(now);
+        self.publish_states();
+        self.publish_statuses();
+        while self.bridge.disposal.pop().is_some() {}
+        if now.saturating_sub(self.last_heartbeat_ns) >= HEARTBEAT_PERIOD_NS {
+            self.last_heartbeat_ns = now;
+            self.heartbeat_seq += 1;
+            let beat = Heartbeat {
+                seq: self.heartbeat_seq,
+                time_ns: now,
+                pid: std::process::id(),
+                reserved: 0,
+            };
+            if let Err(e) = publish(&self.ports.heartbeat, beat) {
+                tracing::warn!("controller heartbeat not sent: {e}");
+            }
+        }
+    }
+
+    fn take_commands(&mut self, now: u64) {
+        for _ in 0..RECEIVE_BUDGET {
+            let command = match self.ports.command.receive() {
+                Ok(Some(sample)) => *sample,
+                _ => break,
+            };
+            self.summary.commands_received += 1;
+            self.bridge.saw_sidecar(now);
+            match self.decoder.decode(&command, &self.commanded) {
+                Ok(Some(checked)) => {
+                    if self.bridge.commands.push(checked).is_err() {
+                        self.refuse(Refusal {
+                            seq: command.seq,
+                            subtask: command.subtask,
+                            reason: osil_shared::ipc::Reason::BadCommand,
+                            detail: "the controller's command queue is full".into(),
+                        });
+                    }
+                }
+                Ok(None) => {}
+                Err(refusal) => self.refuse(refusal),
+            }
+        }
+    }
+
+    fn refuse(&mut self, refusal: Refusal) {
+        self.summary.commands_refused += 1;
+        tracing::warn!(
+            "command {} (subtask {}) refused: {}: {}",
+            refusal.seq,
+            refusal.subtask,
+            refusal.reason.name(),
+            refusal.detail
+        );
+        let mut status = self.last_status.unwrap_or(Status {
+            seq: 0,
+            time_ns: 0,
+            command_seq: 0,
+            subtask: 0,
+            phase: Phase::Idle.code(),
+            reason: 0,
+            mode: 0,
+            corrections_accepted: 0,
+            corrections_rejected_by: [0; 16],
+            detail: [0; ipc::STATUS_DETAIL_LEN],
+        });
+        status.time_ns = now_ns();
+        status.command_seq = refusal.seq;
+        status.subtask = refusal.subtask;
+        status.phase = Phase::Fault.code();
+        status.reason = refusal.reason.code();
+        status.set_detail(&refusal.detail);
+        self.send_status(status);
+    }
+
+    fn take_corrections(&mut self, now: u64) {
+        for _ in 0..RECEIVE_BUDGET {
+            let correction = match self.ports.correction.receive() {
+                Ok(Some(sample)) => *sample,
+                _ => break,
+            };
+            self.summary.corrections_received += 1;
+            self.bridge.saw_sidecar(now);
+            let _ = self
+                .summary
+                .correction_transport_ns
+                .record(now.saturating_sub(correction.sent_ns).max(1));
+            if self.forwarded.len() == FORWARDED_MEMORY {
+                self.forwarded.pop_front();
+            }
+            self.forwarded
+                .push_back((correction.seq, correction.sent_ns));
+            self.bridge.push_correction(correction);
+        }
+    }
+
+    fn publish_states(&mut self) {
+        while let Some(state) = self.bridge.states.pop() {
+            if let Ok(pose) = isometry_from_franka(&state.o_t_ee_c) {
+                self.commanded = pose;
+            }
+            if state.correction_seq != self.applied_seq {
+                self.applied_seq = state.correction_seq;
+                if let Some(&(_, sent)) = self
+                    .forwarded
+                    .iter()
+                    .find(|(s, _)| *s == state.correction_seq)
+                {
+                    let _ = self
+                        .summary
+                        .correction_to_command_ns
+                        .record(state.correction_applied_ns.saturating_sub(sent).max(1));
+                }
+            }
+            match publish(&self.ports.robot_state, state) {
+                Ok(_) => self.summary.states_published += 1,
+                Err(e) => tracing::warn!("robot state not published: {e}"),
+            }
+            let _ = self
+                .summary
+                .state_publish_ns
+                .record(now_ns().saturating_sub(state.time_ns).max(1));
+        }
+    }
+
+    fn publish_statuses(&mut self) {
+        while let Some(status) = self.bridge.statuses.pop() {
+            self.last_status = Some(status);
+            self.send_status(status);
+        }
+    }
+
+    fn send_status(&mut self, mut status: Status) {
+        self.status_seq += 1;
+        status.seq = self.status_seq;
+        if let Err(e) = publish(&self.ports.status, status) {
+            tracing::warn!("status not published: {e}");
+        }
+    }
+}
