@@ -294,6 +294,7 @@ impl ServedController {
         self.bridge.push_state(RobotState {
             seq: self.state_seq,
             time_ns: now,
+            arm_time_s: state.time_s,
             o_t_ee: isometry_to_franka(&state.pose),
             o_t_ee_c: isometry_to_franka(commanded),
             gripper_width_m: self.inner.gripper_width_m(),

@@ -155,6 +155,8 @@ pub struct RobotState {
     pub seq: u64,
     /// `CLOCK_MONOTONIC` time of the cycle (ns), comparable across processes on one host.
     pub time_ns: u64,
+    /// The arm's own clock (s): advances by the control period per cycle, lost cycles included.
+    pub arm_time_s: f64,
     /// Measured `O_T_EE`, column-major.
     pub o_t_ee: [f64; 16],
     /// Commanded `O_T_EE_c`, column-major.
