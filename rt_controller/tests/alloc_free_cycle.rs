@@ -65,9 +65,10 @@ fn count_on_this_thread<T>(f: impl FnOnce() -> T) -> (T, u64) {
 
 /// Runs `controller` on a fast-paced mock arm on a fresh thread, counting that thread's
 /// allocations during the whole control session; returns (allocations, cycles).
-fn run_counted(
+fn run_counted<H: CycleHandler + Send + 'static>(
     config: &osil_shared::config::ControllerConfig,
-    controller: Controller,
+    controller: H,
+    cycles_of: fn(&H) -> u64,
     gripper: Arc<GripperLink>,
     mut arm: MockArm,
 ) -> (u64, u64) {
@@ -82,13 +83,17 @@ fn run_counted(
         let mut controller = controller;
         let (result, n) = count_on_this_thread(|| arm.control(&mut controller, &mut recorder));
         result.unwrap();
-        (n, controller.stats().cycles)
+        (n, cycles_of(&controller))
     })
     .join()
     .unwrap();
     stop.store(true, Ordering::Release);
     gripper_thread.join().unwrap();
     (allocations, cycles)
+}
+
+fn controller_cycles(c: &Controller) -> u64 {
+    c.stats().cycles
 }
 
 #[test]
@@ -114,8 +119,13 @@ fn replay_with_gripper_events_allocates_nothing_per_cycle() {
         gripper.clone(),
         common::never(),
     );
-    let (allocations, cycles) =
-        run_counted(&config, controller, gripper, MockArm::new(&config.arm.sim));
+    let (allocations, cycles) = run_counted(
+        &config,
+        controller,
+        controller_cycles,
+        gripper,
+        MockArm::new(&config.arm.sim),
+    );
     assert!(cycles >= 10_000, "only {cycles} cycles");
     assert_eq!(
         allocations, 0,
@@ -424,25 +434,14 @@ fn the_served_cycle_with_the_link_attached_allocates_nothing() {
         let stop = stop.clone();
         std::thread::spawn(move || scripted_sidecar(&instance, stop))
     };
-    let mut arm = MockArm::new(&config.arm.sim);
-    let gripper_stop = Arc::new(AtomicBool::new(false));
-    let gripper_handle = {
-        let (link, stop) = (gripper.clone(), gripper_stop.clone());
-        let mut g = arm.take_gripper().unwrap();
-        std::thread::spawn(move || link.serve(g.as_mut(), &stop))
-    };
-    let (mut recorder, _source) = sample_ring(config.profile.ring_capacity);
-    let (allocations, cycles) = std::thread::spawn(move || {
-        let mut served = served;
-        let (result, n) = count_on_this_thread(|| arm.control(&mut served, &mut recorder));
-        result.unwrap();
-        (n, served.stats().cycles)
-    })
-    .join()
-    .unwrap();
+    let (allocations, cycles) = run_counted(
+        &config,
+        served,
+        |s: &ServedController| s.stats().cycles,
+        gripper,
+        MockArm::new(&config.arm.sim),
+    );
     let (states, accepted, rejected, done) = sidecar.join().unwrap();
-    gripper_stop.store(true, Ordering::Release);
-    gripper_handle.join().unwrap();
     let summary = link.finish();
     println!(
         "{cycles} cycles; sidecar saw {states} states, {accepted} corrections applied, {rejected} rejected, {done} done; link: {} commands, {} corrections",

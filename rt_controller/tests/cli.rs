@@ -89,3 +89,38 @@ fn help_explains_every_subcommand() {
         assert!(help.contains(sub), "--help lists {sub}:\n{help}");
     }
 }
+
+#[test]
+fn serving_refuses_a_fast_paced_mock_and_a_bad_link_instance() {
+    let dir = std::env::temp_dir().join(format!("osil-cli-serve-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |name: &str, text: String| {
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        let out = bin()
+            .arg("--config")
+            .arg(&path)
+            .arg("serve")
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, stderr) = run(
+        "fast.toml",
+        mock_toml().replace("pacing = \"realtime\"", "pacing = \"fast\""),
+    );
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("pacing"), "{stderr}");
+    let (code, stderr) = run(
+        "instance.toml",
+        mock_toml().replace("instance = \"default\"", "instance = \"two words\""),
+    );
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("instance.toml") && stderr.contains("link.instance"),
+        "{stderr}"
+    );
+}

@@ -243,7 +243,7 @@ fn a_killed_sidecar_stops_the_arm_smoothly_and_a_restarted_one_reconnects() {
         .unwrap();
     // Wait until the arm moves fast (≥ 0.1 m/s), then kill the sidecar.
     let mut previous = commanded(&start);
-    let (at, fast) = recorder
+    let (at, _) = recorder
         .wait_for(0, wait, |s| {
             let now = commanded(s);
             let step = translation_distance(&now, &previous);
@@ -325,4 +325,79 @@ fn a_killed_sidecar_stops_the_arm_smoothly_and_a_restarted_one_reconnects() {
     let back = observer.latest_state().unwrap();
     let want = Isometry3::translation(0.0, -0.05, 0.0) * commanded(end);
     assert_close("after the restart", &commanded(&back), &want);
+}
+
+/// A sidecar whose logic hangs (no call on the link for 2 s) loses its heartbeat although
+/// its heartbeat thread lives: the arm brakes and holds as if the sidecar had died.
+#[test]
+fn a_hung_sidecar_stops_the_arm_like_a_dead_one() {
+    let controller = ControllerProcess::start(|_| {});
+    let recorder = StateRecorder::start(&controller.instance);
+    let (mut link, start) = connect(&controller);
+    // Slow enough that the motion outlasts the hang detection.
+    let far = Isometry3::translation(0.0, 0.55, 0.0) * commanded(&start);
+    let before = std::time::Instant::now();
+    link.goto(SUBTASK, &far).unwrap();
+    let (_, tripped) = recorder
+        .wait_for(0, Duration::from_secs(6), |s| {
+            s.error_bits & error_bits::WATCHDOG != 0
+        })
+        .unwrap_or_else(|| panic!("the watchdog never tripped\n{}", controller.log_text()));
+    let hung_for = before.elapsed();
+    assert!(
+        hung_for >= Duration::from_millis(2000),
+        "tripped after {hung_for:?}, before the hang limit"
+    );
+    assert_eq!(
+        ControllerMode::from_code(tripped.mode),
+        Some(ControllerMode::Stopped)
+    );
+    let moved = translation_distance(&commanded(&tripped), &commanded(&start));
+    assert!(
+        moved < 0.5,
+        "the arm reached the goal ({moved:.3} m) before the test could tell"
+    );
+    drop(link);
+}
+
+/// `bench-link --json` keeps its contract: the three figures with p50 ≤ p99 ≤ p99.9 ≤ max,
+/// every probe answered, every correction timed.
+#[test]
+fn bench_link_prints_the_contracted_json() {
+    let config = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/mock.toml");
+    let out = Command::new(binary("perception_sidecar"))
+        .arg("bench-link")
+        .arg("--config")
+        .arg(&config)
+        .args(["--messages", "3000", "--corrections", "20", "--json"])
+        .arg("--controller")
+        .arg(binary("rt_controller"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    for figure in ["one_way_us", "round_trip_us", "correction_to_command_ms"] {
+        let f = &report[figure];
+        let q: Vec<f64> = ["p50", "p99", "p99_9", "max"]
+            .iter()
+            .map(|k| {
+                f[k].as_f64()
+                    .unwrap_or_else(|| panic!("{figure}.{k} missing: {report}"))
+            })
+            .collect();
+        assert!(
+            q[0] > 0.0 && q.windows(2).all(|w| w[0] <= w[1]),
+            "{figure}: {q:?}"
+        );
+    }
+    assert_eq!(report["lost"], 0);
+    assert_eq!(report["messages"], 3000);
+    assert_eq!(report["corrections"], 20);
+    // The control path waits for the next 1 kHz cycle: well under a second, above zero.
+    assert!(report["correction_to_command_ms"]["p50"].as_f64().unwrap() < 100.0);
 }

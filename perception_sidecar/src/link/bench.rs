@@ -120,16 +120,49 @@ fn histogram() -> Histogram<u64> {
     Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds")
 }
 
-/// Runs the benchmark against a controller started from `controller` with `config`.
+/// `config` for the benchmark's own controller: the mock arm, and a link instance of its own
+/// (so a controller already serving the configured instance is never disturbed); written
+/// to a temporary file.
+fn bench_config(config: &Path) -> anyhow::Result<(PathBuf, ControllerConfig)> {
+    let text =
+        std::fs::read_to_string(config).with_context(|| format!("reading {}", config.display()))?;
+    let mut table: toml::Table = text
+        .parse()
+        .with_context(|| format!("{}: not TOML", config.display()))?;
+    let instance = format!("bench-link-{}", std::process::id());
+    let section = |table: &mut toml::Table, name: &str| -> anyhow::Result<toml::Table> {
+        Ok(match table.remove(name) {
+            Some(toml::Value::Table(t)) => t,
+            None => toml::Table::new(),
+            Some(_) => bail!("{}: [{name}] is not a table", config.display()),
+        })
+    };
+    let mut link = section(&mut table, "link")?;
+    link.insert("instance".into(), instance.clone().into());
+    table.insert("link".into(), link.into());
+    let mut arm = section(&mut table, "arm")?;
+    arm.insert("backend".into(), "mock".into());
+    table.insert("arm".into(), arm.into());
+    let path = std::env::temp_dir().join(format!("osil-{instance}.toml"));
+    std::fs::write(&path, toml::to_string(&table)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    let parsed: ControllerConfig = load_toml(&path)
+        .with_context(|| format!("{} (as the benchmark's mock-arm copy)", config.display()))?;
+    Ok((path, parsed))
+}
+
+/// Runs the benchmark against a controller started from `controller` with a mock-arm copy
+/// of `config_path`.
 pub fn run(
     controller: &Path,
     config_path: &Path,
     messages: usize,
     corrections: usize,
 ) -> anyhow::Result<BenchReport> {
-    let config: ControllerConfig = load_toml(config_path)?;
+    load_toml::<ControllerConfig>(config_path)?;
+    let (own_config, config) = bench_config(config_path)?;
     let instance = &config.link.instance;
-    let _process = ControllerProcess::start(controller, config_path)?;
+    let _process = ControllerProcess::start(controller, &own_config)?;
     let mut link = SidecarLink::connect(instance)?;
     link.wait_for_controller(Duration::from_secs(20))
         .context("the controller did not come up")?;
@@ -151,6 +184,12 @@ fn transport(
     instance: &str,
     messages: usize,
 ) -> anyhow::Result<(Histogram<u64>, Histogram<u64>, usize)> {
+    // The echo port sits on the last CPU; poll from the one before it.
+    if let Some(ids) = core_affinity::get_core_ids() {
+        if ids.len() >= 2 {
+            core_affinity::set_for_current(ids[ids.len() - 2]);
+        }
+    }
     let link = Link::open(instance, "osil-bench-link")?;
     let ping = link.publisher(&ipc::ECHO_PING)?;
     let pong = link.subscriber(&ipc::ECHO_PONG)?;

@@ -59,14 +59,15 @@ pub enum LinkClientError {
     ReplayLength(usize),
 }
 
-/// The sidecar's connection to the controller.
+/// The sidecar's connection to the controller. Its heartbeat keeps going while the owner
+/// calls it at least every [`super::heartbeat::HANG_NS`] (2 s): a hung owner stops the arm.
 pub struct SidecarLink {
     correction: Publisher<Correction>,
     command: Publisher<Command>,
     robot_state: Subscriber<RobotState>,
     status: Subscriber<Status>,
     controller_heartbeat: Subscriber<Heartbeat>,
-    _heartbeat: HeartbeatThread,
+    heartbeat: HeartbeatThread,
     _link: Link,
     next_seq: u64,
     latest_state: Option<RobotState>,
@@ -85,7 +86,7 @@ impl SidecarLink {
             robot_state: link.subscriber(&ipc::ROBOT_STATE)?,
             status: link.subscriber(&ipc::STATUS)?,
             controller_heartbeat: link.subscriber(&ipc::CONTROLLER_HEARTBEAT)?,
-            _heartbeat: HeartbeatThread::start(instance)?,
+            heartbeat: HeartbeatThread::start(instance)?,
             _link: link,
             // Numbers from the clock: a restarted sidecar never reuses an old number.
             next_seq: now_ns(),
@@ -97,6 +98,7 @@ impl SidecarLink {
 
     /// Takes what arrived: robot states (keeping the newest), the controller heartbeat.
     fn drain(&mut self) {
+        self.heartbeat.progress();
         if let Some(s) = newest(&self.robot_state, ipc::ROBOT_STATE.buffer + 1) {
             self.latest_state = Some(s);
             self.controller_seen = Some(Instant::now());
@@ -152,6 +154,7 @@ impl SidecarLink {
     ) -> Result<RobotState, LinkClientError> {
         let deadline = Instant::now() + timeout;
         loop {
+            self.heartbeat.progress();
             for _ in 0..=ipc::ROBOT_STATE.buffer {
                 let Ok(Some(sample)) = self.robot_state.receive() else {
                     break;
@@ -172,6 +175,7 @@ impl SidecarLink {
 
     /// Statuses that arrived since the last call, oldest first.
     pub fn statuses(&mut self) -> Vec<Status> {
+        self.heartbeat.progress();
         let mut out = Vec::new();
         for _ in 0..=ipc::STATUS.buffer {
             match self.status.receive() {
@@ -239,6 +243,7 @@ impl SidecarLink {
     }
 
     fn send(&mut self, mut command: Command) -> Result<u64, LinkClientError> {
+        self.heartbeat.progress();
         command.sent_ns = now_ns();
         publish(&self.command, command).map_err(|detail| LinkClientError::Send {
             what: "a command",
@@ -322,6 +327,7 @@ impl SidecarLink {
         capture_time_ns: u64,
         converged: bool,
     ) -> Result<u64, LinkClientError> {
+        self.heartbeat.progress();
         let seq = self.take_seq();
         let correction = Correction {
             seq,

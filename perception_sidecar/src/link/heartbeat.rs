@@ -1,8 +1,13 @@
 //! The sidecar's heartbeat: its own node on its own thread (iceoryx2 ports stay on the thread
 //! that made them), publishing at 40 Hz — twice the contract's 20 Hz, so one late beat never
 //! trips the controller's watchdog.
+//!
+//! A thread of its own keeps beating while the sequencer computes (a GICP step may take
+//! longer than the watchdog's 100 ms), but it must not hide a hung sequencer: it beats only
+//! while the client shows progress — any call on the link — within [`HANG_NS`]. A sidecar
+//! whose logic hangs therefore stops the arm, like one that crashed.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc};
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -12,9 +17,13 @@ use osil_shared::ipc::{self, publish, Heartbeat, Link, LinkError};
 
 const PERIOD: Duration = Duration::from_millis(25);
 
+/// No call on the link for this long (ns) counts as a hang: the heartbeat stops.
+pub const HANG_NS: u64 = 2_000_000_000;
+
 /// A running heartbeat; stops when dropped.
 pub struct HeartbeatThread {
     stop: Arc<AtomicBool>,
+    progress_ns: Arc<AtomicU64>,
     handle: Option<JoinHandle<()>>,
 }
 
@@ -23,6 +32,8 @@ impl HeartbeatThread {
     pub fn start(instance: &str) -> Result<Self, LinkError> {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
+        let progress_ns = Arc::new(AtomicU64::new(now_ns()));
+        let progress = progress_ns.clone();
         let instance = instance.to_string();
         let (ready_tx, ready_rx) = mpsc::channel();
         let handle = std::thread::Builder::new()
@@ -42,14 +53,17 @@ impl HeartbeatThread {
                 };
                 let mut seq = 0;
                 while !flag.load(Ordering::Acquire) {
-                    seq += 1;
-                    let beat = Heartbeat {
-                        seq,
-                        time_ns: now_ns(),
-                        pid: std::process::id(),
-                        reserved: 0,
-                    };
-                    let _ = publish(&publisher, beat);
+                    let now = now_ns();
+                    if now.saturating_sub(progress.load(Ordering::Relaxed)) < HANG_NS {
+                        seq += 1;
+                        let beat = Heartbeat {
+                            seq,
+                            time_ns: now,
+                            pid: std::process::id(),
+                            reserved: 0,
+                        };
+                        let _ = publish(&publisher, beat);
+                    }
                     std::thread::sleep(PERIOD);
                 }
             })
@@ -59,8 +73,14 @@ impl HeartbeatThread {
             .expect("the heartbeat thread reports whether it opened its port")?;
         Ok(Self {
             stop,
+            progress_ns,
             handle: Some(handle),
         })
+    }
+
+    /// Notes that the client is making progress (keeps the heartbeat going).
+    pub fn progress(&self) {
+        self.progress_ns.fetch_max(now_ns(), Ordering::Relaxed);
     }
 }
 

@@ -4,6 +4,6 @@
 
 pub mod bench;
 pub mod client;
-mod heartbeat;
+pub mod heartbeat;
 
 pub use client::{LinkClientError, SidecarLink};

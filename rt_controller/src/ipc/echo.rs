@@ -30,6 +30,13 @@ impl EchoPort {
         let handle = std::thread::Builder::new()
             .name("ipc-echo".into())
             .spawn(move || {
+                // The benchmark's peer pins itself to the CPU before the last one; this port takes
+                // the last, so the two busy pollers never share a core.
+                if let Some(last) =
+                    core_affinity::get_core_ids().and_then(|ids| ids.last().copied())
+                {
+                    core_affinity::set_for_current(last);
+                }
                 let opened = Link::open(&instance, "osil-controller-echo").and_then(|link| {
                     let ping = link.subscriber(&ipc::ECHO_PING)?;
                     let pong = link.publisher(&ipc::ECHO_PONG)?;
