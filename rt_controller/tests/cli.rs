@@ -85,6 +85,7 @@ fn help_explains_every_subcommand() {
         "profile",
         "fake-franka",
         "check-config",
+        "serve",
     ] {
         assert!(help.contains(sub), "--help lists {sub}:\n{help}");
     }
