@@ -13,7 +13,8 @@ use nalgebra::Vector3;
 use perception_sidecar::align::frame::RgbdFrame;
 use perception_sidecar::align::localize::GeometricLocalizer;
 use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
-use perception_sidecar::align::synthetic::{look_at, render, three_object_table};
+use perception_sidecar::align::synthetic::{look_at, three_object_table};
+use perception_sidecar::sim::{DepthModel, Renderer};
 
 fn png(img: image::DynamicImage) -> Vec<u8> {
     let mut out = Cursor::new(Vec::new());
@@ -31,23 +32,28 @@ fn main() {
         .unwrap_or(40);
     let camera = osil_shared::camera::CameraIntrinsics::d435_640x480();
     let scene = three_object_table();
-    let (kf, kf_masks) = render(
+    let renderer = Renderer::new(&camera);
+    let sensor = DepthModel {
+        sigma_at_1m: 0.001,
+        ..DepthModel::default()
+    };
+    let kf_view = renderer.render(
         &scene,
-        &camera,
         &look_at(Vector3::new(0.0, -0.25, 0.33), Vector3::new(0.0, 0.0, 0.02)),
-        0.001,
+        &sensor,
         1,
     );
-    let (live, live_masks) = render(
+    let live_view = renderer.render(
         &scene,
-        &camera,
         &look_at(
             Vector3::new(0.03, -0.23, 0.35),
             Vector3::new(0.01, 0.01, 0.0),
         ),
-        0.001,
+        &sensor,
         2,
     );
+    let (kf, kf_masks) = (kf_view.frame.clone(), vec![kf_view.mask(0)]);
+    let (live, live_masks) = (live_view.frame.clone(), vec![live_view.mask(0)]);
     let (color_png, depth_png) = (
         png(live.color.clone().into()),
         png(live.depth.clone().into()),

@@ -4,3 +4,4 @@
 
 pub mod align;
 pub mod link;
+pub mod sim;

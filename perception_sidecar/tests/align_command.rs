@@ -6,14 +6,22 @@ use std::process::Command;
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use osil_shared::se3::isometry_from_rows;
-use perception_sidecar::align::synthetic::{look_at, render, three_object_table};
+use perception_sidecar::align::synthetic::{look_at, three_object_table};
+use perception_sidecar::sim::{DepthModel, Renderer};
+
+/// One alignment, from a view 3 cm and ~8° away, under the D435-like sensor model (noise,
+/// 1 mm quantisation, edge holes, dropouts): over ten noise draws the cube's centre lands
+/// 0.1–3.4 mm off (two clusters: some draws settle GICP a few millimetres away). The ALIGN
+/// loop refines from there; one shot must stay within this.
+const SINGLE_SHOT_MM: f64 = 4.0;
 
 struct Fixture {
     dir: PathBuf,
     truth: Isometry3<f64>,
 }
 
-/// Renders the keyframe and a live view whose camera moved 3 cm and turned ~8°.
+/// Renders the keyframe and a live view whose camera moved 3 cm and turned ~8°, through the
+/// simulated D435.
 fn fixture(name: &str) -> Fixture {
     let dir = std::env::temp_dir().join(format!("osil-align-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -28,12 +36,14 @@ fn fixture(name: &str) -> Fixture {
         Vector3::new(0.03, -0.23, 0.35),
         Vector3::new(0.01, 0.01, 0.0),
     );
-    let (kf, kf_masks) = render(&three_object_table(), &cam, &t_w_kf, 0.001, 1);
-    let (live, live_masks) = render(&three_object_table(), &cam, &t_w_live, 0.001, 2);
-    kf.save(&dir.join("kf")).unwrap();
-    live.save(&dir.join("live")).unwrap();
-    kf_masks[0].save(&dir.join("kf.mask.png")).unwrap();
-    live_masks[0].save(&dir.join("live.mask.png")).unwrap();
+    let renderer = Renderer::new(&cam);
+    let sensor = DepthModel::default();
+    let kf = renderer.render(&three_object_table(), &t_w_kf, &sensor, 1);
+    let live = renderer.render(&three_object_table(), &t_w_live, &sensor, 2);
+    kf.frame.save(&dir.join("kf")).unwrap();
+    live.frame.save(&dir.join("live")).unwrap();
+    kf.mask(0).save(&dir.join("kf.mask.png")).unwrap();
+    live.mask(0).save(&dir.join("live.mask.png")).unwrap();
     // T_O_cam(keyframe) = T_O_cam(live)·ΔT_cam.
     Fixture {
         dir,
@@ -120,7 +130,7 @@ fn with_both_masks_the_camera_motion_is_recovered() {
         ],
     );
     assert_eq!(code, 0, "{err}");
-    let v = check_accurate(&f, &out, 1.0);
+    let v = check_accurate(&f, &out, SINGLE_SHOT_MM);
     assert!(v["fitness"].as_f64().unwrap() > 0.8, "{v}");
 }
 
@@ -129,7 +139,7 @@ fn without_a_target_mask_the_target_is_localised_among_other_objects() {
     let f = fixture("localise");
     let (code, out, err) = align(&f, &["--source-mask", "kf.mask.png"]);
     assert_eq!(code, 0, "{err}");
-    check_accurate(&f, &out, 1.5);
+    check_accurate(&f, &out, SINGLE_SHOT_MM);
 }
 
 #[test]
@@ -137,7 +147,7 @@ fn without_any_mask_the_central_object_is_aligned() {
     let f = fixture("nomask");
     let (code, out, err) = align(&f, &[]);
     assert_eq!(code, 0, "{err}");
-    check_accurate(&f, &out, 1.5);
+    check_accurate(&f, &out, SINGLE_SHOT_MM);
 }
 
 fn assert_refused(f: &Fixture, extra: &[&str], file: &str, reason: &str) {
