@@ -8,7 +8,7 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use osil_shared::camera::CameraIntrinsics;
 use perception_sidecar::align::synthetic::look_at;
-use perception_sidecar::sim::{Body, DepthModel, Part, Renderer, Shape, Surface, World};
+use perception_sidecar::sim::{Body, BodyKind, DepthModel, Part, Renderer, Shape, Surface, World};
 
 fn scene() -> World {
     let mut world = World::table(Surface::Checker {
@@ -61,6 +61,7 @@ fn scene() -> World {
     ));
     world.bodies.push(Body {
         name: "screwdriver".into(),
+        kind: BodyKind::Movable,
         pose: at(-0.06, -0.07, 0.012, 0.6),
         parts: vec![
             Part {

@@ -5,7 +5,7 @@
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use osil_shared::camera::CameraIntrinsics;
 use perception_sidecar::align::synthetic::look_at;
-use perception_sidecar::sim::{Body, DepthModel, Part, Renderer, Shape, Surface, World};
+use perception_sidecar::sim::{Body, BodyKind, DepthModel, Part, Renderer, Shape, Surface, World};
 
 const TABLE: [u8; 3] = [150, 140, 120];
 
@@ -105,6 +105,7 @@ fn depth_lies_on_the_surfaces_of_every_shape_including_a_compound_body() {
         .collect();
     bodies.push(Body {
         name: "compound".into(),
+        kind: BodyKind::Movable,
         pose: turned(0.0, 0.09, 0.05),
         parts: vec![
             Part {

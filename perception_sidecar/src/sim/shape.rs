@@ -139,6 +139,23 @@ impl Shape {
         }
     }
 
+    /// Half the shape's extent along the unit direction `dir` (shape frame): its support
+    /// function, `max p·dir` over the solid.
+    pub fn half_extent_along(&self, dir: &Vector3<f64>) -> f64 {
+        match *self {
+            Shape::Cuboid { half } => half.dot(&dir.abs()),
+            Shape::Cylinder {
+                radius,
+                half_height,
+            } => radius * dir.xy().norm() + half_height * dir.z.abs(),
+            Shape::Ellipsoid { radii } => radii.component_mul(dir).norm(),
+            Shape::Capsule {
+                radius,
+                half_length,
+            } => radius + half_length * dir.z.abs(),
+        }
+    }
+
     /// The nearest entry of the ray `o + t·d` (t > 0, shape frame): (t, outward unit normal).
     pub fn intersect(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<(f64, Vector3<f64>)> {
         match *self {
@@ -325,6 +342,32 @@ mod tests {
                     );
                 }
                 assert!(hit_n.dot(&n) > -1e-9 || (hit - p.coords).norm() > 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn the_support_function_bounds_every_surface_sample_and_is_reached() {
+        let mut rng = SmallRng::seed_from_u64(5);
+        for shape in shapes() {
+            for dir in [
+                Vector3::x(),
+                Vector3::y(),
+                Vector3::z(),
+                Vector3::new(1.0, 2.0, -1.0).normalize(),
+            ] {
+                let extent = shape.half_extent_along(&dir);
+                let reached = (0..4000)
+                    .map(|_| shape.sample_surface(&mut rng).0.coords.dot(&dir))
+                    .fold(f64::MIN, f64::max);
+                assert!(
+                    reached <= extent + 1e-9,
+                    "{shape:?} along {dir}: {reached} > {extent}"
+                );
+                assert!(
+                    reached > extent * 0.95,
+                    "{shape:?} along {dir}: {reached} ≪ {extent}"
+                );
             }
         }
     }

@@ -59,11 +59,29 @@ pub struct Part {
     pub surface: Surface,
 }
 
+/// How a body takes part in the physics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BodyKind {
+    /// Can be grasped, carried and released; settles on what lies below.
+    Movable,
+    /// Stays put (a bucket, a coaster, a board).
+    Fixed,
+    /// Registers a press when the fingertips push its top down by `travel_m`.
+    Button {
+        /// Press depth (m).
+        travel_m: f64,
+    },
+    /// A flat patch of cells (its parts) that a held body wipes away.
+    Smudge,
+}
+
 /// A rigid object: one or more parts (a compound shape) at a pose.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Body {
     /// A short name ("red_block", "cup").
     pub name: String,
+    /// Its role in the physics.
+    pub kind: BodyKind,
     /// Pose of the body frame in the world.
     pub pose: Isometry3<f64>,
     /// Its parts.
@@ -71,10 +89,11 @@ pub struct Body {
 }
 
 impl Body {
-    /// A body of one part at the body origin.
+    /// A movable body of one part at the body origin.
     pub fn single(name: &str, shape: Shape, surface: Surface, pose: Isometry3<f64>) -> Self {
         Self {
             name: name.into(),
+            kind: BodyKind::Movable,
             pose,
             parts: vec![Part {
                 shape,
