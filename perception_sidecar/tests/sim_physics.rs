@@ -2,7 +2,8 @@
 //! carry it, settle it on what lies below when the hand opens (a block, a bucket's floor, the
 //! table), register a button press, and wipe a smudge away under a held eraser.
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Vector3};
+use perception_sidecar::sim::script::tcp_pose;
 use perception_sidecar::sim::{Body, BodyKind, Event, Hand, Part, Physics, Shape, Surface, World};
 
 fn cube(name: &str, x: f64, y: f64, half: f64) -> Body {
@@ -18,13 +19,8 @@ fn cube(name: &str, x: f64, y: f64, half: f64) -> Body {
 
 /// The hand pointing down with its tip at (x, y, z), open by `width_m`.
 fn hand(x: f64, y: f64, z: f64, width_m: f64) -> Hand {
-    let down =
-        Rotation3::from_matrix_unchecked(Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0)));
     Hand {
-        tcp: Isometry3::from_parts(
-            Translation3::new(x, y, z),
-            UnitQuaternion::from_rotation_matrix(&down),
-        ),
+        tcp: tcp_pose(&Vector3::new(x, y, z), 0.0),
         width_m,
     }
 }

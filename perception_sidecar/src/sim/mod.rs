@@ -8,10 +8,13 @@
 
 pub mod physics;
 pub mod render;
+pub mod script;
 pub mod shape;
+pub mod tasks;
 pub mod world;
 
 pub use physics::{Event, Hand, Physics};
 pub use render::{DepthModel, Renderer, View};
 pub use shape::Shape;
+pub use tasks::{randomise, Task, Verdict};
 pub use world::{Body, BodyKind, Light, Part, Surface, World};

@@ -16,7 +16,7 @@ const GRASP_SLACK_M: f64 = 0.006;
 /// How far off the finger axis a body's centre may be and still be grasped (m).
 const GRASP_CENTRING_M: f64 = 0.015;
 /// Opening beyond the held body's width that releases it (m).
-const RELEASE_SLACK_M: f64 = 0.004;
+const RELEASE_SLACK_M: f64 = 0.0015;
 /// Height above a smudge at which a held body still wipes it (m).
 const WIPE_CONTACT_M: f64 = 0.006;
 
@@ -91,6 +91,30 @@ fn part_aabb(world: &World, body: usize, part: usize) -> Aabb {
         center: pose.translation.vector,
         half,
     }
+}
+
+/// The world-axis bounding box of body `body`: (centre, half-sides).
+pub fn bounds(world: &World, body: usize) -> (Vector3<f64>, Vector3<f64>) {
+    let a = body_aabb(world, body);
+    (a.center, a.half)
+}
+
+/// The width of body `body` across fingers that close along the unit `finger_axis` (world),
+/// measured about the body's origin.
+pub fn grasp_width(world: &World, body: usize, finger_axis: &Vector3<f64>) -> f64 {
+    let b = &world.bodies[body];
+    2.0 * b
+        .parts
+        .iter()
+        .map(|p| {
+            let pose = b.pose * p.offset;
+            let local = pose.rotation.inverse() * finger_axis;
+            p.shape.half_extent_along(&local)
+                + (pose.translation.vector - b.pose.translation.vector)
+                    .dot(finger_axis)
+                    .abs()
+        })
+        .fold(0.0, f64::max)
 }
 
 fn body_aabb(world: &World, body: usize) -> Aabb {
@@ -193,18 +217,7 @@ impl Physics {
             .enumerate()
             .filter(|(_, b)| b.kind == BodyKind::Movable)
             .find_map(|(k, b)| {
-                let width = 2.0
-                    * b.parts
-                        .iter()
-                        .map(|p| {
-                            let pose = b.pose * p.offset;
-                            let local = pose.rotation.inverse() * finger_axis;
-                            p.shape.half_extent_along(&local)
-                                + (pose.translation.vector - b.pose.translation.vector)
-                                    .dot(&finger_axis)
-                                    .abs()
-                        })
-                        .fold(0.0, f64::max);
+                let width = grasp_width(world, k, &finger_axis);
                 let c = hand.tcp.inverse() * Point3::from(b.pose.translation.vector);
                 let bb = body_aabb(world, k);
                 let tip = hand.tcp.translation.vector;
