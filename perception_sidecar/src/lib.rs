@@ -4,4 +4,5 @@
 
 pub mod align;
 pub mod link;
+pub mod recording;
 pub mod sim;

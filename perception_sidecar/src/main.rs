@@ -14,6 +14,8 @@ use perception_sidecar::align::frame::{load_mask, stem_paths, RgbdFrame};
 use perception_sidecar::align::localize::GeometricLocalizer;
 use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
 use perception_sidecar::align::AlignError;
+use perception_sidecar::sim::teacher::demonstrate;
+use perception_sidecar::sim::Task;
 use serde_json::json;
 
 /// The osil perception sidecar.
@@ -53,6 +55,19 @@ enum Command {
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
+    },
+    /// Record the simulated teacher performing TASK (stack_blocks, sort_fruits, tea, wipe,
+    /// press_button, pick_screwdriver) in the demo format, with ground_truth.json beside it.
+    Teach {
+        /// The task.
+        #[arg(long)]
+        task: String,
+        /// The demo directory to create (must not hold a recording yet).
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of the teacher's imperfections and the sensor noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
     },
     /// Drive a controller that serves the link (`rt_controller --config FILE serve`).
     Link {
@@ -211,6 +226,38 @@ fn run_align(a: &AlignArgs, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn run_teach(task: &str, out: &Path, seed: u64) -> anyhow::Result<()> {
+    let Some(task) = Task::from_name(task) else {
+        let names: Vec<_> = Task::ALL.iter().map(|t| t.name()).collect();
+        anyhow::bail!("unknown task {task:?}; one of {}", names.join(", "));
+    };
+    let t0 = Instant::now();
+    let (truth, verdict) = demonstrate(task, &task.scene(), out, seed)?;
+    let frames = truth.subtasks.last().map_or(0, |s| s.end_frame + 1);
+    println!(
+        "{}: {frames} frames in {} ({:.1} s); task {}: {}",
+        task.name(),
+        out.display(),
+        t0.elapsed().as_secs_f64(),
+        if verdict.success { "done" } else { "FAILED" },
+        verdict.detail
+    );
+    for s in &truth.subtasks {
+        println!(
+            "  {:<24} frames {:>4}–{:<4} execute from {:<4} keyframe candidates {}",
+            s.name,
+            s.start_frame,
+            s.end_frame,
+            s.execute_frame,
+            s.keyframe_candidates.len()
+        );
+    }
+    if !verdict.success {
+        anyhow::bail!("the teacher's demonstration failed the task's check");
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
@@ -234,6 +281,7 @@ fn main() -> ExitCode {
             *json,
         ),
         Command::Link { config, action } => link_commands::run_link(config, action),
+        Command::Teach { task, out, seed } => run_teach(task, out, *seed),
         Command::BenchLink {
             config,
             messages,

@@ -13,12 +13,20 @@ fn start() -> KeyPose {
         yaw: 0.0,
         width_m: OPEN_WIDTH_M,
         subtask: 0,
+        execute: false,
     }
 }
 
 /// Plays the solution through the physics; returns the verdict and the world afterwards.
 fn solve(task: Task, mut world: World) -> (bool, String) {
-    let poses = interpolate(&solution(task, &world, &start()), 0.002);
+    let plan = solution(task, &world, &start());
+    assert_eq!(
+        plan.targets.len(),
+        task.subtasks(),
+        "{}: one target per subtask",
+        task.name()
+    );
+    let poses = interpolate(&plan.poses, 0.002);
     let mut physics = Physics::new(&world, &poses[0].hand());
     for pose in &poses {
         physics.step(&mut world, &pose.hand());

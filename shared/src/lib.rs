@@ -10,6 +10,7 @@ pub mod camera;
 pub mod clock;
 pub mod config;
 pub mod demo;
+pub mod demo_dir;
 pub mod ipc;
 pub mod limits;
 pub mod se3;

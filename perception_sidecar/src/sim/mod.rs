@@ -11,6 +11,7 @@ pub mod render;
 pub mod script;
 pub mod shape;
 pub mod tasks;
+pub mod teacher;
 pub mod world;
 
 pub use physics::{Event, Hand, Physics};

@@ -32,6 +32,18 @@ pub struct KeyPose {
     pub width_m: f64,
     /// The subtask it belongs to (0-based).
     pub subtask: usize,
+    /// Whether it belongs to the subtask's execution phase (the final approach to the
+    /// interaction and what follows), not its alignment phase.
+    pub execute: bool,
+}
+
+/// A task's solution: key poses, and each subtask's target body.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Solution {
+    /// The key poses, from the start pose on.
+    pub poses: Vec<KeyPose>,
+    /// Per subtask, the name of the body it interacts with (picked, placed on, pressed, wiped).
+    pub targets: Vec<String>,
 }
 
 impl KeyPose {
@@ -56,10 +68,11 @@ pub fn tcp_pose(tip: &Vector3<f64>, yaw: f64) -> Isometry3<f64> {
 }
 
 /// Key poses that solve `task` in `world` (ground truth), starting from `start`.
-pub fn solution(task: Task, world: &World, start: &KeyPose) -> Vec<KeyPose> {
+pub fn solution(task: Task, world: &World, start: &KeyPose) -> Solution {
     let mut plan = Planner {
         world,
         poses: vec![*start],
+        targets: Vec::new(),
         held_drop: 0.0,
     };
     let idx = |name: &str| {
@@ -74,6 +87,7 @@ pub fn solution(task: Task, world: &World, start: &KeyPose) -> Vec<KeyPose> {
             // The green block sits on the red one now: 5 cm higher than it was.
             plan.pick(2, idx("blue_block"));
             plan.place_on(3, idx("red_block"), 0.05);
+            plan.retarget(3, idx("green_block"));
         }
         Task::SortFruits => {
             plan.pick(0, idx("red_strawberry"));
@@ -94,12 +108,16 @@ pub fn solution(task: Task, world: &World, start: &KeyPose) -> Vec<KeyPose> {
         Task::PressButton => plan.press(0, idx("button")),
         Task::PickScrewdriver => plan.pick(0, idx("screwdriver")),
     }
-    plan.poses
+    Solution {
+        poses: plan.poses,
+        targets: plan.targets,
+    }
 }
 
 struct Planner<'w> {
     world: &'w World,
     poses: Vec<KeyPose>,
+    targets: Vec<String>,
     /// Fingertip height above the held body's bottom.
     held_drop: f64,
 }
@@ -109,13 +127,25 @@ impl Planner<'_> {
         *self.poses.last().expect("the plan starts from a pose")
     }
 
-    fn go(&mut self, subtask: usize, tip: Vector3<f64>, yaw: f64, width_m: f64) {
+    /// Adds a key pose; the first key pose of a subtask also records its target body.
+    fn go(&mut self, subtask: usize, tip: Vector3<f64>, yaw: f64, width_m: f64, execute: bool) {
         self.poses.push(KeyPose {
             tip,
             yaw,
             width_m,
             subtask,
+            execute,
         });
+    }
+
+    fn target(&mut self, body: usize) {
+        self.targets.push(self.world.bodies[body].name.clone());
+    }
+
+    /// Names `body` as subtask `subtask`'s target (where the geometry came from another body:
+    /// the green block stands on the red one by then).
+    fn retarget(&mut self, subtask: usize, body: usize) {
+        self.targets[subtask] = self.world.bodies[body].name.clone();
     }
 
     fn body_yaw(&self, body: usize) -> f64 {
@@ -134,28 +164,28 @@ impl Planner<'_> {
         let width = grasp_width(self.world, body, &finger_axis);
         let above = Vector3::new(center.x, center.y, center.z + half.z + CLEARANCE_M);
         let from = self.last();
-        self.go(
-            subtask,
-            Vector3::new(from.tip.x, from.tip.y, above.z.max(from.tip.z)),
-            from.yaw,
-            OPEN_WIDTH_M,
-        );
-        self.go(subtask, above, yaw, OPEN_WIDTH_M);
-        self.go(subtask, center, yaw, OPEN_WIDTH_M);
-        self.go(subtask, center, yaw, (width - SQUEEZE_M).max(0.0));
-        self.go(subtask, above, yaw, (width - SQUEEZE_M).max(0.0));
-        self.held_drop = center.z - (center.z - half.z);
+        self.target(body);
+        let up = Vector3::new(from.tip.x, from.tip.y, above.z.max(from.tip.z));
+        let closed = (width - SQUEEZE_M).max(0.0);
+        self.go(subtask, up, from.yaw, OPEN_WIDTH_M, false);
+        self.go(subtask, above, yaw, OPEN_WIDTH_M, false);
+        self.go(subtask, center, yaw, OPEN_WIDTH_M, true);
+        self.go(subtask, center, yaw, closed, true);
+        self.go(subtask, above, yaw, closed, true);
+        self.held_drop = half.z;
     }
 
     /// Releases the held body over `target`'s centre, on its top (plus `extra_m` for what
     /// has been stacked on it since).
     fn place_on(&mut self, subtask: usize, target: usize, extra_m: f64) {
+        self.target(target);
         let (center, half) = bounds(self.world, target);
         self.release_at(subtask, center.x, center.y, center.z + half.z + extra_m);
     }
 
     /// Releases the held body into an open container (above its floor).
     fn place_into(&mut self, subtask: usize, container: usize) {
+        self.target(container);
         let (center, _) = bounds(self.world, container);
         let floor = floor_top(self.world, container);
         self.release_at(subtask, center.x, center.y, floor);
@@ -163,6 +193,7 @@ impl Planner<'_> {
 
     /// Releases into `container`, which was placed on `support` earlier in the plan.
     fn place_into_moved(&mut self, subtask: usize, container: usize, support: usize) {
+        self.target(container);
         let (on, half) = bounds(self.world, support);
         let floor = on.z + half.z + floor_top(self.world, container);
         self.release_at(subtask, on.x, on.y, floor);
@@ -172,32 +203,30 @@ impl Planner<'_> {
         let from = self.last();
         let release = Vector3::new(x, y, support_top + DROP_M + self.held_drop);
         let above = Vector3::new(x, y, from.tip.z.max(release.z + CLEARANCE_M));
-        self.go(subtask, above, from.yaw, from.width_m);
-        self.go(subtask, release, from.yaw, from.width_m);
-        self.go(subtask, release, from.yaw, OPEN_WIDTH_M);
-        self.go(subtask, above, from.yaw, OPEN_WIDTH_M);
+        self.go(subtask, above, from.yaw, from.width_m, false);
+        self.go(subtask, release, from.yaw, from.width_m, true);
+        self.go(subtask, release, from.yaw, OPEN_WIDTH_M, true);
+        self.go(subtask, above, from.yaw, OPEN_WIDTH_M, true);
     }
 
     fn press(&mut self, subtask: usize, button: usize) {
         let BodyKind::Button { travel_m } = self.world.bodies[button].kind else {
             return;
         };
+        self.target(button);
         let (center, half) = bounds(self.world, button);
         let top = center.z + half.z;
         let from = self.last();
         let above = Vector3::new(center.x, center.y, top + CLEARANCE_M);
-        self.go(subtask, above, from.yaw, 0.0);
-        self.go(
-            subtask,
-            Vector3::new(center.x, center.y, top - travel_m - 0.003),
-            from.yaw,
-            0.0,
-        );
-        self.go(subtask, above, from.yaw, 0.0);
+        let pushed = Vector3::new(center.x, center.y, top - travel_m - 0.003);
+        self.go(subtask, above, from.yaw, 0.0, false);
+        self.go(subtask, pushed, from.yaw, 0.0, true);
+        self.go(subtask, above, from.yaw, 0.0, true);
     }
 
     /// Sweeps the held body over the smudge in strokes along x, 60 % of the tool's footprint apart.
     fn wipe(&mut self, subtask: usize, smudge: usize) {
+        self.target(smudge);
         let (center, half) = bounds(self.world, smudge);
         let from = self.last();
         let tool = self
@@ -212,25 +241,21 @@ impl Planner<'_> {
         let step = 1.2 * tool_half.y;
         let strokes = ((2.0 * half.y) / step).ceil() as usize + 1;
         let y0 = center.y - half.y + tool_half.y * 0.5;
-        self.go(
-            subtask,
-            Vector3::new(x0, y0, contact + CLEARANCE_M),
-            from.yaw,
-            from.width_m,
-        );
+        let (yaw, w) = (from.yaw, from.width_m);
+        // Align above the smudge's centre (the whole smudge in view), then start at a corner.
+        let over = Vector3::new(center.x, center.y, contact + CLEARANCE_M);
+        self.go(subtask, over, yaw, w, false);
+        let corner = Vector3::new(x0, y0, contact + CLEARANCE_M);
+        self.go(subtask, corner, yaw, w, true);
         for k in 0..strokes {
             let y = y0 + k as f64 * step;
             let (a, b) = if k % 2 == 0 { (x0, x1) } else { (x1, x0) };
-            self.go(subtask, Vector3::new(a, y, contact), from.yaw, from.width_m);
-            self.go(subtask, Vector3::new(b, y, contact), from.yaw, from.width_m);
+            self.go(subtask, Vector3::new(a, y, contact), yaw, w, true);
+            self.go(subtask, Vector3::new(b, y, contact), yaw, w, true);
         }
         let end = self.last().tip;
-        self.go(
-            subtask,
-            Vector3::new(end.x, end.y, contact + CLEARANCE_M),
-            from.yaw,
-            from.width_m,
-        );
+        let up = Vector3::new(end.x, end.y, contact + CLEARANCE_M);
+        self.go(subtask, up, yaw, w, true);
     }
 }
 
@@ -267,6 +292,7 @@ pub fn interpolate(poses: &[KeyPose], step_m: f64) -> Vec<KeyPose> {
                 yaw: a.yaw + (b.yaw - a.yaw) * s,
                 width_m: a.width_m + (b.width_m - a.width_m) * s,
                 subtask: b.subtask,
+                execute: b.execute,
             });
         }
     }

@@ -1,0 +1,124 @@
+//! The small JSON files of a demo directory (DESIGN.md "Data on disk"): `hand_eye.json` (the
+//! camera pose in the end-effector frame) and `meta.json` (where the recording came from).
+
+use std::path::Path;
+
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+
+use crate::se3::{isometry_from_rows, isometry_to_rows};
+
+/// Schema version of the demo directory's JSON files.
+pub const DEMO_VERSION: u32 = 1;
+
+/// A demo file that could not be read or written, naming the file.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {message}")]
+pub struct DemoFileError {
+    /// The file.
+    pub path: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+fn error(path: &Path, message: impl std::fmt::Display) -> DemoFileError {
+    DemoFileError {
+        path: path.display().to_string(),
+        message: message.to_string(),
+    }
+}
+
+/// `hand_eye.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HandEyeFile {
+    /// Must be [`DEMO_VERSION`].
+    pub version: u32,
+    /// `T_ee_cam`, row-major.
+    #[serde(rename = "T_ee_cam")]
+    pub t_ee_cam: [[f64; 4]; 4],
+}
+
+impl HandEyeFile {
+    /// The file for a calibration.
+    pub fn new(t_ee_cam: &Isometry3<f64>) -> Self {
+        Self {
+            version: DEMO_VERSION,
+            t_ee_cam: isometry_to_rows(t_ee_cam),
+        }
+    }
+
+    /// Reads `T_ee_cam` from `path`, rejecting other versions and non-rigid matrices.
+    pub fn load(path: &Path) -> Result<Isometry3<f64>, DemoFileError> {
+        let text = std::fs::read_to_string(path).map_err(|e| error(path, e))?;
+        let file: HandEyeFile = serde_json::from_str(&text).map_err(|e| error(path, e))?;
+        if file.version != DEMO_VERSION {
+            return Err(error(
+                path,
+                format!(
+                    "unknown version {}; this build reads {DEMO_VERSION}",
+                    file.version
+                ),
+            ));
+        }
+        isometry_from_rows(&file.t_ee_cam).map_err(|e| error(path, format!("T_ee_cam: {e}")))
+    }
+}
+
+/// `meta.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DemoMeta {
+    /// Must be [`DEMO_VERSION`].
+    pub version: u32,
+    /// The robot ("franka-panda", "sim").
+    pub robot: String,
+    /// The camera (model and serial, or "sim-d435").
+    pub camera: String,
+    /// Frames per second recorded.
+    pub frame_rate_hz: f64,
+    /// The software that wrote it (name and version).
+    pub software: String,
+    /// What was recorded (a task name, a description).
+    pub source: String,
+}
+
+/// Writes `value` as pretty JSON to `path`.
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), DemoFileError> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| error(path, e))?;
+    std::fs::write(path, text).map_err(|e| error(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    #[test]
+    fn hand_eye_round_trips_and_bad_files_are_named() {
+        let dir = std::env::temp_dir().join(format!("osil-handeye-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("hand_eye.json");
+        let pose = Isometry3::new(Vector3::new(0.05, 0.0, -0.09), Vector3::new(0.0, -0.2, 0.0));
+        write_json(&path, &HandEyeFile::new(&pose)).unwrap();
+        let back = HandEyeFile::load(&path).unwrap();
+        assert!((back.to_homogeneous() - pose.to_homogeneous()).abs().max() < 1e-12);
+        std::fs::write(
+            &path,
+            r#"{"version": 2, "T_ee_cam": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}"#,
+        )
+        .unwrap();
+        let e = HandEyeFile::load(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("hand_eye.json") && e.contains("version 2"),
+            "{e}"
+        );
+        std::fs::write(
+            &path,
+            r#"{"version": 1, "T_ee_cam": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}"#,
+        )
+        .unwrap();
+        let e = HandEyeFile::load(&path).unwrap_err().to_string();
+        assert!(e.contains("T_ee_cam"), "{e}");
+    }
+}
