@@ -4,5 +4,6 @@
 
 pub mod align;
 pub mod link;
+pub mod planner;
 pub mod recording;
 pub mod sim;

@@ -14,6 +14,7 @@ use perception_sidecar::align::frame::{load_mask, stem_paths, RgbdFrame};
 use perception_sidecar::align::localize::GeometricLocalizer;
 use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
 use perception_sidecar::align::AlignError;
+use perception_sidecar::planner::ground_truth::plan_from_ground_truth;
 use perception_sidecar::sim::teacher::demonstrate;
 use perception_sidecar::sim::Task;
 use serde_json::json;
@@ -68,6 +69,22 @@ enum Command {
         /// Seed of the teacher's imperfections and the sensor noise.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+    },
+    /// Make a plan directory from a demonstration (`plan DEMO_DIR --out PLAN_DIR`), or check a
+    /// plan directory after editing it by hand (`plan --check PLAN_DIR`).
+    Plan {
+        /// The demo directory.
+        #[arg(required_unless_present = "check")]
+        demo: Option<PathBuf>,
+        /// The plan directory to write.
+        #[arg(long, required_unless_present = "check")]
+        out: Option<PathBuf>,
+        /// Which planner (for now the simulated teacher's ground truth).
+        #[arg(long, value_enum, default_value_t = PlannerKind::GroundTruth)]
+        planner: PlannerKind,
+        /// Check this plan directory instead.
+        #[arg(long, value_name = "PLAN_DIR", conflicts_with_all = ["demo", "out"])]
+        check: Option<PathBuf>,
     },
     /// Drive a controller that serves the link (`rt_controller --config FILE serve`).
     Link {
@@ -226,6 +243,51 @@ fn run_align(a: &AlignArgs, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The planners `plan --planner` offers.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum PlannerKind {
+    /// The simulated teacher's ground truth (`ground_truth.json` beside the demo).
+    GroundTruth,
+}
+
+fn make_plan(demo: &Path, out: &Path) -> anyhow::Result<()> {
+    let plan = plan_from_ground_truth(demo, out)?;
+    println!(
+        "{}: {} subtasks from {}",
+        out.display(),
+        plan.subtasks.len(),
+        demo.display()
+    );
+    for s in &plan.subtasks {
+        println!(
+            "  {:<24} keyframe {:>4}  align {:?}  execute {:?}  replay {} samples",
+            s.name,
+            s.keyframe,
+            s.align_frames,
+            s.execute_frames,
+            s.replay.len()
+        );
+    }
+    Ok(())
+}
+
+fn check_plan(dir: &Path) -> anyhow::Result<()> {
+    let plan = osil_shared::plan::Plan::load(&dir.join("plan.json"))?;
+    for k in 0..plan.subtasks.len() {
+        for file in [
+            format!("keyframes/{k}.color.png"),
+            format!("keyframes/{k}.depth.png"),
+            format!("keyframes/{k}.mask.png"),
+            format!("keypoints/{k}.ply"),
+        ] {
+            let path = dir.join(&file);
+            anyhow::ensure!(path.exists(), "{}: missing (subtask {k})", path.display());
+        }
+    }
+    println!("{}: ok, {} subtasks", dir.display(), plan.subtasks.len());
+    Ok(())
+}
+
 fn run_teach(task: &str, out: &Path, seed: u64) -> anyhow::Result<()> {
     let Some(task) = Task::from_name(task) else {
         let names: Vec<_> = Task::ALL.iter().map(|t| t.name()).collect();
@@ -282,6 +344,16 @@ fn main() -> ExitCode {
         ),
         Command::Link { config, action } => link_commands::run_link(config, action),
         Command::Teach { task, out, seed } => run_teach(task, out, *seed),
+        Command::Plan {
+            demo,
+            out,
+            planner: PlannerKind::GroundTruth,
+            check,
+        } => match (check, demo, out) {
+            (Some(dir), _, _) => check_plan(dir),
+            (None, Some(demo), Some(out)) => make_plan(demo, out),
+            _ => unreachable!("clap requires DEMO_DIR and --out without --check"),
+        },
         Command::BenchLink {
             config,
             messages,

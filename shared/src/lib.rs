@@ -13,4 +13,5 @@ pub mod demo;
 pub mod demo_dir;
 pub mod ipc;
 pub mod limits;
+pub mod plan;
 pub mod se3;

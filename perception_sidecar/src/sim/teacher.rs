@@ -11,7 +11,7 @@ use osil_shared::camera::CameraIntrinsics;
 use osil_shared::demo_dir::{write_json, DemoFileError, DemoMeta, DEMO_VERSION};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::physics::Physics;
 use super::render::{DepthModel, Renderer};
@@ -22,6 +22,9 @@ use crate::recording::DemoWriter;
 
 /// Frames per second of the recording (the D435's colour rate).
 pub const FRAME_RATE_HZ: f64 = 30.0;
+/// Where the teacher writes each keyframe candidate's target mask (`<frame>.mask.png`),
+/// inside the demo directory.
+pub const TRUTH_MASKS_DIR: &str = "truth_masks";
 /// Seconds before the end of an alignment phase in which keyframe candidates are sought.
 const KEYFRAME_WINDOW_S: f64 = 1.0;
 /// A keyframe shows its target this far from the image border at least (pixels).
@@ -44,7 +47,8 @@ pub fn robot_base() -> Isometry3<f64> {
 }
 
 /// One subtask as the teacher performed it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SubtaskTruth {
     /// "pick green_block", "place on red_block", …
     pub name: String,
@@ -56,12 +60,14 @@ pub struct SubtaskTruth {
     pub execute_frame: u64,
     /// Last frame of the subtask.
     pub end_frame: u64,
-    /// Frames late in the alignment phase that show the whole target.
+    /// Frames late in the alignment phase that show the whole target (their masks are in
+    /// [`TRUTH_MASKS_DIR`]).
     pub keyframe_candidates: Vec<u64>,
 }
 
 /// `ground_truth.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct GroundTruth {
     /// Schema version.
     pub version: u32,
@@ -183,20 +189,37 @@ pub fn demonstrate(
     let sensor = DepthModel::default();
     let mut world = world.clone();
     let mut physics = Physics::new(&world, &start.hand());
+    // Frame i is sample i: the subtasks' boundaries are known before anything is rendered.
     let mut truth: Vec<SubtaskTruth> = plan
         .targets
         .iter()
         .enumerate()
-        .map(|(k, target)| SubtaskTruth {
-            name: subtask_name(task, k, target),
-            target: target.clone(),
-            start_frame: u64::MAX,
-            execute_frame: u64::MAX,
-            end_frame: 0,
-            keyframe_candidates: Vec::new(),
+        .map(|(k, target)| {
+            let frames = || {
+                samples
+                    .iter()
+                    .enumerate()
+                    .filter(move |(_, s)| s.pose.subtask == k)
+            };
+            let first = |pred: &dyn Fn(&Sample) -> bool| {
+                frames().find(|(_, s)| pred(s)).map_or(0, |(i, _)| i as u64)
+            };
+            SubtaskTruth {
+                name: subtask_name(task, k, target),
+                target: target.clone(),
+                start_frame: first(&|_| true),
+                execute_frame: first(&|s| s.pose.execute),
+                end_frame: frames().next_back().map_or(0, |(i, _)| i as u64),
+                keyframe_candidates: Vec::new(),
+            }
         })
         .collect();
-    let mut visible: Vec<(u64, usize, f64, bool)> = Vec::new();
+    let masks = out.join(TRUTH_MASKS_DIR);
+    std::fs::create_dir_all(&masks).map_err(|e| DemoFileError {
+        path: masks.display().to_string(),
+        message: e.to_string(),
+    })?;
+    let window = (KEYFRAME_WINDOW_S * FRAME_RATE_HZ) as u64;
     for sample in &samples {
         let hand = sample.pose.hand();
         physics.step(&mut world, &hand);
@@ -213,26 +236,17 @@ pub fn demonstrate(
             hand.width_m,
             &view.frame,
         )?;
-        let k = sample.pose.subtask;
-        let s = &mut truth[k];
-        s.start_frame = s.start_frame.min(index);
-        s.end_frame = index;
-        if sample.pose.execute {
-            s.execute_frame = s.execute_frame.min(index);
-        } else if let Some(body) = world.body_index(&s.target) {
-            visible.push((
-                index,
-                k,
-                sample.t_s,
-                fully_visible(&view.labels, body, &camera),
-            ));
-        }
-    }
-    for (index, k, t_s, whole) in visible {
-        let s = &mut truth[k];
-        let execute_t = s.execute_frame as f64 / FRAME_RATE_HZ;
-        if whole && index < s.execute_frame && t_s >= execute_t - KEYFRAME_WINDOW_S {
-            s.keyframe_candidates.push(index);
+        let s = &mut truth[sample.pose.subtask];
+        let late_in_alignment = index < s.execute_frame && index + window >= s.execute_frame;
+        if let Some(body) = world.body_index(&s.target).filter(|_| late_in_alignment) {
+            if fully_visible(&view.labels, body, &camera) {
+                let path = masks.join(format!("{index}.mask.png"));
+                view.mask(body).save(&path).map_err(|e| DemoFileError {
+                    path: path.display().to_string(),
+                    message: e.to_string(),
+                })?;
+                s.keyframe_candidates.push(index);
+            }
         }
     }
     let truth = GroundTruth {

@@ -1,0 +1,110 @@
+//! The plan the simulated teacher's ground truth implies: its subtask boundaries, the last
+//! keyframe candidate of each alignment phase (the view nearest the interaction), the target's
+//! true mask there, and the replay from that keyframe to the subtask's end.
+
+use std::path::Path;
+
+use anyhow::Context;
+use osil_shared::camera::CameraIntrinsics;
+use osil_shared::demo::read_trajectory;
+use osil_shared::plan::{Plan, PlanSubtask, ReplaySample, PLAN_VERSION};
+use osil_shared::se3::isometry_to_rows;
+use serde_json::json;
+
+use super::plan_dir::{write_plan_dir, Keyframe};
+use crate::align::frame::{load_mask, RgbdFrame};
+use crate::sim::teacher::{GroundTruth, TRUTH_MASKS_DIR};
+
+/// `‖ΔT_cam − I‖_F` at which the ALIGN loop stops (≈ 5 mm and 0.3° together).
+pub const CONVERGENCE_THRESHOLD: f64 = 0.008;
+
+/// Builds the plan of `demo` (a teacher's recording) from its `ground_truth.json` into `out`.
+pub fn plan_from_ground_truth(demo: &Path, out: &Path) -> anyhow::Result<Plan> {
+    let truth_path = demo.join("ground_truth.json");
+    let truth: GroundTruth =
+        serde_json::from_str(&std::fs::read_to_string(&truth_path).with_context(|| {
+            format!(
+                "{}: cannot read (is this a teacher's demo?)",
+                truth_path.display()
+            )
+        })?)
+        .with_context(|| format!("{}", truth_path.display()))?;
+    let camera = CameraIntrinsics::load(&demo.join("camera.json"))?;
+    let csv = demo.join("trajectory.csv");
+    let samples = read_trajectory(&csv)?.samples;
+    let mut subtasks = Vec::new();
+    let mut frames = Vec::new();
+    let mut masks = Vec::new();
+    for (k, s) in truth.subtasks.iter().enumerate() {
+        let keyframe = *s.keyframe_candidates.last().with_context(|| {
+            format!(
+                "{}: subtask {k} ({}) has no keyframe candidate",
+                truth_path.display(),
+                s.name
+            )
+        })?;
+        let at = |i: u64| {
+            samples.get(i as usize).with_context(|| {
+                format!(
+                    "{}: frame {i} (subtask {k}) is not in the trajectory",
+                    csv.display()
+                )
+            })
+        };
+        let key_pose = at(keyframe)?.pose;
+        let replay = (keyframe..=s.end_frame)
+            .map(|i| {
+                let sample = at(i)?;
+                Ok(ReplaySample {
+                    t_s: sample.t_s,
+                    relative: isometry_to_rows(&(key_pose.inverse() * sample.pose)),
+                    gripper_width_m: sample.gripper_width_m,
+                })
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        subtasks.push(PlanSubtask {
+            name: s.name.clone(),
+            target_description: format!("the {}", s.target.replace('_', " ")),
+            align_frames: [s.start_frame, s.execute_frame.saturating_sub(1)],
+            execute_frames: [s.execute_frame, s.end_frame],
+            keyframe,
+            convergence_threshold: CONVERGENCE_THRESHOLD,
+            replay,
+        });
+        frames.push(RgbdFrame::load(
+            &demo.join("frames").join(keyframe.to_string()),
+        )?);
+        masks.push(load_mask(
+            &demo
+                .join(TRUTH_MASKS_DIR)
+                .join(format!("{keyframe}.mask.png")),
+            camera.width,
+            camera.height,
+        )?);
+    }
+    let plan = Plan {
+        version: PLAN_VERSION,
+        task: truth.task.clone(),
+        demo: demo.display().to_string(),
+        planner: "ground-truth".into(),
+        subtasks,
+    };
+    let keyframes: Vec<Keyframe> = frames
+        .iter()
+        .zip(&masks)
+        .enumerate()
+        .map(|(subtask, (frame, mask))| Keyframe {
+            subtask,
+            frame,
+            mask,
+        })
+        .collect();
+    let evidence = json!({
+        "planner": "ground-truth",
+        "source": truth_path.display().to_string(),
+        "rule": "subtask boundaries and targets from the teacher; keyframe = the last candidate before the execution phase; source mask = the renderer's label of the target",
+        "ground_truth": truth,
+    });
+    write_plan_dir(out, &plan, &camera, &keyframes, &evidence)?;
+    Ok(plan)
+}

@@ -1,0 +1,225 @@
+//! The plan directory's `plan.json` (DESIGN.md "Data on disk"): per subtask its name, the
+//! visual-target description, the alignment and execution frame ranges, the keyframe, the
+//! convergence threshold, and the replay (times, poses relative to the keyframe's, gripper
+//! widths). Plans are meant to be read and edited by hand, so loading checks everything and
+//! names the file and the field of the first problem.
+
+use std::path::Path;
+
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+
+use crate::config::ConfigError;
+use crate::se3::isometry_from_rows;
+
+/// Schema version of `plan.json`.
+pub const PLAN_VERSION: u32 = 1;
+
+/// One replay sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReplaySample {
+    /// Demo time (s).
+    pub t_s: f64,
+    /// The pose relative to the keyframe's: `T_keyframe⁻¹ · T_j`, row-major.
+    pub relative: [[f64; 4]; 4],
+    /// Gripper opening (m).
+    pub gripper_width_m: f64,
+}
+
+/// One subtask of a plan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanSubtask {
+    /// What it does ("pick green_block").
+    pub name: String,
+    /// What the target looks like, in words (for a person, and for localisers that read it).
+    pub target_description: String,
+    /// Demo frames of the alignment phase, `[first, last]`.
+    pub align_frames: [u64; 2],
+    /// Demo frames of the execution phase, `[first, last]`.
+    pub execute_frames: [u64; 2],
+    /// The keyframe (in the alignment phase): the view the ALIGN loop brings the camera back to.
+    pub keyframe: u64,
+    /// `‖ΔT_cam − I‖_F` below which the alignment has converged.
+    pub convergence_threshold: f64,
+    /// The motion replayed from the aligned pose: from the keyframe to the subtask's end.
+    pub replay: Vec<ReplaySample>,
+}
+
+/// `plan.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Plan {
+    /// Must be [`PLAN_VERSION`].
+    pub version: u32,
+    /// The task, as its demo names it.
+    pub task: String,
+    /// The demo directory it was made from.
+    pub demo: String,
+    /// Which planner made it ("ground-truth", "offline", "gemini").
+    pub planner: String,
+    /// The subtasks, in order.
+    pub subtasks: Vec<PlanSubtask>,
+}
+
+impl Plan {
+    /// Reads and checks `path`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: path.to_path_buf(),
+            field: None,
+            message: format!("cannot read: {e}"),
+        })?;
+        let mut de = serde_json::Deserializer::from_str(&text);
+        let plan: Plan = serde_path_to_error::deserialize(&mut de)
+            .map_err(|e| ConfigError::field(path, e.path().to_string(), e.inner().to_string()))?;
+        plan.check()
+            .map_err(|(field, why)| ConfigError::field(path, field, why))?;
+        Ok(plan)
+    }
+
+    /// Writes the plan to `path` as pretty JSON.
+    pub fn save(&self, path: &Path) -> std::io::Result<()> {
+        let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        std::fs::write(path, text)
+    }
+
+    /// The first inconsistency: (dotted field, why).
+    pub fn check(&self) -> Result<(), (String, String)> {
+        if self.version != PLAN_VERSION {
+            return Err((
+                "version".into(),
+                format!(
+                    "unknown version {}; this build reads {PLAN_VERSION}",
+                    self.version
+                ),
+            ));
+        }
+        if self.subtasks.is_empty() {
+            return Err((
+                "subtasks".into(),
+                "a plan needs at least one subtask".into(),
+            ));
+        }
+        let mut previous_end: Option<u64> = None;
+        for (i, s) in self.subtasks.iter().enumerate() {
+            let at = |f: &str| format!("subtasks[{i}].{f}");
+            let [a0, a1] = s.align_frames;
+            let [e0, e1] = s.execute_frames;
+            if a0 > a1 {
+                return Err((at("align_frames"), format!("{a0} comes after {a1}")));
+            }
+            if e0 > e1 || e0 <= a1 {
+                return Err((
+                    at("execute_frames"),
+                    format!("[{e0}, {e1}] must be ordered and follow align_frames [{a0}, {a1}]"),
+                ));
+            }
+            if let Some(end) = previous_end.filter(|&end| a0 <= end) {
+                return Err((
+                    at("align_frames"),
+                    format!("starts at {a0}, inside the previous subtask (which ends at {end})"),
+                ));
+            }
+            previous_end = Some(e1);
+            if !(a0..=a1).contains(&s.keyframe) {
+                return Err((
+                    at("keyframe"),
+                    format!("{} lies outside align_frames [{a0}, {a1}]", s.keyframe),
+                ));
+            }
+            if !(s.convergence_threshold.is_finite() && s.convergence_threshold > 0.0) {
+                return Err((at("convergence_threshold"), "must be positive".into()));
+            }
+            if s.replay.len() < 2 {
+                return Err((at("replay"), "needs at least two samples".into()));
+            }
+            for (j, r) in s.replay.iter().enumerate() {
+                let field = |f: &str| format!("subtasks[{i}].replay[{j}].{f}");
+                if j > 0
+                    && r.t_s.partial_cmp(&s.replay[j - 1].t_s) != Some(std::cmp::Ordering::Greater)
+                {
+                    return Err((field("t_s"), "times must increase".into()));
+                }
+                if !(r.gripper_width_m.is_finite() && r.gripper_width_m >= 0.0) {
+                    return Err((field("gripper_width_m"), "must be a width ≥ 0".into()));
+                }
+                isometry_from_rows(&r.relative).map_err(|e| (field("relative"), e.to_string()))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl ReplaySample {
+    /// The relative pose (checked rigid when the plan was loaded).
+    pub fn pose(&self) -> Isometry3<f64> {
+        isometry_from_rows(&self.relative).unwrap_or_else(|_| Isometry3::identity())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::se3::isometry_to_rows;
+
+    fn plan() -> Plan {
+        let sample = |t: f64, x: f64| ReplaySample {
+            t_s: t,
+            relative: isometry_to_rows(&Isometry3::translation(x, 0.0, 0.0)),
+            gripper_width_m: 0.08,
+        };
+        Plan {
+            version: PLAN_VERSION,
+            task: "press_button".into(),
+            demo: "demo".into(),
+            planner: "ground-truth".into(),
+            subtasks: vec![PlanSubtask {
+                name: "press button".into(),
+                target_description: "the button".into(),
+                align_frames: [0, 35],
+                execute_frames: [36, 98],
+                keyframe: 30,
+                convergence_threshold: 0.01,
+                replay: vec![sample(1.0, 0.0), sample(1.1, 0.01)],
+            }],
+        }
+    }
+
+    fn refused(p: &Plan) -> String {
+        let dir = std::env::temp_dir().join(format!("osil-plan-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("plan.json");
+        p.save(&path).unwrap();
+        Plan::load(&path).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn a_plan_round_trips_and_hand_edits_are_checked() {
+        let dir = std::env::temp_dir().join(format!("osil-plan-ok-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        plan().save(&dir.join("plan.json")).unwrap();
+        assert_eq!(Plan::load(&dir.join("plan.json")).unwrap(), plan());
+
+        let mut p = plan();
+        p.subtasks[0].keyframe = 50;
+        let e = refused(&p);
+        assert!(
+            e.contains("plan.json") && e.contains("subtasks[0].keyframe"),
+            "{e}"
+        );
+        let mut p = plan();
+        p.subtasks[0].execute_frames = [20, 98];
+        assert!(refused(&p).contains("subtasks[0].execute_frames"));
+        let mut p = plan();
+        p.subtasks[0].replay[1].t_s = 0.5;
+        assert!(refused(&p).contains("subtasks[0].replay[1].t_s"));
+        let mut p = plan();
+        p.subtasks[0].replay[0].relative[0][0] = 2.0;
+        assert!(refused(&p).contains("subtasks[0].replay[0].relative"));
+        let mut p = plan();
+        p.subtasks.push(p.subtasks[0].clone());
+        assert!(refused(&p).contains("subtasks[1].align_frames"));
+    }
+}
