@@ -173,15 +173,7 @@ fn target_changes_mid_motion_and_braking_allocate_nothing() {
     let config = common::fast_mock();
     let stop = Arc::new(AtomicBool::new(false));
     let gripper = GripperLink::new(0.08);
-    let inner = Controller::new(
-        Job::Hold {
-            seconds: f64::INFINITY,
-        },
-        &config.limits,
-        &config.workspace,
-        gripper.clone(),
-        stop.clone(),
-    );
+    let inner = common::holding_controller(&config, gripper.clone(), stop.clone());
     let mut arm = MockArm::new(&config.arm.sim);
     let (mut recorder, _source) = sample_ring(config.profile.ring_capacity);
     let start = common::start_pose(&config);
@@ -419,15 +411,7 @@ fn the_served_cycle_with_the_link_attached_allocates_nothing() {
     let link = LinkThread::spawn(&config, bridge.clone()).unwrap();
     let gripper = GripperLink::new(0.08);
     let stop = Arc::new(AtomicBool::new(false));
-    let inner = Controller::new(
-        Job::Hold {
-            seconds: f64::INFINITY,
-        },
-        &config.limits,
-        &config.workspace,
-        gripper.clone(),
-        stop.clone(),
-    );
+    let inner = common::holding_controller(&config, gripper.clone(), stop.clone());
     let served = ServedController::new(inner, &config, bridge.clone());
     let instance = config.link.instance.clone();
     let sidecar = {

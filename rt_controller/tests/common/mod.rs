@@ -31,6 +31,23 @@ pub fn start_pose(c: &ControllerConfig) -> Isometry3<f64> {
     isometry_from_rows(&c.arm.sim.initial_pose).unwrap()
 }
 
+/// A controller holding still until `stop` is set (targets and commands move it).
+pub fn holding_controller(
+    c: &ControllerConfig,
+    gripper: Arc<rt_controller::arm::gripper::GripperLink>,
+    stop: Arc<AtomicBool>,
+) -> rt_controller::control::Controller {
+    rt_controller::control::Controller::new(
+        rt_controller::control::Job::Hold {
+            seconds: f64::INFINITY,
+        },
+        &c.limits,
+        &c.workspace,
+        gripper,
+        stop,
+    )
+}
+
 /// A stop flag nobody sets.
 pub fn never() -> Arc<AtomicBool> {
     Arc::new(AtomicBool::new(false))
