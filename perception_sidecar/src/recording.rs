@@ -18,13 +18,6 @@ pub struct DemoWriter {
     next_index: u64,
 }
 
-fn error(path: &Path, message: impl std::fmt::Display) -> DemoFileError {
-    DemoFileError {
-        path: path.display().to_string(),
-        message: message.to_string(),
-    }
-}
-
 impl DemoWriter {
     /// Starts a recording in `dir` (created if missing); refuses a directory that already
     /// holds a recording, so one is never overwritten.
@@ -36,18 +29,18 @@ impl DemoWriter {
     ) -> Result<Self, DemoFileError> {
         let csv = dir.join("trajectory.csv");
         if csv.exists() {
-            return Err(error(
+            return Err(DemoFileError::new(
                 &csv,
                 "a recording is already here; choose another directory",
             ));
         }
-        std::fs::create_dir_all(dir.join("frames")).map_err(|e| error(dir, e))?;
+        std::fs::create_dir_all(dir.join("frames")).map_err(|e| DemoFileError::new(dir, e))?;
         write_json(&dir.join("camera.json"), camera)?;
         write_json(&dir.join("hand_eye.json"), &HandEyeFile::new(t_ee_cam))?;
         write_json(&dir.join("meta.json"), meta)?;
         Ok(Self {
             dir: dir.to_path_buf(),
-            trajectory: TrajectoryWriter::open(&csv).map_err(|e| error(&csv, e))?,
+            trajectory: TrajectoryWriter::open(&csv).map_err(|e| DemoFileError::new(&csv, e))?,
             next_index: 0,
         })
     }
@@ -62,7 +55,9 @@ impl DemoWriter {
     ) -> Result<u64, DemoFileError> {
         let index = self.next_index;
         let stem = self.dir.join("frames").join(index.to_string());
-        frame.save(&stem).map_err(|e| error(&stem, e))?;
+        frame
+            .save(&stem)
+            .map_err(|e| DemoFileError::new(&stem, e))?;
         let csv = self.dir.join("trajectory.csv");
         self.trajectory
             .append(&DemoSample {
@@ -71,7 +66,7 @@ impl DemoWriter {
                 pose: *pose,
                 gripper_width_m,
             })
-            .map_err(|e| error(&csv, e))?;
+            .map_err(|e| DemoFileError::new(&csv, e))?;
         self.next_index += 1;
         Ok(index)
     }

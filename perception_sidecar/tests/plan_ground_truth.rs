@@ -60,28 +60,26 @@ fn a_teachers_demo_becomes_a_plan_that_checks_and_a_bad_edit_is_named() {
         &z[..5]
     );
 
-    let check = sidecar()
-        .arg("plan")
-        .arg("--check")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let check = || {
+        sidecar()
+            .arg("plan")
+            .arg("--check")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let good = check();
     assert!(
-        check.status.success(),
+        good.status.success(),
         "{}",
-        String::from_utf8_lossy(&check.stderr)
+        String::from_utf8_lossy(&good.stderr)
     );
     let mut edited = plan.clone();
     edited.subtasks[0].keyframe = t.execute_frame + 5;
     edited.save(&out.join("plan.json")).unwrap();
-    let check = sidecar()
-        .arg("plan")
-        .arg("--check")
-        .arg(&out)
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&check.stderr);
-    assert_eq!(check.status.code(), Some(2), "{stderr}");
+    let bad = check();
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(2), "{stderr}");
     assert!(
         stderr.contains("plan.json") && stderr.contains("subtasks[0].keyframe"),
         "{stderr}"

@@ -21,10 +21,13 @@ pub struct DemoFileError {
     pub message: String,
 }
 
-fn error(path: &Path, message: impl std::fmt::Display) -> DemoFileError {
-    DemoFileError {
-        path: path.display().to_string(),
-        message: message.to_string(),
+impl DemoFileError {
+    /// An error about the file at `path`.
+    pub fn new(path: &Path, message: impl std::fmt::Display) -> Self {
+        Self {
+            path: path.display().to_string(),
+            message: message.to_string(),
+        }
     }
 }
 
@@ -50,10 +53,11 @@ impl HandEyeFile {
 
     /// Reads `T_ee_cam` from `path`, rejecting other versions and non-rigid matrices.
     pub fn load(path: &Path) -> Result<Isometry3<f64>, DemoFileError> {
-        let text = std::fs::read_to_string(path).map_err(|e| error(path, e))?;
-        let file: HandEyeFile = serde_json::from_str(&text).map_err(|e| error(path, e))?;
+        let text = std::fs::read_to_string(path).map_err(|e| DemoFileError::new(path, e))?;
+        let file: HandEyeFile =
+            serde_json::from_str(&text).map_err(|e| DemoFileError::new(path, e))?;
         if file.version != DEMO_VERSION {
-            return Err(error(
+            return Err(DemoFileError::new(
                 path,
                 format!(
                     "unknown version {}; this build reads {DEMO_VERSION}",
@@ -61,7 +65,8 @@ impl HandEyeFile {
                 ),
             ));
         }
-        isometry_from_rows(&file.t_ee_cam).map_err(|e| error(path, format!("T_ee_cam: {e}")))
+        isometry_from_rows(&file.t_ee_cam)
+            .map_err(|e| DemoFileError::new(path, format!("T_ee_cam: {e}")))
     }
 }
 
@@ -85,8 +90,8 @@ pub struct DemoMeta {
 
 /// Writes `value` as pretty JSON to `path`.
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), DemoFileError> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| error(path, e))?;
-    std::fs::write(path, text).map_err(|e| error(path, e))
+    let text = serde_json::to_string_pretty(value).map_err(|e| DemoFileError::new(path, e))?;
+    std::fs::write(path, text).map_err(|e| DemoFileError::new(path, e))
 }
 
 #[cfg(test)]

@@ -28,12 +28,7 @@ pub fn write_config(edits: impl FnOnce(&mut toml::Table)) -> (PathBuf, String) {
     let mut table: toml::Table = text.parse().unwrap();
     let n = STARTED.fetch_add(1, Ordering::Relaxed);
     let instance = format!("test-{}-{n}", std::process::id());
-    let link = table
-        .entry("link")
-        .or_insert_with(|| toml::Value::Table(Default::default()));
-    link.as_table_mut()
-        .unwrap()
-        .insert("instance".into(), toml::Value::String(instance.clone()));
+    set(&mut table, &["link"], "instance", instance.clone().into());
     edits(&mut table);
     let dir = std::env::temp_dir().join(format!("osil-{instance}"));
     std::fs::create_dir_all(&dir).unwrap();

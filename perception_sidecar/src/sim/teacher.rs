@@ -215,10 +215,7 @@ pub fn demonstrate(
         })
         .collect();
     let masks = out.join(TRUTH_MASKS_DIR);
-    std::fs::create_dir_all(&masks).map_err(|e| DemoFileError {
-        path: masks.display().to_string(),
-        message: e.to_string(),
-    })?;
+    std::fs::create_dir_all(&masks).map_err(|e| DemoFileError::new(&masks, e))?;
     let window = (KEYFRAME_WINDOW_S * FRAME_RATE_HZ) as u64;
     for sample in &samples {
         let hand = sample.pose.hand();
@@ -241,10 +238,9 @@ pub fn demonstrate(
         if let Some(body) = world.body_index(&s.target).filter(|_| late_in_alignment) {
             if fully_visible(&view.labels, body, &camera) {
                 let path = masks.join(format!("{index}.mask.png"));
-                view.mask(body).save(&path).map_err(|e| DemoFileError {
-                    path: path.display().to_string(),
-                    message: e.to_string(),
-                })?;
+                view.mask(body)
+                    .save(&path)
+                    .map_err(|e| DemoFileError::new(&path, e))?;
                 s.keyframe_candidates.push(index);
             }
         }
