@@ -24,7 +24,7 @@ use crate::ipc::{LinkThread, RtBridge};
 use crate::profile::fold::{FolderThread, IpcLatency, LatencyReport};
 use crate::profile::plot::write_latency_png;
 use crate::profile::{sample_ring, CycleRecorder};
-use crate::rt::{now_ns, setup_current_thread, RtSetup};
+use crate::rt::{now_ns, setup_current_thread, Clock, RtSetup, VirtualClock};
 
 /// How to run and report.
 #[derive(Debug, Clone, Default)]
@@ -66,11 +66,17 @@ pub struct BuiltArm {
     pub fake: Option<FakeFranka>,
 }
 
-/// Builds the configured backend (for `fake-franka`, starts the fake and connects to it).
-pub fn build_arm(config: &ControllerConfig) -> anyhow::Result<BuiltArm> {
+/// Builds the configured backend (for `fake-franka`, starts the fake and connects to it);
+/// a mock arm runs on `clock` when it is virtual.
+pub fn build_arm(config: &ControllerConfig, clock: &Clock) -> anyhow::Result<BuiltArm> {
     Ok(match config.arm.backend {
         Backend::Mock => BuiltArm {
-            arm: Box::new(MockArm::new(&config.arm.sim)),
+            arm: match clock {
+                Clock::Virtual(v) => {
+                    Box::new(MockArm::on_virtual_clock(&config.arm.sim, v.clone()))
+                }
+                Clock::Monotonic => Box::new(MockArm::new(&config.arm.sim)),
+            },
             fake: None,
         },
         Backend::Franka => {
@@ -126,14 +132,15 @@ fn check_job(job: &Job, start: &ArmState, config: &ControllerConfig) -> anyhow::
 struct Support {
     gripper_link: Arc<GripperLink>,
     gripper_stop: Arc<AtomicBool>,
-    gripper_thread: JoinHandle<()>,
+    /// None when the arm serves the gripper from its cycle.
+    gripper_thread: Option<JoinHandle<()>>,
     folder: FolderThread,
     heartbeat: Arc<AtomicU64>,
 }
 
 impl Support {
-    /// Starts the gripper thread (with the arm's gripper, if any) and the profile folder;
-    /// returns the recorder the loop writes into.
+    /// Starts the gripper thread (with the arm's gripper, if any, unless the arm serves it
+    /// from its cycle) and the profile folder; returns the recorder the loop writes into.
     fn start(
         arm: &mut dyn Arm,
         start: &ArmState,
@@ -141,15 +148,17 @@ impl Support {
     ) -> anyhow::Result<(Self, CycleRecorder)> {
         let gripper_link = GripperLink::new(start.gripper_width_m);
         let gripper_stop = Arc::new(AtomicBool::new(false));
-        let gripper_thread = {
+        let gripper_thread = if arm.serve_gripper_in_cycle(&gripper_link) {
+            None
+        } else {
             let (link, stop) = (gripper_link.clone(), gripper_stop.clone());
             let gripper = arm.take_gripper();
-            std::thread::Builder::new()
-                .name("gripper".into())
-                .spawn(move || match gripper {
+            Some(std::thread::Builder::new().name("gripper".into()).spawn(
+                move || match gripper {
                     Some(mut g) => link.serve(g.as_mut(), &stop),
                     None => link.serve_without_gripper(&stop),
-                })?
+                },
+            )?)
         };
         let (recorder, source) = sample_ring(config.profile.ring_capacity);
         let heartbeat = recorder.heartbeat();
@@ -173,7 +182,9 @@ impl Support {
         profile_dir: Option<&Path>,
     ) -> anyhow::Result<(LatencyReport, u64)> {
         self.gripper_stop.store(true, Ordering::Release);
-        let _ = self.gripper_thread.join();
+        if let Some(thread) = self.gripper_thread {
+            let _ = thread.join();
+        }
         let gripper_failures = self.gripper_link.failures();
         let (mut folded, dropped) = self.folder.finish();
         if let Some(fake) = fake {
@@ -275,14 +286,18 @@ pub fn serve(
     options: &RunOptions,
     echo: bool,
 ) -> anyhow::Result<RunOutcome> {
-    if config.arm.backend == Backend::Mock && config.arm.sim.pacing != Pacing::Realtime {
-        bail!("serving needs arm.sim.pacing = \"realtime\": the sidecar lives on the wall clock");
-    }
-    let BuiltArm { mut arm, fake } = build_arm(config)?;
+    let clock = match (config.arm.backend, config.arm.sim.pacing) {
+        (Backend::Mock, Pacing::Fast) => bail!(
+            "serving needs arm.sim.pacing = \"realtime\" or \"virtual\": with \"fast\" the arm would outrun the sidecar"
+        ),
+        (Backend::Mock, Pacing::Virtual) => Clock::Virtual(VirtualClock::new(options.stop.clone())),
+        _ => Clock::Monotonic,
+    };
+    let BuiltArm { mut arm, fake } = build_arm(config, &clock)?;
     let backend = arm.name();
     let start = arm.read_state()?;
     let bridge = RtBridge::new();
-    let link = LinkThread::spawn(config, bridge.clone())?;
+    let link = LinkThread::spawn(config, bridge.clone(), clock.clone())?;
     let echo_port = if echo {
         Some(EchoPort::spawn(&config.link.instance)?)
     } else {
@@ -298,7 +313,7 @@ pub fn serve(
         support.gripper_link.clone(),
         options.stop.clone(),
     );
-    let mut served = ServedController::new(inner, config, bridge.clone());
+    let mut served = ServedController::new(inner, config, bridge.clone(), clock);
     let rt_config = config.rt.clone();
     let recovery = config.recovery.clone();
     let stop = options.stop.clone();
@@ -412,5 +427,13 @@ pub fn run_job(
     make_job: impl FnOnce(&ArmState) -> anyhow::Result<Job>,
     options: &RunOptions,
 ) -> anyhow::Result<RunOutcome> {
-    run_on(build_arm(config)?, config, make_job, options)
+    if config.arm.backend == Backend::Mock && config.arm.sim.pacing == Pacing::Virtual {
+        bail!("arm.sim.pacing = \"virtual\" needs a sidecar granting time: use `serve`, or pacing \"fast\" for a batch run");
+    }
+    run_on(
+        build_arm(config, &Clock::Monotonic)?,
+        config,
+        make_job,
+        options,
+    )
 }

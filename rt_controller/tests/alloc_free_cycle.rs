@@ -17,6 +17,7 @@ use rt_controller::control::{Controller, Job};
 use rt_controller::demo_synth::pick_and_place;
 use rt_controller::motion::replay::ReplayPlan;
 use rt_controller::profile::sample_ring;
+use rt_controller::rt::Clock;
 
 struct Counting;
 
@@ -63,7 +64,7 @@ fn count_on_this_thread<T>(f: impl FnOnce() -> T) -> (T, u64) {
     (out, counted() - before)
 }
 
-/// Runs `controller` on a fast-paced mock arm on a fresh thread, counting that thread's
+/// Runs `controller` on a mock arm on a fresh thread, counting that thread's
 /// allocations during the whole control session; returns (allocations, cycles).
 fn run_counted<H: CycleHandler + Send + 'static>(
     config: &osil_shared::config::ControllerConfig,
@@ -73,11 +74,11 @@ fn run_counted<H: CycleHandler + Send + 'static>(
     mut arm: MockArm,
 ) -> (u64, u64) {
     let stop = Arc::new(AtomicBool::new(false));
-    let gripper_thread = {
+    let gripper_thread = (!arm.serve_gripper_in_cycle(&gripper)).then(|| {
         let (link, stop) = (gripper.clone(), stop.clone());
         let mut g = arm.take_gripper().unwrap();
         std::thread::spawn(move || link.serve(g.as_mut(), &stop))
-    };
+    });
     let (mut recorder, _source) = sample_ring(config.profile.ring_capacity);
     let (allocations, cycles) = std::thread::spawn(move || {
         let mut controller = controller;
@@ -88,7 +89,9 @@ fn run_counted<H: CycleHandler + Send + 'static>(
     .join()
     .unwrap();
     stop.store(true, Ordering::Release);
-    gripper_thread.join().unwrap();
+    if let Some(thread) = gripper_thread {
+        thread.join().unwrap();
+    }
     (allocations, cycles)
 }
 
@@ -127,6 +130,58 @@ fn replay_with_gripper_events_allocates_nothing_per_cycle() {
         MockArm::new(&config.arm.sim),
     );
     assert!(cycles >= 10_000, "only {cycles} cycles");
+    assert_eq!(
+        allocations, 0,
+        "{allocations} allocations in {cycles} cycles"
+    );
+}
+
+#[test]
+fn replay_on_the_virtual_clock_with_the_gripper_served_in_cycle_allocates_nothing() {
+    use rt_controller::rt::VirtualClock;
+
+    let config = common::fast_mock();
+    let samples = pick_and_place(&common::start_pose(&config), 3);
+    let plan = ReplayPlan::from_samples(&samples, &config.limits).unwrap();
+    let gripper = GripperLink::new(0.08);
+    let controller = Controller::new(
+        Job::Replay { plan },
+        &config.limits,
+        &config.workspace,
+        gripper.clone(),
+        common::never(),
+    );
+    let clock = VirtualClock::new(common::never());
+    let done = Arc::new(AtomicBool::new(false));
+    // The sidecar's part: grants of 10 ms, each once the arm has used the previous one.
+    let granter = {
+        let (clock, done) = (clock.clone(), done.clone());
+        std::thread::spawn(move || {
+            let mut grants = 0u64;
+            while !done.load(Ordering::Acquire) {
+                if clock.now_ns() > clock.granted_ns() {
+                    clock.grant(clock.granted_ns() + 10_000_000);
+                    grants += 1;
+                }
+                std::thread::sleep(std::time::Duration::from_micros(50));
+            }
+            grants
+        })
+    };
+    let (allocations, cycles) = run_counted(
+        &config,
+        controller,
+        controller_cycles,
+        gripper,
+        MockArm::on_virtual_clock(&config.arm.sim, clock.clone()),
+    );
+    done.store(true, Ordering::Release);
+    let grants = granter.join().unwrap();
+    assert!(cycles >= 10_000, "only {cycles} cycles");
+    assert!(
+        grants as f64 >= cycles as f64 / 10.0 - 1.0,
+        "{grants} grants for {cycles} cycles: the arm did not wait for them"
+    );
     assert_eq!(
         allocations, 0,
         "{allocations} allocations in {cycles} cycles"
@@ -408,11 +463,11 @@ fn the_served_cycle_with_the_link_attached_allocates_nothing() {
     let mut config = common::config("mock.toml");
     config.link.instance = format!("alloc-test-{}", std::process::id());
     let bridge = RtBridge::new();
-    let link = LinkThread::spawn(&config, bridge.clone()).unwrap();
+    let link = LinkThread::spawn(&config, bridge.clone(), Clock::Monotonic).unwrap();
     let gripper = GripperLink::new(0.08);
     let stop = Arc::new(AtomicBool::new(false));
     let inner = common::holding_controller(&config, gripper.clone(), stop.clone());
-    let served = ServedController::new(inner, &config, bridge.clone());
+    let served = ServedController::new(inner, &config, bridge.clone(), Clock::Monotonic);
     let instance = config.link.instance.clone();
     let sidecar = {
         let stop = stop.clone();

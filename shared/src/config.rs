@@ -92,6 +92,9 @@ pub enum Pacing {
     Realtime,
     /// Cycles back to back, simulated time still advancing 1 ms per cycle (tests, batch runs).
     Fast,
+    /// Served only: cycles back to back up to the virtual time the sidecar grants over the
+    /// link (`sim/clock`), so a simulated session runs faster than real time, deterministically.
+    Virtual,
 }
 
 /// Faults the simulated arm can inject.

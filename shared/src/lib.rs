@@ -11,6 +11,7 @@ pub mod clock;
 pub mod config;
 pub mod demo;
 pub mod demo_dir;
+pub mod figure;
 pub mod ipc;
 pub mod limits;
 pub mod plan;

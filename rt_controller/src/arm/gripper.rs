@@ -118,6 +118,19 @@ impl GripperLink {
             }
         }
     }
+
+    /// Serves requests from the arm simulation's own cycle (wait-free): starts the next
+    /// request on `hand`, reports the width, and is idle once the fingers reach their target.
+    pub fn serve_in_cycle(&self, hand: &SimGripper) {
+        if let Some(request) = self.requests.pop() {
+            hand.command(request.width_m, GRIPPER_SPEED_M_S);
+        }
+        self.width_bits
+            .store(hand.width_m().to_bits(), Ordering::Relaxed);
+        if hand.is_idle() && self.requests.is_empty() {
+            self.busy.store(false, Ordering::Release);
+        }
+    }
 }
 
 /// The simulated hand: width moves toward its target at a bounded speed as the arm's

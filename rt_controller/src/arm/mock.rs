@@ -1,16 +1,18 @@
 //! The `mock` backend: the simulated Panda driven by our own 1 kHz loop, woken at absolute
-//! millisecond deadlines (or back to back with `pacing = "fast"`).
+//! millisecond deadlines (or back to back with `pacing = "fast"`, or up to the sidecar's grant
+//! on the virtual clock).
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use osil_shared::config::{Pacing, SimArmConfig};
 
-use super::gripper::{Gripper, MockGripper};
+use super::gripper::{Gripper, GripperLink, MockGripper};
 use super::sim_panda::SimPanda;
 use super::{Arm, ArmError, ArmState, CycleHandler, CycleOutput};
 use crate::motion::generator::MAX_CATCH_UP_CYCLES;
 use crate::profile::{CycleRecorder, CycleSample};
-use crate::rt::{now_ns, sleep_until};
+use crate::rt::{now_ns, sleep_until, VirtualClock};
 
 const PERIOD_NS: u64 = 1_000_000;
 
@@ -19,6 +21,10 @@ pub struct MockArm {
     sim: SimPanda,
     pacing: Pacing,
     gripper: Option<Box<dyn Gripper>>,
+    clock: Option<Arc<VirtualClock>>,
+    /// On the virtual clock the cycle itself serves gripper requests (a gripper thread on
+    /// the wall clock would make the outcome depend on thread timing).
+    gripper_link: Option<Arc<GripperLink>>,
 }
 
 impl MockArm {
@@ -31,6 +37,16 @@ impl MockArm {
             sim,
             pacing: config.pacing,
             gripper: Some(gripper),
+            clock: None,
+            gripper_link: None,
+        }
+    }
+
+    /// A mock arm on the virtual clock `clock` (`pacing = "virtual"`).
+    pub fn on_virtual_clock(config: &SimArmConfig, clock: Arc<VirtualClock>) -> Self {
+        Self {
+            clock: Some(clock),
+            ..Self::new(config)
         }
     }
 
@@ -61,12 +77,15 @@ impl Arm for MockArm {
             detail: "arm is in reflex".into(),
         })?;
         handler.on_start(&self.sim.state());
-        let realtime = self.pacing == Pacing::Realtime;
+        let realtime = self.pacing == Pacing::Realtime && self.clock.is_none();
         let mut deadline = now_ns() + PERIOD_NS;
         let mut elapsed = 1u32;
         loop {
             if realtime {
                 sleep_until(deadline);
+            }
+            if let Some(clock) = &self.clock {
+                clock.wait_for_grant();
             }
             if let Some(delay) = self.sim.faults().late_cycle() {
                 Self::busy_wait(delay);
@@ -86,6 +105,12 @@ impl Arm for MockArm {
             };
             let lost = self.sim.faults().lose_cycle();
             let ticked = self.sim.tick((!lost).then_some(&pose));
+            if let Some(link) = &self.gripper_link {
+                link.serve_in_cycle(&self.sim.gripper());
+            }
+            if let Some(clock) = &self.clock {
+                clock.tick(PERIOD_NS);
+            }
             recorder.record(CycleSample {
                 start_ns: woke,
                 wakeup_lateness_ns: lateness,
@@ -129,5 +154,14 @@ impl Arm for MockArm {
 
     fn take_gripper(&mut self) -> Option<Box<dyn Gripper>> {
         self.gripper.take()
+    }
+
+    fn serve_gripper_in_cycle(&mut self, link: &Arc<GripperLink>) -> bool {
+        if self.clock.is_none() {
+            return false;
+        }
+        self.gripper_link = Some(link.clone());
+        self.gripper = None;
+        true
     }
 }

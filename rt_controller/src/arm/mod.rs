@@ -98,4 +98,9 @@ pub trait Arm: Send {
     fn recover(&mut self) -> Result<(), ArmError>;
     /// The gripper, to be driven from a non-real-time thread (None: no gripper attached).
     fn take_gripper(&mut self) -> Option<Box<dyn gripper::Gripper>>;
+    /// Offers to serve `link`'s requests from the cycle itself (wait-free), instead of a
+    /// gripper thread; true if the arm does (the mock arm on the virtual clock).
+    fn serve_gripper_in_cycle(&mut self, _link: &std::sync::Arc<gripper::GripperLink>) -> bool {
+        false
+    }
 }

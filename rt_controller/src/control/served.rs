@@ -20,7 +20,7 @@ use super::tracking::CorrectionTracker;
 use crate::arm::gripper::GripperRequest;
 use crate::arm::{ArmState, CycleHandler, CycleOutput};
 use crate::ipc::bridge::{Action, RtBridge, RtCommand};
-use crate::rt::now_ns;
+use crate::rt::Clock;
 
 /// Corrections examined per cycle at most (the bridge holds no more).
 const CORRECTIONS_PER_CYCLE: usize = 8;
@@ -43,6 +43,7 @@ pub struct ServedController {
     inner: Controller,
     tracker: CorrectionTracker,
     bridge: Arc<RtBridge>,
+    clock: Clock,
     watchdog_ns: u64,
     mode: ControllerMode,
     activity: Activity,
@@ -58,12 +59,19 @@ pub struct ServedController {
 }
 
 impl ServedController {
-    /// A served controller around `inner` (built with an endless hold), talking through `bridge`.
-    pub fn new(inner: Controller, config: &ControllerConfig, bridge: Arc<RtBridge>) -> Self {
+    /// A served controller around `inner` (built with an endless hold), talking through
+    /// `bridge`, stamping and judging time on `clock`.
+    pub fn new(
+        inner: Controller,
+        config: &ControllerConfig,
+        bridge: Arc<RtBridge>,
+        clock: Clock,
+    ) -> Self {
         Self {
             inner,
             tracker: CorrectionTracker::new(&config.tracking, &config.workspace),
             bridge,
+            clock,
             watchdog_ns: (config.link.heartbeat_timeout_ms * 1e6) as u64,
             mode: ControllerMode::Idle,
             activity: Activity::None,
@@ -108,7 +116,7 @@ impl ServedController {
     fn report(&mut self, phase: Phase, reason: Reason, detail: &str) {
         let mut status = Status {
             seq: 0,
-            time_ns: now_ns(),
+            time_ns: self.clock.now_ns(),
             command_seq: self.command_seq,
             subtask: self.subtask,
             phase: phase.code(),
@@ -314,11 +322,11 @@ impl ServedController {
 impl CycleHandler for ServedController {
     fn on_start(&mut self, state: &ArmState) {
         self.inner.on_start(state);
-        self.tracker.record(now_ns(), &state.pose);
+        self.tracker.record(self.clock.now_ns(), &state.pose);
     }
 
     fn on_cycle(&mut self, state: &ArmState, elapsed_cycles: u32) -> CycleOutput {
-        let now = now_ns();
+        let now = self.clock.now_ns();
         self.tracker.record(now, &state.pose);
         self.take_command(state);
         self.take_corrections(now);

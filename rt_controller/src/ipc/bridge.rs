@@ -15,7 +15,7 @@ const COMMAND_CAPACITY: usize = 4;
 /// Corrections in flight to the cycle.
 const CORRECTION_CAPACITY: usize = 8;
 /// Robot states in flight to the link thread (≈ a quarter second at 1 kHz).
-const STATE_CAPACITY: usize = 256;
+pub const STATE_CAPACITY: usize = 256;
 /// Status reports in flight to the link thread.
 const STATUS_CAPACITY: usize = 64;
 

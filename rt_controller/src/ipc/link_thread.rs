@@ -1,6 +1,8 @@
 //! The link thread: owns the controller's iceoryx2 ports, polls the sidecar's topics every
 //! `link.poll_period_us`, checks commands, forwards corrections, publishes the cycle's robot
-//! states and status reports, and sends the controller's heartbeat at 20 Hz.
+//! states and status reports, and sends the controller's heartbeat at 20 Hz. On the virtual
+//! clock it also takes the sidecar's time grants, each only after every command and
+//! correction sent before it.
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -12,15 +14,15 @@ use hdrhistogram::Histogram;
 use nalgebra::Isometry3;
 use osil_shared::config::ControllerConfig;
 use osil_shared::ipc::{
-    self, publish, Command, Correction, Heartbeat, Link, Phase, Publisher, RobotState, Status,
-    Subscriber,
+    self, newest, publish, ClockGrant, Command, Correction, Heartbeat, Link, Phase, Publisher,
+    RobotState, Status, Subscriber,
 };
 use osil_shared::se3::isometry_from_franka;
 
-use super::bridge::RtBridge;
+use super::bridge::{RtBridge, STATE_CAPACITY};
 use super::decode::{CommandDecoder, Refusal};
 use crate::profile::fold::{IpcLatency, Percentiles};
-use crate::rt::{now_ns, sleep_until};
+use crate::rt::{now_ns, sleep_until, Clock};
 
 /// Controller heartbeat period (20 Hz).
 const HEARTBEAT_PERIOD_NS: u64 = 50_000_000;
@@ -92,6 +94,7 @@ struct Ports {
     command: Subscriber<Command>,
     correction: Subscriber<Correction>,
     sidecar_heartbeat: Subscriber<Heartbeat>,
+    clock_grant: Subscriber<ClockGrant>,
     // Keeps the node (and with it the ports' resources) alive.
     _link: Link,
 }
@@ -106,6 +109,7 @@ impl Ports {
             command: link.subscriber(&ipc::COMMAND)?,
             correction: link.subscriber(&ipc::CORRECTION)?,
             sidecar_heartbeat: link.subscriber(&ipc::SIDECAR_HEARTBEAT)?,
+            clock_grant: link.subscriber(&ipc::CLOCK_GRANT)?,
             _link: link,
         })
     }
@@ -119,8 +123,13 @@ pub struct LinkThread {
 
 impl LinkThread {
     /// Opens the ports (on the new thread: iceoryx2 ports stay on the thread that made them)
-    /// and starts polling; fails if the ports cannot be opened.
-    pub fn spawn(config: &ControllerConfig, bridge: Arc<RtBridge>) -> anyhow::Result<Self> {
+    /// and starts polling; fails if the ports cannot be opened. Liveness and status times are
+    /// stamped on `clock`.
+    pub fn spawn(
+        config: &ControllerConfig,
+        bridge: Arc<RtBridge>,
+        clock: Clock,
+    ) -> anyhow::Result<Self> {
         let stop = Arc::new(AtomicBool::new(false));
         let (ready_tx, ready_rx) = mpsc::channel();
         let instance = config.link.instance.clone();
@@ -140,7 +149,7 @@ impl LinkThread {
                         return LinkSummary::new();
                     }
                 };
-                Poller::new(ports, bridge, decoder).run(&flag, period_ns)
+                Poller::new(ports, bridge, decoder, clock).run(&flag, period_ns)
             })?;
         ready_rx
             .recv()
@@ -159,6 +168,7 @@ impl LinkThread {
 struct Poller {
     ports: Ports,
     bridge: Arc<RtBridge>,
+    clock: Clock,
     decoder: CommandDecoder,
     summary: LinkSummary,
     commanded: Isometry3<f64>,
@@ -166,22 +176,26 @@ struct Poller {
     last_status: Option<Status>,
     status_seq: u64,
     forwarded: VecDeque<(u64, u64)>,
+    /// States taken from the cycle this poll, published after the statuses.
+    taken_states: Vec<RobotState>,
     applied_seq: u64,
     heartbeat_seq: u64,
     last_heartbeat_ns: u64,
 }
 
 impl Poller {
-    fn new(ports: Ports, bridge: Arc<RtBridge>, decoder: CommandDecoder) -> Self {
+    fn new(ports: Ports, bridge: Arc<RtBridge>, decoder: CommandDecoder, clock: Clock) -> Self {
         Self {
             ports,
             bridge,
+            clock,
             decoder,
             summary: LinkSummary::new(),
             commanded: Isometry3::identity(),
             last_status: None,
             status_seq: 0,
             forwarded: VecDeque::with_capacity(FORWARDED_MEMORY),
+            taken_states: Vec::with_capacity(STATE_CAPACITY),
             applied_seq: 0,
             heartbeat_seq: 0,
             last_heartbeat_ns: 0,
@@ -206,17 +220,27 @@ impl Poller {
     }
 
     fn poll_once(&mut self) {
-        let now = now_ns();
+        let now = self.clock.now_ns();
+        // A grant is read before the commands and corrections: whatever the sidecar sent
+        // before it is then already visible and reaches the cycle first.
+        let grant = newest(&self.ports.clock_grant, ipc::CLOCK_GRANT.buffer + 1);
         for _ in 0..RECEIVE_BUDGET {
             match self.ports.sidecar_heartbeat.receive() {
                 Ok(Some(_)) => self.bridge.saw_sidecar(now),
                 _ => break,
             }
         }
-        self.take_commands(now);
+        while self.take_commands(now) == RECEIVE_BUDGET && grant.is_some() {}
         self.take_corrections(now);
-        self.publish_states();
+        if let (Some(grant), Clock::Virtual(clock)) = (grant, &self.clock) {
+            self.bridge.saw_sidecar(now);
+            clock.grant(grant.until_ns);
+        }
+        // States are taken before statuses and published after them: a reader holding a
+        // cycle's state already has every status reported up to that cycle.
+        self.take_states();
         self.publish_statuses();
+        self.publish_states();
         while self.bridge.disposal.pop().is_some() {}
         if now.saturating_sub(self.last_heartbeat_ns) >= HEARTBEAT_PERIOD_NS {
             self.last_heartbeat_ns = now;
@@ -233,12 +257,15 @@ impl Poller {
         }
     }
 
-    fn take_commands(&mut self, now: u64) {
-        for _ in 0..RECEIVE_BUDGET {
+    /// Takes up to [`RECEIVE_BUDGET`] commands; returns how many.
+    fn take_commands(&mut self, now: u64) -> usize {
+        let mut taken = 0;
+        while taken < RECEIVE_BUDGET {
             let command = match self.ports.command.receive() {
                 Ok(Some(sample)) => *sample,
                 _ => break,
             };
+            taken += 1;
             self.summary.commands_received += 1;
             self.bridge.saw_sidecar(now);
             match self.decoder.decode(&command, &self.commanded) {
@@ -256,6 +283,7 @@ impl Poller {
                 Err(refusal) => self.refuse(refusal),
             }
         }
+        taken
     }
 
     fn refuse(&mut self, refusal: Refusal) {
@@ -279,7 +307,7 @@ impl Poller {
             corrections_rejected_by: [0; 16],
             detail: [0; ipc::STATUS_DETAIL_LEN],
         });
-        status.time_ns = now_ns();
+        status.time_ns = self.clock.now_ns();
         status.command_seq = refusal.seq;
         status.subtask = refusal.subtask;
         status.phase = Phase::Fault.code();
@@ -299,7 +327,7 @@ impl Poller {
             let _ = self
                 .summary
                 .correction_transport_ns
-                .record(now.saturating_sub(correction.sent_ns).max(1));
+                .record(now_ns().saturating_sub(correction.sent_ns).max(1));
             if self.forwarded.len() == FORWARDED_MEMORY {
                 self.forwarded.pop_front();
             }
@@ -309,12 +337,21 @@ impl Poller {
         }
     }
 
-    fn publish_states(&mut self) {
+    fn take_states(&mut self) {
         while let Some(state) = self.bridge.states.pop() {
+            self.taken_states.push(state);
+        }
+    }
+
+    fn publish_states(&mut self) {
+        let mut states = std::mem::take(&mut self.taken_states);
+        for state in states.drain(..) {
             if let Ok(pose) = isometry_from_franka(&state.o_t_ee_c) {
                 self.commanded = pose;
             }
-            if state.correction_seq != self.applied_seq {
+            // Latencies need one clock for both ends: on virtual time none is measured here.
+            let measure = !self.clock.is_virtual();
+            if measure && state.correction_seq != self.applied_seq {
                 self.applied_seq = state.correction_seq;
                 if let Some(&(_, sent)) = self
                     .forwarded
@@ -331,11 +368,14 @@ impl Poller {
                 Ok(_) => self.summary.states_published += 1,
                 Err(e) => tracing::warn!("robot state not published: {e}"),
             }
-            let _ = self
-                .summary
-                .state_publish_ns
-                .record(now_ns().saturating_sub(state.time_ns).max(1));
+            if measure {
+                let _ = self
+                    .summary
+                    .state_publish_ns
+                    .record(now_ns().saturating_sub(state.time_ns).max(1));
+            }
         }
+        self.taken_states = states;
     }
 
     fn publish_statuses(&mut self) {

@@ -1,23 +1,11 @@
 //! The latency figure: worst cycle per 10 ms over time, and the compute-time histogram.
 
 use std::path::Path;
-use std::sync::Once;
 
+use osil_shared::figure::register_font;
 use plotters::prelude::*;
 
 use super::fold::LatencyFolder;
-
-static FONT: Once = Once::new();
-
-fn register_font() {
-    FONT.call_once(|| {
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            dejavu::sans::regular(),
-        );
-    });
-}
 
 /// Writes `path` (PNG, 1200×800): the time series on top, the histogram below.
 pub fn write_latency_png(path: &Path, folder: &LatencyFolder, title: &str) -> Result<(), String> {

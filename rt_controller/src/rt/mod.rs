@@ -2,8 +2,11 @@
 //! (SCHED_FIFO, `mlockall`, CPU affinity) with a one-line warning for each thing the machine
 //! does not permit.
 
+pub mod clock;
+
 use osil_shared::config::RtConfig;
 
+pub use clock::{Clock, VirtualClock};
 pub use osil_shared::clock::now_ns;
 
 /// Sleeps until `deadline_ns` on `CLOCK_MONOTONIC` (`clock_nanosleep` with `TIMER_ABSTIME`),

@@ -341,6 +341,19 @@ pub struct Heartbeat {
     pub reserved: u32,
 }
 
+/// Virtual time (`sim/clock`, sidecar → controller): a controller on the virtual clock may
+/// run its cycles up to `until_ns`. The controller takes every command and correction sent
+/// before a grant ahead of the cycles it grants, so a simulated session is deterministic.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("osil::ClockGrant")]
+#[repr(C)]
+pub struct ClockGrant {
+    /// Sender's counter.
+    pub seq: u64,
+    /// Virtual time (ns) up to which cycles may run.
+    pub until_ns: u64,
+}
+
 /// A transport-benchmark probe (`echo/ping` out, `echo/pong` back).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("osil::Probe")]

@@ -58,6 +58,8 @@ pub const STATUS: Topic<Status> = Topic::new("status", 64, 1);
 pub const CONTROLLER_HEARTBEAT: Topic<Heartbeat> = Topic::new("heartbeat/controller", 4, 1);
 /// Sidecar → controller liveness.
 pub const SIDECAR_HEARTBEAT: Topic<Heartbeat> = Topic::new("heartbeat/sidecar", 4, 0);
+/// Sidecar → controller on the virtual clock: how far the arm may run. The newest counts.
+pub const CLOCK_GRANT: Topic<ClockGrant> = Topic::new("sim/clock", 8, 0);
 /// Transport benchmark: probes out to the controller's echo port.
 pub const ECHO_PING: Topic<Probe> = Topic::new("echo/ping", 4, 0);
 /// Transport benchmark: probes back from the echo port.
