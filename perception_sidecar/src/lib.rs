@@ -6,4 +6,5 @@ pub mod align;
 pub mod link;
 pub mod planner;
 pub mod recording;
+pub mod run;
 pub mod sim;

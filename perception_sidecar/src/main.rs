@@ -7,6 +7,7 @@ use std::time::Instant;
 use clap::{Parser, Subcommand};
 
 mod link_commands;
+mod run_commands;
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::config::load_toml;
 use osil_shared::se3::{isometry_to_rows, rotation_distance};
@@ -86,6 +87,13 @@ enum Command {
         #[arg(long, value_name = "PLAN_DIR", conflicts_with_all = ["demo", "out"])]
         check: Option<PathBuf>,
     },
+    /// Run a plan directory (the paper's Algorithm 1) against a serving controller, with the
+    /// simulated wrist camera looking at the plan's task scene.
+    Run(run_commands::RunArgs),
+    /// Teach TASK once, plan it, then run randomised trials end to end (rt_controller serve as
+    /// a child process, this process as the sidecar with the simulated camera); writes
+    /// OUT/report.json, success.png, iterations.png, trajectory.png.
+    Trials(run_commands::TrialsArgs),
     /// Drive a controller that serves the link (`rt_controller --config FILE serve`).
     Link {
         /// The controller's configuration (its [link] instance names the services).
@@ -343,6 +351,8 @@ fn main() -> ExitCode {
             *json,
         ),
         Command::Link { config, action } => link_commands::run_link(config, action),
+        Command::Run(args) => return exit_code(run_commands::run(args)),
+        Command::Trials(args) => return exit_code(run_commands::trials(args)),
         Command::Teach { task, out, seed } => run_teach(task, out, *seed),
         Command::Plan {
             demo,
@@ -368,8 +378,15 @@ fn main() -> ExitCode {
             *json,
         ),
     };
+    exit_code(result.map(|()| true))
+}
+
+/// 0 when it went as asked, 1 when it ran but fell short (a failed run, too few successful
+/// trials), 2 with the error on stderr when it could not run.
+fn exit_code(result: anyhow::Result<bool>) -> ExitCode {
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(2)

@@ -43,6 +43,10 @@ pub struct PlanSubtask {
     pub keyframe: u64,
     /// `‖ΔT_cam − I‖_F` below which the alignment has converged.
     pub convergence_threshold: f64,
+    /// `O_T_EE` at the keyframe in the demo, row-major: where the demonstrator saw the target
+    /// from (the sequencer looks from near there when it cannot find the target).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keyframe_pose: Option<[[f64; 4]; 4]>,
     /// The motion replayed from the aligned pose: from the keyframe to the subtask's end.
     pub replay: Vec<ReplaySample>,
 }
@@ -132,6 +136,9 @@ impl Plan {
             if !(s.convergence_threshold.is_finite() && s.convergence_threshold > 0.0) {
                 return Err((at("convergence_threshold"), "must be positive".into()));
             }
+            if let Some(rows) = &s.keyframe_pose {
+                isometry_from_rows(rows).map_err(|e| (at("keyframe_pose"), e.to_string()))?;
+            }
             if s.replay.len() < 2 {
                 return Err((at("replay"), "needs at least two samples".into()));
             }
@@ -182,6 +189,7 @@ mod tests {
                 execute_frames: [36, 98],
                 keyframe: 30,
                 convergence_threshold: 0.01,
+                keyframe_pose: None,
                 replay: vec![sample(1.0, 0.0), sample(1.1, 0.01)],
             }],
         }

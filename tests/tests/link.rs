@@ -14,7 +14,7 @@ use osil_shared::se3::{
     isometry_from_franka, isometry_to_franka, rotation_distance, translation_distance,
 };
 use osil_tests::binary;
-use osil_tests::controller::{set, ControllerProcess};
+use osil_tests::controller::{set, start_controller, ControllerProcess};
 use osil_tests::recorder::StateRecorder;
 use perception_sidecar::link::SidecarLink;
 use rt_controller::motion::limit_check::FiniteDifferenceMonitor;
@@ -86,19 +86,21 @@ fn one_correction_reaches_its_target(controller: &ControllerProcess) {
 
 #[test]
 fn a_full_gain_correction_moves_the_mock_arm_to_the_expected_pose() {
-    let controller = ControllerProcess::start(|t| set(t, &["tracking"], "gain", 1.0.into()));
+    let controller = start_controller(|t| set(t, &["tracking"], "gain", 1.0.into()));
     one_correction_reaches_its_target(&controller);
 }
 
 #[test]
 fn a_full_gain_correction_moves_the_fake_franka_through_libfranka() {
-    let controller = ControllerProcess::start(|t| {
+    let controller = start_controller(|t| {
         set(t, &["tracking"], "gain", 1.0.into());
         set(t, &["arm"], "backend", "fake-franka".into());
         set(t, &["arm", "fake_franka"], "bind", "127.0.0.41".into());
     });
     one_correction_reaches_its_target(&controller);
-    let (code, log) = controller.stop();
+    let log_path = controller.log.clone();
+    let code = controller.stop();
+    let log = std::fs::read_to_string(log_path).unwrap_or_default();
     assert_eq!(code, Some(0), "{log}");
     assert!(log.contains("fake-franka"), "{log}");
 }
@@ -108,7 +110,7 @@ fn a_full_gain_correction_moves_the_fake_franka_through_libfranka() {
 /// arm keeps moving, and the controller applies each from the pose at capture time.
 #[test]
 fn incremental_corrections_converge_without_bias_despite_latency() {
-    let controller = ControllerProcess::start(|_| {});
+    let controller = start_controller(|_| {});
     let (mut link, start) = connect(&controller);
     let goal = measured(&start)
         * Isometry3::from_parts(
@@ -145,7 +147,7 @@ fn incremental_corrections_converge_without_bias_despite_latency() {
 
 #[test]
 fn a_replay_sent_as_a_command_executes_and_reports_done() {
-    let controller = ControllerProcess::start(|_| {});
+    let controller = start_controller(|_| {});
     let (mut link, start) = connect(&controller);
     let demo = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../config/demo_pick_place/trajectory.csv");
@@ -170,7 +172,7 @@ fn a_replay_sent_as_a_command_executes_and_reports_done() {
 
 #[test]
 fn nan_scaled_rotation_jump_and_stale_corrections_are_rejected_and_counted() {
-    let controller = ControllerProcess::start(|_| {});
+    let controller = start_controller(|_| {});
     let (mut link, _) = connect(&controller);
     let align = link.align(SUBTASK).unwrap();
     link.await_phase(align, &[Phase::Aligning], Duration::from_secs(2))
@@ -224,7 +226,7 @@ fn nan_scaled_rotation_jump_and_stale_corrections_are_rejected_and_counted() {
 /// sidecar process then drives the arm again with no cleanup by hand.
 #[test]
 fn a_killed_sidecar_stops_the_arm_smoothly_and_a_restarted_one_reconnects() {
-    let controller = ControllerProcess::start(|_| {});
+    let controller = start_controller(|_| {});
     let config: ControllerConfig = load_toml(&controller.config).unwrap();
     // A recorder, not a sidecar: it sends no heartbeat.
     let recorder = StateRecorder::start(&controller.instance);
@@ -331,7 +333,7 @@ fn a_killed_sidecar_stops_the_arm_smoothly_and_a_restarted_one_reconnects() {
 /// its heartbeat thread lives: the arm brakes and holds as if the sidecar had died.
 #[test]
 fn a_hung_sidecar_stops_the_arm_like_a_dead_one() {
-    let controller = ControllerProcess::start(|_| {});
+    let controller = start_controller(|_| {});
     let recorder = StateRecorder::start(&controller.instance);
     let (mut link, start) = connect(&controller);
     // Slow enough that the motion outlasts the hang detection.

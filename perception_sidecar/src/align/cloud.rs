@@ -16,7 +16,8 @@ use super::frame::{Mask, RgbdFrame};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DepthFilter {
-    /// Nearest usable depth (m); the D435 reads nothing useful below ~0.1 m.
+    /// Nearest usable depth (m): the D435 reads nothing useful below ~0.1 m, and on a wrist
+    /// camera anything nearer than ~0.15 m is the hand or what it holds, never the target.
     pub min_m: f64,
     /// Farthest usable depth (m).
     pub max_m: f64,
@@ -28,7 +29,7 @@ pub struct DepthFilter {
 impl Default for DepthFilter {
     fn default() -> Self {
         Self {
-            min_m: 0.1,
+            min_m: 0.15,
             max_m: 2.0,
             edge_jump_m: 0.01,
         }

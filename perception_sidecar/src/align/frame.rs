@@ -45,6 +45,17 @@ impl Mask {
         self.pixels[(v * self.width + u) as usize]
     }
 
+    /// Whether an object pixel lies within `margin` pixels of the image border.
+    pub fn touches_border(&self, margin: u32) -> bool {
+        let (w, h) = (self.width, self.height);
+        (0..h).any(|v| {
+            let edge_row = v < margin || v + margin >= h;
+            (0..w)
+                .filter(|&u| edge_row || u < margin || u + margin >= w)
+                .any(|u| self.get(u, v))
+        })
+    }
+
     /// Number of object pixels.
     pub fn count(&self) -> usize {
         self.pixels.iter().filter(|&&p| p).count()

@@ -15,13 +15,20 @@ use super::AlignError;
 
 /// Scanned points each support-plane hypothesis is counted on.
 const PLANE_SAMPLE: usize = 2000;
-/// Bins per colour channel of the chromaticity histogram.
-const BINS: usize = 4;
+/// Hue bins of the colour histogram (30° each), for saturated colours.
+const HUE_BINS: usize = 12;
+/// Saturation levels per hue bin.
+const SATURATION_BINS: usize = 2;
+/// Brightness levels for the unsaturated (grey) colours.
+const GREY_BINS: usize = 3;
+/// Below this saturation a colour counts as grey.
+const GREY_SATURATION: f64 = 0.25;
 
 /// What the localiser knows of the keyframe's object.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TargetSignature {
-    /// Normalised colour histogram (BINS³ bins).
+    /// Normalised colour histogram: hue × saturation for saturated colours, brightness for
+    /// greys (shading changes brightness, not hue).
     pub histogram: Vec<f64>,
     /// Extents along the principal axes, largest first (m, 2σ).
     pub extents: [f64; 3],
@@ -36,29 +43,58 @@ impl TargetSignature {
         }
     }
 
-    /// Similarity in (0, 1]: colour histogram overlap times size agreement.
-    pub fn similarity(&self, other: &TargetSignature) -> f64 {
-        let colour: f64 = self
-            .histogram
+    /// Colour histogram overlap in [0, 1] (the Bhattacharyya coefficient).
+    pub fn colour_similarity(&self, other: &TargetSignature) -> f64 {
+        self.histogram
             .iter()
             .zip(&other.histogram)
             .map(|(a, b)| (a * b).sqrt())
-            .sum();
-        let size: f64 = self
-            .extents
+            .sum()
+    }
+
+    /// Similarity in (0, 1]: colour histogram overlap times the agreement of the two largest
+    /// extents (the smallest is a view's depth into the object: a top view of a block is
+    /// flat, an oblique one is not).
+    pub fn similarity(&self, other: &TargetSignature) -> f64 {
+        let colour = self.colour_similarity(other);
+        let size: f64 = self.extents[..2]
             .iter()
-            .zip(&other.extents)
+            .zip(&other.extents[..2])
             .map(|(a, b)| (a.max(1e-3) / b.max(1e-3)).ln().abs())
             .sum();
         colour * (-size).exp()
     }
 }
 
+/// The histogram bin of an RGB colour.
+fn colour_bin(c: &[u8; 3]) -> usize {
+    let [r, g, b] = c.map(|x| f64::from(x) / 255.0);
+    let max = r.max(g).max(b);
+    let min = r.min(g).min(b);
+    let chroma = max - min;
+    let saturation = if max > 0.0 { chroma / max } else { 0.0 };
+    if saturation < GREY_SATURATION || max < 0.1 {
+        return HUE_BINS * SATURATION_BINS + ((max * GREY_BINS as f64) as usize).min(GREY_BINS - 1);
+    }
+    let hue = if max == r {
+        ((g - b) / chroma).rem_euclid(6.0)
+    } else if max == g {
+        (b - r) / chroma + 2.0
+    } else {
+        (r - g) / chroma + 4.0
+    } / 6.0;
+    let h = ((hue * HUE_BINS as f64) as usize).min(HUE_BINS - 1);
+    let level =
+        (((saturation - GREY_SATURATION) / (1.0 - GREY_SATURATION) * SATURATION_BINS as f64)
+            as usize)
+            .min(SATURATION_BINS - 1);
+    h * SATURATION_BINS + level
+}
+
 fn histogram(colors: &[[u8; 3]]) -> Vec<f64> {
-    let mut h = vec![0.0; BINS * BINS * BINS];
+    let mut h = vec![0.0; HUE_BINS * SATURATION_BINS + GREY_BINS];
     for c in colors {
-        let bin = |x: u8| usize::from(x) * BINS / 256;
-        h[(bin(c[0]) * BINS + bin(c[1])) * BINS + bin(c[2])] += 1.0;
+        h[colour_bin(c)] += 1.0;
     }
     let n = colors.len().max(1) as f64;
     h.iter_mut().for_each(|x| *x /= n);
@@ -108,6 +144,9 @@ pub struct LocalizeParams {
     pub min_cluster_pixels: usize,
     /// Seed of the plane search.
     pub seed: u64,
+    /// A cluster less similar to the target than this (colour overlap × size agreement) is
+    /// not the target: better "target lost" than aligning to another object.
+    pub min_similarity: f64,
 }
 
 impl Default for LocalizeParams {
@@ -119,6 +158,7 @@ impl Default for LocalizeParams {
             cluster_jump_m: 0.012,
             min_cluster_pixels: 40,
             seed: 5,
+            min_similarity: 0.35,
         }
     }
 }
@@ -330,6 +370,15 @@ impl Scene {
         })
     }
 
+    /// Whether cluster `k` reaches the image border.
+    pub fn touches_border(&self, k: usize) -> bool {
+        let s = self.stride;
+        self.clusters[k].iter().any(|&i| {
+            let sc = &self.scans[i];
+            sc.u < s || sc.v < s || sc.u + 2 * s > self.width || sc.v + 2 * s > self.height
+        })
+    }
+
     /// Full-resolution mask of cluster `k`: each scanned pixel's block, less what lies on
     /// the plane or has no valid depth.
     pub fn mask(
@@ -372,13 +421,41 @@ impl TargetLocalizer for GeometricLocalizer {
         camera: &CameraIntrinsics,
     ) -> Result<Mask, AlignError> {
         let scene = self.scene(live, camera)?;
-        let best = (0..scene.len())
-            .map(|k| (k, target.similarity(&scene.signature(k, live))))
-            .max_by(|a, b| a.1.total_cmp(&b.1))
+        // An object wholly in view is judged by colour and size; one cut off by the image
+        // border only by colour (its visible size is not its size), and only when no whole
+        // object matches: it shows where to look, not how to register.
+        let best_of = |cut_off: bool| {
+            (0..scene.len())
+                .filter(|&k| scene.touches_border(k) == cut_off)
+                .map(|k| {
+                    let sig = scene.signature(k, live);
+                    let score = if cut_off {
+                        target.colour_similarity(&sig)
+                    } else {
+                        target.similarity(&sig)
+                    };
+                    (k, score)
+                })
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+        };
+        let candidates = [best_of(false), best_of(true)];
+        let best = candidates
+            .into_iter()
+            .flatten()
+            .find(|b| b.1 >= self.params.min_similarity)
             .ok_or_else(|| {
-                AlignError::other(
-                    "target lost: no object stands on the support plane in the live frame",
-                )
+                let seen = candidates.into_iter().flatten().map(|b| b.1).fold(0.0, f64::max);
+                if scene.is_empty() {
+                    AlignError::other(
+                        "target lost: no object stands on the support plane in the live frame",
+                    )
+                } else {
+                    AlignError::other(format!(
+                        "target lost: the likeliest of {} objects in view has similarity {seen:.2} (below {})",
+                        scene.len(),
+                        self.params.min_similarity
+                    ))
+                }
             })?;
         Ok(scene.mask(best.0, live, camera, &self.depth))
     }

@@ -122,6 +122,12 @@ pub struct Alignment {
     pub target_points: usize,
     /// Stage timings of the live side.
     pub timing_ms: StageTimings,
+    /// Whether the live target reaches the image border (its registration is then
+    /// unreliable: only part of it is seen).
+    pub cut_off: bool,
+    /// The translation-only `ΔT_cam` that brings the live target's centre to where the
+    /// keyframe shows it: the safe step toward a target that is cut off.
+    pub centring_delta_cam: Isometry3<f64>,
 }
 
 impl Alignment {
@@ -227,6 +233,7 @@ pub fn align_live(
     let robust = align_robust(&prepared, &keyframe.prepared, &config.gicp, &config.ransac);
     let t4 = Instant::now();
     let delta_cam = robust.live_to_keyframe.inverse();
+    let shift = cloud.centroid() - keyframe.cloud.centroid();
     check_rigid(&delta_cam.to_homogeneous()).map_err(|e| {
         AlignError::file(what, format!("registration produced no usable pose: {e}"))
     })?;
@@ -245,5 +252,7 @@ pub fn align_live(
             register: ms(t3, t4),
             total: ms(t0, t4),
         },
+        cut_off: mask.touches_border(2),
+        centring_delta_cam: Isometry3::translation(shift.x, shift.y, shift.z),
     })
 }

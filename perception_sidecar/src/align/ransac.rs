@@ -5,9 +5,11 @@
 //! centres, turned about the camera's optical axis through the keyframe centre by
 //! `360°/hypotheses` steps (objects on a table turn about the vertical, which a wrist camera
 //! looking down sees as its optical axis). Each hypothesis is refined by GICP on a random
-//! subsample of the live points and scored on all of them by inlier fraction; among those
-//! within `tie_fitness` of the best the smallest rotation wins (symmetric objects); the winner is refined on all points and finally re-fitted with correspondences limited to
-//! a few inlier distances, so outliers no longer pull on it.
+//! subsample of the live points and scored on others by inlier fraction, less a penalty per
+//! radian of rotation (symmetric objects fit several turns about equally well, and the arm
+//! approaches the keyframe in small steps, so the smaller turn is the likelier); the winner
+//! is refined on all points and finally re-fitted with correspondences limited to a few
+//! inlier distances, so outliers no longer pull on it.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::SmallRng;
@@ -28,9 +30,8 @@ pub struct RansacParams {
     pub subsample: usize,
     /// GICP iterations per hypothesis.
     pub hypothesis_iterations: usize,
-    /// Hypotheses whose fitness is within this of the best count as equally good; the one
-    /// with the smallest rotation wins.
-    pub tie_fitness: f64,
+    /// Inlier fraction a hypothesis loses per radian of rotation when they are compared.
+    pub rotation_penalty_per_rad: f64,
     /// Seed of the subsampling.
     pub seed: u64,
 }
@@ -42,7 +43,7 @@ impl Default for RansacParams {
             hypotheses: 6,
             subsample: 300,
             hypothesis_iterations: 8,
-            tie_fitness: 0.05,
+            rotation_penalty_per_rad: 0.1,
             seed: 11,
         }
     }
@@ -141,14 +142,14 @@ pub fn align_robust(
                 r.transform,
             ));
         }
-        // Symmetric objects (cubes, cylinders) fit several turns equally well: among the
-        // hypotheses that fit about as well as the best, take the smallest rotation, since the
-        // arm approaches the keyframe in small steps.
-        let top = scored.iter().map(|s| s.0).fold(0.0, f64::max);
+        // Symmetric objects (cubes, cylinders) fit several turns about equally well: the
+        // smaller turn is the likelier, since the arm approaches the keyframe in small steps.
+        let merit = |s: &(f64, Isometry3<f64>)| {
+            s.0 - ransac.rotation_penalty_per_rad * s.1.rotation.angle()
+        };
         best = scored
             .iter()
-            .filter(|s| s.0 >= top - ransac.tie_fitness)
-            .min_by(|a, b| a.1.rotation.angle().total_cmp(&b.1.rotation.angle()))
+            .max_by(|a, b| merit(a).total_cmp(&merit(b)))
             .map_or(best, |s| s.1);
     }
     let full = align(live, keyframe, &best, gicp, None, None);

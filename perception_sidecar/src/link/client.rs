@@ -16,9 +16,9 @@ use nalgebra::Isometry3;
 use osil_shared::clock::now_ns;
 use osil_shared::demo::DemoSample;
 use osil_shared::ipc::{
-    self, newest, publish, Command, CommandKind, Correction, Heartbeat, Link, LinkError, Phase,
-    Publisher, Reason, RobotState, Status, Subscriber, Waypoint, MAX_REPLAY_WAYPOINTS,
-    REPLAY_CHUNK_LEN,
+    self, newest, publish, ClockGrant, Command, CommandKind, Correction, Heartbeat, Link,
+    LinkError, Phase, Publisher, Reason, RobotState, Status, Subscriber, Waypoint,
+    MAX_REPLAY_WAYPOINTS, REPLAY_CHUNK_LEN,
 };
 use osil_shared::se3::isometry_to_franka;
 
@@ -64,6 +64,7 @@ pub enum LinkClientError {
 pub struct SidecarLink {
     correction: Publisher<Correction>,
     command: Publisher<Command>,
+    clock_grant: Publisher<ClockGrant>,
     robot_state: Subscriber<RobotState>,
     status: Subscriber<Status>,
     controller_heartbeat: Subscriber<Heartbeat>,
@@ -83,6 +84,7 @@ impl SidecarLink {
         Ok(Self {
             correction: link.publisher(&ipc::CORRECTION)?,
             command: link.publisher(&ipc::COMMAND)?,
+            clock_grant: link.publisher(&ipc::CLOCK_GRANT)?,
             robot_state: link.subscriber(&ipc::ROBOT_STATE)?,
             status: link.subscriber(&ipc::STATUS)?,
             controller_heartbeat: link.subscriber(&ipc::CONTROLLER_HEARTBEAT)?,
@@ -342,6 +344,20 @@ impl SidecarLink {
             detail,
         })?;
         Ok(seq)
+    }
+
+    /// On the virtual clock: lets the controller run its cycles up to `until_ns`. Everything
+    /// sent before reaches its cycles first.
+    pub fn grant(&mut self, until_ns: u64) -> Result<(), LinkClientError> {
+        self.heartbeat.progress();
+        let seq = self.take_seq();
+        publish(&self.clock_grant, ClockGrant { seq, until_ns }).map_err(|detail| {
+            LinkClientError::Send {
+                what: "a clock grant",
+                detail,
+            }
+        })?;
+        Ok(())
     }
 
     /// Sends a ΔT_ee correction for an image captured at `capture_time_ns`.

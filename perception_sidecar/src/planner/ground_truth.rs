@@ -1,6 +1,6 @@
-//! The plan the simulated teacher's ground truth implies: its subtask boundaries, the last
-//! keyframe candidate of each alignment phase (the view nearest the interaction), the target's
-//! true mask there, and the replay from that keyframe to the subtask's end.
+//! The plan the simulated teacher's ground truth implies: its subtask boundaries, the latest
+//! keyframe candidate of each alignment phase that still shows most of the target, the
+//! target's true mask there, and the replay from that keyframe to the subtask's end.
 
 use std::path::Path;
 
@@ -12,11 +12,14 @@ use osil_shared::se3::isometry_to_rows;
 use serde_json::json;
 
 use super::plan_dir::{write_plan_dir, Keyframe};
-use crate::align::frame::{load_mask, RgbdFrame};
+use crate::align::frame::{load_mask, Mask, RgbdFrame};
 use crate::sim::teacher::{GroundTruth, TRUTH_MASKS_DIR};
 
 /// `‖ΔT_cam − I‖_F` at which the ALIGN loop stops (≈ 5 mm and 0.3° together).
-pub const CONVERGENCE_THRESHOLD: f64 = 0.008;
+pub const CONVERGENCE_THRESHOLD: f64 = 0.03;
+
+/// A keyframe shows at least this share of the most target pixels any candidate shows.
+const VISIBLE_SHARE: f64 = 0.7;
 
 /// Builds the plan of `demo` (a teacher's recording) from its `ground_truth.json` into `out`.
 pub fn plan_from_ground_truth(demo: &Path, out: &Path) -> anyhow::Result<Plan> {
@@ -36,7 +39,25 @@ pub fn plan_from_ground_truth(demo: &Path, out: &Path) -> anyhow::Result<Plan> {
     let mut frames = Vec::new();
     let mut masks = Vec::new();
     for (k, s) in truth.subtasks.iter().enumerate() {
-        let keyframe = *s.keyframe_candidates.last().with_context(|| {
+        let mask_of = |frame: u64| {
+            load_mask(
+                &demo.join(TRUTH_MASKS_DIR).join(format!("{frame}.mask.png")),
+                camera.width,
+                camera.height,
+            )
+        };
+        // The latest candidate (nearest the interaction) that still shows most of the target:
+        // a held object hides part of a placing target as the hand comes close.
+        let masks_of: Vec<(u64, Mask)> = s
+            .keyframe_candidates
+            .iter()
+            .map(|&frame| Ok((frame, mask_of(frame)?)))
+            .collect::<anyhow::Result<_>>()?;
+        let most = masks_of.iter().map(|(_, m)| m.count()).max().unwrap_or(0);
+        let best = masks_of
+            .into_iter()
+            .rfind(|(_, m)| m.count() as f64 >= VISIBLE_SHARE * most as f64);
+        let (keyframe, mask) = best.with_context(|| {
             format!(
                 "{}: subtask {k} ({}) has no keyframe candidate",
                 truth_path.display(),
@@ -69,18 +90,13 @@ pub fn plan_from_ground_truth(demo: &Path, out: &Path) -> anyhow::Result<Plan> {
             execute_frames: [s.execute_frame, s.end_frame],
             keyframe,
             convergence_threshold: CONVERGENCE_THRESHOLD,
+            keyframe_pose: Some(isometry_to_rows(&key_pose)),
             replay,
         });
         frames.push(RgbdFrame::load(
             &demo.join("frames").join(keyframe.to_string()),
         )?);
-        masks.push(load_mask(
-            &demo
-                .join(TRUTH_MASKS_DIR)
-                .join(format!("{keyframe}.mask.png")),
-            camera.width,
-            camera.height,
-        )?);
+        masks.push(mask);
     }
     let plan = Plan {
         version: PLAN_VERSION,
@@ -102,7 +118,7 @@ pub fn plan_from_ground_truth(demo: &Path, out: &Path) -> anyhow::Result<Plan> {
     let evidence = json!({
         "planner": "ground-truth",
         "source": truth_path.display().to_string(),
-        "rule": "subtask boundaries and targets from the teacher; keyframe = the last candidate before the execution phase; source mask = the renderer's label of the target",
+        "rule": "subtask boundaries and targets from the teacher; keyframe = the latest candidate (late in the alignment phase, target clear of the image border) showing at least 70 % of the most target pixels any candidate shows; source mask = the renderer's label of the target",
         "ground_truth": truth,
     });
     write_plan_dir(out, &plan, &camera, &keyframes, &evidence)?;

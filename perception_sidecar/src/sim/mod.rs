@@ -6,6 +6,7 @@
 //! Perception only ever sees what [`render::Renderer`] draws; the world's poses are for
 //! scoring and for the teacher.
 
+pub mod camera;
 pub mod physics;
 pub mod render;
 pub mod script;
@@ -14,6 +15,7 @@ pub mod tasks;
 pub mod teacher;
 pub mod world;
 
+pub use camera::SimCamera;
 pub use physics::{Event, Hand, Physics};
 pub use render::{DepthModel, Renderer, View};
 pub use shape::Shape;

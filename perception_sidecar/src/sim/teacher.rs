@@ -9,6 +9,7 @@ use std::path::Path;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::demo_dir::{write_json, DemoFileError, DemoMeta, DEMO_VERSION};
+use osil_shared::se3::isometry_to_rows;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -31,6 +32,13 @@ const KEYFRAME_WINDOW_S: f64 = 1.0;
 const KEYFRAME_MARGIN_PX: u32 = 8;
 /// … and with at least this many pixels.
 const KEYFRAME_MIN_PIXELS: usize = 300;
+
+/// Where the teacher starts (and trials start): the fingertips 0.42 m above the table, the
+/// hand turned a quarter so the image's long side spans the table's width, the camera's
+/// optical axis through the scene's centre — every object of every task in view.
+pub const OVERVIEW_TIP: Vector3<f64> = Vector3::new(0.0, 0.087, 0.42);
+/// The hand's turn about the vertical at the overview pose (rad).
+pub const OVERVIEW_YAW: f64 = std::f64::consts::FRAC_PI_2;
 
 /// The wrist camera's pose in the end-effector (TCP) frame: 9 cm back along the approach
 /// axis, 6 cm to the side, tilted 16° toward the fingertips.
@@ -63,6 +71,9 @@ pub struct SubtaskTruth {
     /// Frames late in the alignment phase that show the whole target (their masks are in
     /// [`TRUTH_MASKS_DIR`]).
     pub keyframe_candidates: Vec<u64>,
+    /// The target's pose in the world during the alignment phase's last frame, row-major
+    /// (for scoring alignments: the hand should stand to the target as it did then).
+    pub target_pose: [[f64; 4]; 4],
 }
 
 /// `ground_truth.json`.
@@ -176,8 +187,8 @@ pub fn demonstrate(
     };
     let mut writer = DemoWriter::create(out, &camera, &t_ee_cam, &meta)?;
     let start = KeyPose {
-        tip: Vector3::new(-0.12, 0.0, 0.3),
-        yaw: 0.0,
+        tip: OVERVIEW_TIP,
+        yaw: OVERVIEW_YAW,
         width_m: OPEN_WIDTH_M,
         subtask: 0,
         execute: false,
@@ -211,6 +222,7 @@ pub fn demonstrate(
                 execute_frame: first(&|s| s.pose.execute),
                 end_frame: frames().next_back().map_or(0, |(i, _)| i as u64),
                 keyframe_candidates: Vec::new(),
+                target_pose: isometry_to_rows(&Isometry3::identity()),
             }
         })
         .collect();
@@ -234,6 +246,11 @@ pub fn demonstrate(
             &view.frame,
         )?;
         let s = &mut truth[sample.pose.subtask];
+        if index + 1 == s.execute_frame {
+            if let Some(body) = world.body_index(&s.target) {
+                s.target_pose = isometry_to_rows(&world.bodies[body].pose);
+            }
+        }
         let late_in_alignment = index < s.execute_frame && index + window >= s.execute_frame;
         if let Some(body) = world.body_index(&s.target).filter(|_| late_in_alignment) {
             if fully_visible(&view.labels, body, &camera) {

@@ -1,0 +1,133 @@
+//! A `rt_controller serve` child process with its own config file, link instance and log:
+//! how the trials (and the end-to-end tests) run the real controller beside the sidecar.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+
+/// A serving controller; stopped with SIGINT (then SIGKILL) when dropped.
+pub struct ControllerProcess {
+    child: Child,
+    /// Its link instance.
+    pub instance: String,
+    /// The config file it runs with.
+    pub config: PathBuf,
+    /// Where its stdout and stderr go.
+    pub log: PathBuf,
+}
+
+/// Sets `section.key = value` in a TOML tree (creating the sections).
+pub fn set(table: &mut toml::Table, section: &[&str], key: &str, value: toml::Value) {
+    let mut t = table;
+    for name in section {
+        let entry = t
+            .entry(name.to_string())
+            .or_insert_with(|| toml::Value::Table(Default::default()));
+        if !entry.is_table() {
+            *entry = toml::Value::Table(Default::default());
+        }
+        t = entry.as_table_mut().expect("made a table above");
+    }
+    t.insert(key.into(), value);
+}
+
+/// The `rt_controller` binary beside the running executable (cargo builds them into one
+/// directory).
+pub fn controller_binary() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("finding the running executable")?;
+    let mut dir = exe.parent().context("the executable has no directory")?;
+    // Test executables live one level deeper, in target/<profile>/deps.
+    if dir.ends_with("deps") {
+        dir = dir.parent().unwrap_or(dir);
+    }
+    let path = dir.join("rt_controller");
+    anyhow::ensure!(
+        path.exists(),
+        "{} is missing: build it with `cargo build --release -p rt_controller` (or `cargo test --workspace`)",
+        path.display()
+    );
+    Ok(path)
+}
+
+impl ControllerProcess {
+    /// Writes `config` to `dir/controller.toml` and starts `binary --config … [--profile
+    /// dir/controller_profile] serve`, logging to `dir/controller.log`.
+    pub fn start(
+        binary: &Path,
+        config: &toml::Table,
+        dir: &Path,
+        profile: bool,
+    ) -> anyhow::Result<Self> {
+        let instance = config
+            .get("link")
+            .and_then(|l| l.get("instance"))
+            .and_then(|i| i.as_str())
+            .unwrap_or("default")
+            .to_string();
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let path = dir.join("controller.toml");
+        std::fs::write(&path, toml::to_string(config)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+        let log = dir.join("controller.log");
+        let out =
+            std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+        let mut command = Command::new(binary);
+        command.arg("--config").arg(&path);
+        if profile {
+            command.arg("--profile").arg(dir.join("controller_profile"));
+        }
+        let child = command
+            .arg("serve")
+            .stdout(Stdio::from(out.try_clone()?))
+            .stderr(Stdio::from(out))
+            .spawn()
+            .with_context(|| format!("starting {}", binary.display()))?;
+        Ok(Self {
+            child,
+            instance,
+            config: path,
+            log,
+        })
+    }
+
+    /// Its log so far (for failure messages).
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Whether it is still running.
+    pub fn is_running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+
+    /// Asks it to stop (SIGINT, as Ctrl-C) and waits up to 10 s, then kills it; returns its
+    /// exit code (None when killed).
+    pub fn stop(mut self) -> Option<i32> {
+        self.interrupt()
+    }
+
+    fn interrupt(&mut self) -> Option<i32> {
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGINT) };
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < deadline {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return status.code();
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        None
+    }
+}
+
+impl Drop for ControllerProcess {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            self.interrupt();
+        }
+    }
+}
