@@ -22,7 +22,7 @@ use rand::SeedableRng;
 pub struct SequencerArgs {
     /// incremental: stream corrections while the arm moves (the controller's tracking gain
     /// applies); full-step: the paper's move-by-ΔT, wait, look again (gain 1).
-    #[arg(long, value_enum, default_value_t = Update::Incremental)]
+    #[arg(long, value_enum, default_value_t = Update::FullStep)]
     update: Update,
     /// ΔT estimates per subtask before it fails with "no convergence" (default 12 for the
     /// full step; 100 when streaming, which estimates about every 80 ms while the arm moves).

@@ -337,7 +337,8 @@ impl Default for LinkConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct TrackingConfig {
     /// Fraction of each ΔT applied (geodesically): 1.0 is the paper's full step; below 1
-    /// the incremental strategy that damps overshoot and noise.
+    /// the incremental strategy that damps overshoot and noise. A correction marked
+    /// converged (the last, small residual) is always applied in full.
     pub gain: f64,
     /// Largest translation one correction may ask for (m); larger ones are rejected.
     pub max_step_m: f64,

@@ -19,10 +19,19 @@ const PLANE_SAMPLE: usize = 2000;
 const HUE_BINS: usize = 12;
 /// Saturation levels per hue bin.
 const SATURATION_BINS: usize = 2;
+/// Brightness levels per saturated hue bin (a pale beige and a brown share a hue).
+const VALUE_BINS: usize = 2;
 /// Brightness levels for the unsaturated (grey) colours.
 const GREY_BINS: usize = 3;
 /// Below this saturation a colour counts as grey.
-const GREY_SATURATION: f64 = 0.25;
+const GREY_SATURATION: f64 = 0.15;
+/// An object thinner than this (4σ along its thinnest axis, m) is flat.
+const FLAT_M: f64 = 0.008;
+/// A flat target's pixels lie within this of the support plane (m).
+const FLAT_BAND_M: f64 = 0.012;
+/// A pixel belongs to a flat target when its colour bin holds at least this share of the
+/// target's colours.
+const FLAT_COLOUR_SHARE: f64 = 0.1;
 
 /// What the localiser knows of the keyframe's object.
 #[derive(Debug, Clone, PartialEq)]
@@ -41,6 +50,12 @@ impl TargetSignature {
             histogram: histogram(colors),
             extents: extents(points),
         }
+    }
+
+    /// Whether the object is flat (a smudge, a coaster seen from above): it does not stand
+    /// out of the support plane and is found by its colours instead.
+    pub fn is_flat(&self) -> bool {
+        self.extents[2] < FLAT_M
     }
 
     /// Colour histogram overlap in [0, 1] (the Bhattacharyya coefficient).
@@ -74,7 +89,8 @@ fn colour_bin(c: &[u8; 3]) -> usize {
     let chroma = max - min;
     let saturation = if max > 0.0 { chroma / max } else { 0.0 };
     if saturation < GREY_SATURATION || max < 0.1 {
-        return HUE_BINS * SATURATION_BINS + ((max * GREY_BINS as f64) as usize).min(GREY_BINS - 1);
+        return HUE_BINS * SATURATION_BINS * VALUE_BINS
+            + ((max * GREY_BINS as f64) as usize).min(GREY_BINS - 1);
     }
     let hue = if max == r {
         ((g - b) / chroma).rem_euclid(6.0)
@@ -88,11 +104,12 @@ fn colour_bin(c: &[u8; 3]) -> usize {
         (((saturation - GREY_SATURATION) / (1.0 - GREY_SATURATION) * SATURATION_BINS as f64)
             as usize)
             .min(SATURATION_BINS - 1);
-    h * SATURATION_BINS + level
+    let bright = usize::from(max >= 0.75);
+    (h * SATURATION_BINS + level) * VALUE_BINS + bright
 }
 
 fn histogram(colors: &[[u8; 3]]) -> Vec<f64> {
-    let mut h = vec![0.0; HUE_BINS * SATURATION_BINS + GREY_BINS];
+    let mut h = vec![0.0; HUE_BINS * SATURATION_BINS * VALUE_BINS + GREY_BINS];
     for c in colors {
         h[colour_bin(c)] += 1.0;
     }
@@ -201,6 +218,8 @@ pub struct Scene {
     scans: Vec<Scan>,
     plane: Option<Plane>,
     plane_inlier_m: f64,
+    /// Clusters of a flat target's colours on the plane, not of what stands on it.
+    flat: bool,
 }
 
 impl GeometricLocalizer {
@@ -239,8 +258,28 @@ impl GeometricLocalizer {
         best.filter(|(n, _)| *n * 5 >= sample.len()).map(|(_, p)| p)
     }
 
-    /// Scans the frame: support plane and object clusters.
+    /// Scans the frame: support plane and the clusters of what stands on it.
     pub fn scene(&self, live: &RgbdFrame, camera: &CameraIntrinsics) -> Result<Scene, AlignError> {
+        self.scan(live, camera, None)
+    }
+
+    /// Scans the frame for a flat target (a smudge, a coaster, a sheet): clusters of pixels
+    /// on or near the support plane whose colours the target shows, connected in the image.
+    pub fn flat_scene(
+        &self,
+        live: &RgbdFrame,
+        camera: &CameraIntrinsics,
+        target: &TargetSignature,
+    ) -> Result<Scene, AlignError> {
+        self.scan(live, camera, Some(target))
+    }
+
+    fn scan(
+        &self,
+        live: &RgbdFrame,
+        camera: &CameraIntrinsics,
+        flat: Option<&TargetSignature>,
+    ) -> Result<Scene, AlignError> {
         let (width, height) = live.dimensions();
         let s = self.params.stride.max(1);
         let mut scans = Vec::new();
@@ -262,58 +301,27 @@ impl GeometricLocalizer {
             )));
         }
         let plane = self.fit_plane(&scans);
-        let above =
-            |p: &Point3<f64>| plane.is_none_or(|pl| pl.height(p) > self.params.plane_inlier_m);
+        let height_of = |p: &Point3<f64>| plane.map_or(f64::INFINITY, |pl| pl.height(p));
+        let colour_of = |sc: &Scan| live.color.get_pixel(sc.u, sc.v).0;
+        let keep = |sc: &Scan| match flat {
+            None => height_of(&sc.point) > self.params.plane_inlier_m,
+            Some(target) => {
+                height_of(&sc.point).abs() < FLAT_BAND_M
+                    && target.histogram[colour_bin(&colour_of(sc))] >= FLAT_COLOUR_SHARE
+            }
+        };
         let (gw, gh) = (width.div_ceil(s) as usize, height.div_ceil(s) as usize);
         let mut grid = vec![usize::MAX; gw * gh];
         for (i, sc) in scans.iter().enumerate() {
-            if above(&sc.point) {
+            if keep(sc) {
                 grid[(sc.v / s) as usize * gw + (sc.u / s) as usize] = i;
             }
         }
-        let mut label = vec![usize::MAX; scans.len()];
-        let mut clusters = Vec::new();
-        let mut stack = Vec::new();
-        for start in 0..grid.len() {
-            let seed = grid[start];
-            if seed == usize::MAX || label[seed] != usize::MAX {
-                continue;
-            }
-            let id = clusters.len();
-            let mut members = Vec::new();
-            label[seed] = id;
-            stack.push(start);
-            while let Some(cell) = stack.pop() {
-                let i = grid[cell];
-                members.push(i);
-                let (gx, gy) = ((cell % gw) as i64, (cell / gw) as i64);
-                for (dx, dy) in [
-                    (-1, -1),
-                    (0, -1),
-                    (1, -1),
-                    (-1, 0),
-                    (1, 0),
-                    (-1, 1),
-                    (0, 1),
-                    (1, 1),
-                ] {
-                    let (nx, ny) = (gx + dx, gy + dy);
-                    if nx < 0 || ny < 0 || nx >= gw as i64 || ny >= gh as i64 {
-                        continue;
-                    }
-                    let ncell = ny as usize * gw + nx as usize;
-                    let j = grid[ncell];
-                    if j != usize::MAX
-                        && label[j] == usize::MAX
-                        && (scans[j].point.z - scans[i].point.z).abs() < self.params.cluster_jump_m
-                    {
-                        label[j] = id;
-                        stack.push(ncell);
-                    }
-                }
-            }
-            clusters.push(members);
-        }
+        let connected = |i: usize, j: usize| {
+            flat.is_some()
+                || (scans[j].point.z - scans[i].point.z).abs() < self.params.cluster_jump_m
+        };
+        let mut clusters = components(&grid, gw, gh, connected);
         clusters.retain(|c| c.len() >= self.params.min_cluster_pixels);
         Ok(Scene {
             stride: s,
@@ -323,8 +331,58 @@ impl GeometricLocalizer {
             scans,
             plane,
             plane_inlier_m: self.params.plane_inlier_m,
+            flat: flat.is_some(),
         })
     }
+}
+
+/// Connected components of the occupied cells of a `gw`×`gh` grid of scan indices
+/// (`usize::MAX` = empty), 8-connected where `connected` agrees.
+fn components(
+    grid: &[usize],
+    gw: usize,
+    gh: usize,
+    connected: impl Fn(usize, usize) -> bool,
+) -> Vec<Vec<usize>> {
+    let mut label = vec![false; grid.len()];
+    let mut clusters = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..grid.len() {
+        if grid[start] == usize::MAX || label[start] {
+            continue;
+        }
+        let mut members = Vec::new();
+        label[start] = true;
+        stack.push(start);
+        while let Some(cell) = stack.pop() {
+            let i = grid[cell];
+            members.push(i);
+            let (gx, gy) = ((cell % gw) as i64, (cell / gw) as i64);
+            for (dx, dy) in [
+                (-1, -1),
+                (0, -1),
+                (1, -1),
+                (-1, 0),
+                (1, 0),
+                (-1, 1),
+                (0, 1),
+                (1, 1),
+            ] {
+                let (nx, ny) = (gx + dx, gy + dy);
+                if nx < 0 || ny < 0 || nx >= gw as i64 || ny >= gh as i64 {
+                    continue;
+                }
+                let ncell = ny as usize * gw + nx as usize;
+                let j = grid[ncell];
+                if j != usize::MAX && !label[ncell] && connected(i, j) {
+                    label[ncell] = true;
+                    stack.push(ncell);
+                }
+            }
+        }
+        clusters.push(members);
+    }
+    clusters
 }
 
 impl Scene {
@@ -400,9 +458,10 @@ impl Scene {
                         continue;
                     }
                     let p = camera.back_project(f64::from(u), f64::from(v), z);
-                    if self
-                        .plane
-                        .is_none_or(|pl| pl.height(&p) > self.plane_inlier_m)
+                    if self.flat
+                        || self
+                            .plane
+                            .is_none_or(|pl| pl.height(&p) > self.plane_inlier_m)
                     {
                         mask.pixels[(v * self.width + u) as usize] = true;
                     }
@@ -421,6 +480,27 @@ impl TargetLocalizer for GeometricLocalizer {
         camera: &CameraIntrinsics,
     ) -> Result<Mask, AlignError> {
         let scene = self.scene(live, camera)?;
+        match self.pick(&scene, target, live, camera) {
+            // A flat target (a smudge, a coaster seen from above) does not stand out of the
+            // plane: look for its colours on it.
+            Err(_) if target.is_flat() => {
+                let flat = self.flat_scene(live, camera, target)?;
+                self.pick(&flat, target, live, camera)
+            }
+            found => found,
+        }
+    }
+}
+
+impl GeometricLocalizer {
+    /// The mask of the cluster of `scene` most like `target`, or why there is none.
+    fn pick(
+        &self,
+        scene: &Scene,
+        target: &TargetSignature,
+        live: &RgbdFrame,
+        camera: &CameraIntrinsics,
+    ) -> Result<Mask, AlignError> {
         // An object wholly in view is judged by colour and size; one cut off by the image
         // border only by colour (its visible size is not its size), and only when no whole
         // object matches: it shows where to look, not how to register.

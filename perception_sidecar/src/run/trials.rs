@@ -134,14 +134,30 @@ pub struct LatencyProfile {
     pub clock: ClockChoice,
     /// The modelled latencies (virtual clock).
     pub modelled: Option<LatencyModel>,
-    /// Wall time per perception stage (ms): capture (render), localise, keypoints, prepare,
-    /// register, and the sum of the perception stages.
-    pub stages_ms: Vec<(String, Percentiles)>,
+    /// Wall time per perception stage (ms).
+    pub stages_ms: StageLatency,
     /// Exposure → first cycle commanding toward the correction (ms).
     pub photon_to_motion_ms: Option<Percentiles>,
-    /// Correction sent → first cycle commanding toward it, from the controller (ms; wall
-    /// clock only).
-    pub correction_to_command_ms: Option<serde_json::Value>,
+    /// Correction sent → first cycle commanding toward it, as the controller measured it
+    /// (its `latency.json`, µs; wall clock only).
+    pub correction_to_command_us: Option<serde_json::Value>,
+}
+
+/// Wall time per perception stage (ms).
+#[derive(Debug, Clone, Serialize)]
+pub struct StageLatency {
+    /// Rendering (or grabbing) the frame.
+    pub capture: Percentiles,
+    /// Finding the target in it.
+    pub localize: Percentiles,
+    /// Sampling the live keypoints.
+    pub keypoints: Percentiles,
+    /// Their kd-tree and covariances.
+    pub prepare: Percentiles,
+    /// RANSAC hypotheses and GICP.
+    pub register: Percentiles,
+    /// Localise to registered, together.
+    pub perception_total: Percentiles,
 }
 
 /// `report.json`.
@@ -361,7 +377,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<Report> {
     drop(link);
     let profile_dir = options.out.join("controller_profile");
     let _ = controller.stop();
-    let correction_to_command_ms = (options.clock == ClockChoice::Wall)
+    let correction_to_command_us = (options.clock == ClockChoice::Wall)
         .then(|| read_correction_to_command(&profile_dir.join("latency.json")))
         .flatten();
     let report = assemble(
@@ -369,7 +385,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<Report> {
         gain,
         trials,
         &iterations,
-        correction_to_command_ms,
+        correction_to_command_us,
         started.elapsed().as_secs_f64(),
     );
     std::fs::write(
@@ -422,7 +438,7 @@ fn subtask_report(
 fn read_correction_to_command(path: &Path) -> Option<serde_json::Value> {
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
-    report.get("ipc")?.get("correction_to_command").cloned()
+    report.get("ipc")?.get("correction_to_command_us").cloned()
 }
 
 fn assemble(
@@ -430,7 +446,7 @@ fn assemble(
     gain: f64,
     trials: Vec<TrialReport>,
     iterations: &[super::sequencer::Iteration],
-    correction_to_command_ms: Option<serde_json::Value>,
+    correction_to_command_us: Option<serde_json::Value>,
     wall_s: f64,
 ) -> Report {
     let subtasks: Vec<&SubtaskReport> = trials.iter().flat_map(|t| &t.subtasks).collect();
@@ -444,9 +460,8 @@ fn assemble(
     let counts: Vec<f64> = subtasks.iter().map(|s| s.iterations as f64).collect();
     let errors_m: Vec<f64> = subtasks.iter().filter_map(|s| s.final_error_m).collect();
     let errors_deg: Vec<f64> = subtasks.iter().filter_map(|s| s.final_error_deg).collect();
-    let stage = |name: &str, f: &dyn Fn(&super::sequencer::Iteration) -> f64| {
-        let v: Vec<f64> = iterations.iter().map(f).collect();
-        (name.to_string(), Percentiles::of(&v))
+    let stage = |f: &dyn Fn(&super::sequencer::Iteration) -> f64| {
+        Percentiles::of(&iterations.iter().map(f).collect::<Vec<_>>())
     };
     let photon: Vec<f64> = iterations
         .iter()
@@ -474,16 +489,16 @@ fn assemble(
         latency: LatencyProfile {
             clock: options.clock,
             modelled: (options.clock == ClockChoice::Virtual).then_some(options.latency),
-            stages_ms: vec![
-                stage("capture", &|i| i.capture_ms),
-                stage("localize", &|i| i.stages.localize),
-                stage("keypoints", &|i| i.stages.keypoints),
-                stage("prepare", &|i| i.stages.prepare),
-                stage("register", &|i| i.stages.register),
-                stage("perception_total", &|i| i.stages.total),
-            ],
+            stages_ms: StageLatency {
+                capture: stage(&|i| i.capture_ms),
+                localize: stage(&|i| i.stages.localize),
+                keypoints: stage(&|i| i.stages.keypoints),
+                prepare: stage(&|i| i.stages.prepare),
+                register: stage(&|i| i.stages.register),
+                perception_total: stage(&|i| i.stages.total),
+            },
             photon_to_motion_ms: (!photon.is_empty()).then(|| Percentiles::of(&photon)),
-            correction_to_command_ms,
+            correction_to_command_us,
         },
         trials,
     }

@@ -134,7 +134,13 @@ impl CorrectionTracker {
             return Err(Reason::Stale);
         }
         let at_capture = self.history.at(capture).ok_or(Reason::Stale)?;
-        let step = Isometry3::identity().lerp_slerp(&delta, self.gain);
+        // A converged correction is the last, small residual: it is applied in full.
+        let gain = if correction.converged != 0 {
+            1.0
+        } else {
+            self.gain
+        };
+        let step = Isometry3::identity().lerp_slerp(&delta, gain);
         let target = at_capture * step;
         let p = target.translation.vector;
         if !self.workspace.contains(&[p.x, p.y, p.z]) {
@@ -181,6 +187,18 @@ mod tests {
             converged: 0,
             delta_ee: isometry_to_franka(delta),
         }
+    }
+
+    #[test]
+    fn the_gain_damps_corrections_but_a_converged_one_is_applied_in_full() {
+        let t = tracker(0.5);
+        let delta = Isometry3::translation(0.002, 0.0, 0.0);
+        let mut c = correction(&delta, 1000);
+        let damped = t.target(&c, 1_050_000_000).unwrap();
+        assert!((damped.translation.x - (pose_at_ms(1000).translation.x + 0.001)).abs() < 1e-9);
+        c.converged = 1;
+        let full = t.target(&c, 1_050_000_000).unwrap();
+        assert!((full.translation.x - (pose_at_ms(1000).translation.x + 0.002)).abs() < 1e-9);
     }
 
     #[test]

@@ -1,0 +1,245 @@
+//! The whole method in closed loop: `perception_sidecar trials` teaches a task, plans it from
+//! the teacher's ground truth, starts `rt_controller serve` and runs randomised trials with
+//! the simulated wrist camera; `perception_sidecar run` runs a plan against a controller
+//! this test serves. Both processes are the real binaries.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use osil_tests::binary;
+use osil_tests::controller::{mock_config, set, start_controller};
+use serde_json::Value;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("osil-closed-loop-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn sidecar(args: &[&str]) -> Output {
+    Command::new(binary("perception_sidecar"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn text(out: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+/// Runs `trials` and returns its report.
+fn trials(task: &str, n: &str, seed: &str, out: &Path, extra: &[&str]) -> Value {
+    let config = repo().join("config/mock.toml");
+    let mut args = vec![
+        "trials",
+        "--task",
+        task,
+        "--trials",
+        n,
+        "--seed",
+        seed,
+        "--out",
+        out.to_str().unwrap(),
+        "--config",
+        config.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let run = sidecar(&args);
+    assert!(run.status.success(), "{}", text(&run));
+    serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
+}
+
+/// The report's contract, and the acceptance figures on every subtask of every trial.
+fn assert_successful(report: &Value, task: &str, trials: usize) {
+    assert_eq!(report["task"], task);
+    assert_eq!(report["success_rate"].as_f64(), Some(1.0), "{report:#}");
+    assert!(
+        report["mean_iterations"].as_f64().unwrap() <= 6.0,
+        "{report:#}"
+    );
+    let runs = report["trials"].as_array().unwrap();
+    assert_eq!(runs.len(), trials);
+    for t in runs {
+        assert_eq!(t["success"], true);
+        for s in t["subtasks"].as_array().unwrap() {
+            assert_eq!(s["converged"], true, "{s:#}");
+            assert!(s["iterations"].as_u64().unwrap() >= 1);
+            assert!(s["final_error_m"].as_f64().unwrap() <= 0.005, "{s:#}");
+            assert!(s["final_error_deg"].as_f64().unwrap() <= 1.0, "{s:#}");
+        }
+    }
+}
+
+#[test]
+fn stack_blocks_succeeds_end_to_end_with_figures_and_a_latency_profile() {
+    let out = scratch("stack");
+    let report = trials("stack_blocks", "2", "3", &out, &[]);
+    assert_successful(&report, "stack_blocks", 2);
+    for t in report["trials"].as_array().unwrap() {
+        assert_eq!(t["subtasks"].as_array().unwrap().len(), 4);
+    }
+    for png in ["success.png", "iterations.png", "trajectory.png"] {
+        let bytes = std::fs::read(out.join(png)).unwrap();
+        assert!(bytes.len() > 1000 && bytes.starts_with(b"\x89PNG"), "{png}");
+    }
+    let latency = &report["latency"];
+    assert_eq!(latency["clock"], "virtual");
+    assert!(latency["stages_ms"]["register"]["count"].as_u64().unwrap() >= 8);
+    // On the virtual clock photon → motion is the modelled latency plus at most a cycle.
+    let modelled = latency["modelled"]["camera_ms"].as_f64().unwrap()
+        + latency["modelled"]["perception_ms"].as_f64().unwrap();
+    let p50 = latency["photon_to_motion_ms"]["p50"].as_f64().unwrap();
+    assert!(
+        (modelled..=modelled + 1.5).contains(&p50),
+        "{p50} vs {modelled}"
+    );
+}
+
+#[test]
+fn press_button_succeeds_and_the_virtual_clock_makes_it_repeatable() {
+    let a = trials("press_button", "2", "5", &scratch("button-a"), &[]);
+    assert_successful(&a, "press_button", 2);
+    let b = trials("press_button", "2", "5", &scratch("button-b"), &[]);
+    let path = |r: &Value| -> Vec<(Value, Value)> {
+        r["trials"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|t| t["subtasks"].as_array().unwrap().clone())
+            .map(|s| (s["frobenius"].clone(), s["final_error_m"].clone()))
+            .collect()
+    };
+    assert_eq!(path(&a), path(&b), "the same seed must give the same run");
+}
+
+#[test]
+fn the_incremental_update_also_aligns_and_reports_which_update_ran() {
+    let report = trials(
+        "press_button",
+        "1",
+        "2",
+        &scratch("incremental"),
+        &["--update", "incremental"],
+    );
+    assert_eq!(report["update"], "incremental");
+    assert_eq!(report["gain"].as_f64(), Some(0.5));
+    let s = &report["trials"][0]["subtasks"][0];
+    assert_eq!(s["converged"], true, "{report:#}");
+    assert!(s["final_error_m"].as_f64().unwrap() <= 0.005, "{s:#}");
+}
+
+#[test]
+fn a_trial_runs_on_the_fake_franka_through_libfranka_on_the_wall_clock() {
+    let out = scratch("fake-franka");
+    std::fs::create_dir_all(&out).unwrap();
+    let mut table = mock_config(|_| {});
+    set(
+        &mut table,
+        &["arm", "fake_franka"],
+        "bind",
+        "127.0.0.43".into(),
+    );
+    let config = out.join("fake-franka.toml");
+    std::fs::write(&config, toml::to_string(&table).unwrap()).unwrap();
+    let run = sidecar(&[
+        "trials",
+        "--task",
+        "press_button",
+        "--trials",
+        "1",
+        "--arm",
+        "fake-franka",
+        "--out",
+        out.to_str().unwrap(),
+        "--config",
+        config.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", text(&run));
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_successful(&report, "press_button", 1);
+    assert_eq!(report["arm"], "fake-franka");
+    assert_eq!(report["latency"]["clock"], "wall");
+    assert!(
+        report["latency"]["correction_to_command_us"]["p50"]
+            .as_f64()
+            .is_some(),
+        "the controller's own measurement: {report:#}"
+    );
+    let log = std::fs::read_to_string(out.join("controller.log")).unwrap();
+    assert!(log.contains("fake-franka"), "{log}");
+}
+
+#[test]
+fn run_executes_a_plan_directory_against_a_serving_controller() {
+    let dir = scratch("run");
+    let (demo, plan) = (dir.join("demo"), dir.join("plan"));
+    for args in [
+        vec![
+            "teach",
+            "--task",
+            "press_button",
+            "--out",
+            demo.to_str().unwrap(),
+        ],
+        vec![
+            "plan",
+            demo.to_str().unwrap(),
+            "--out",
+            plan.to_str().unwrap(),
+        ],
+    ] {
+        let out = sidecar(&args);
+        assert!(out.status.success(), "{}", text(&out));
+    }
+    let controller = start_controller(|t| set(t, &["arm", "sim"], "pacing", "virtual".into()));
+    let run = sidecar(&[
+        "run",
+        plan.to_str().unwrap(),
+        "--config",
+        controller.config.to_str().unwrap(),
+        "--seed",
+        "4",
+    ]);
+    let said = text(&run);
+    assert!(run.status.success(), "{said}\n{}", controller.log_text());
+    assert!(said.contains("press_button: success"), "{said}");
+    assert!(said.contains("subtask 0 press button:"), "{said}");
+}
+
+#[test]
+fn trials_refuse_what_cannot_run_with_a_clear_message() {
+    let out = scratch("refuse");
+    let bad_task = sidecar(&["trials", "--task", "juggle", "--out", out.to_str().unwrap()]);
+    assert_eq!(bad_task.status.code(), Some(2));
+    assert!(
+        text(&bad_task).contains("stack_blocks"),
+        "{}",
+        text(&bad_task)
+    );
+    let virtual_franka = sidecar(&[
+        "trials",
+        "--task",
+        "press_button",
+        "--arm",
+        "fake-franka",
+        "--clock",
+        "virtual",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(virtual_franka.status.code(), Some(2));
+    assert!(
+        text(&virtual_franka).contains("--clock wall"),
+        "{}",
+        text(&virtual_franka)
+    );
+}
