@@ -11,7 +11,7 @@ use nalgebra::Isometry3;
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::demo::DemoSample;
 use osil_shared::ipc::{Phase, Reason, RobotState};
-use osil_shared::plan::{Plan, PlanSubtask};
+use osil_shared::plan::{Plan, PlanSubtask, ReplaySample};
 use osil_shared::se3::{delta_ee_from_delta_cam, isometry_from_rows};
 use serde::{Deserialize, Serialize};
 
@@ -422,7 +422,79 @@ fn execute(
     let duration_s = replay.last().map_or(0.0, |s| s.t_s) - replay.first().map_or(0.0, |s| s.t_s);
     let seq = link.replay(k as u32, &samples)?;
     let timeout_ns = ((3.0 * duration_s + 10.0) * 1e9) as u64;
-    Ok(await_command(rig, link, seq, &[Phase::Done], timeout_ns)?
-        .err()
-        .map(|f| controller_failure("replay", f)))
+    if let Err(f) = await_command(rig, link, seq, &[Phase::Done], timeout_ns)? {
+        return Ok(Some(controller_failure("replay", f)));
+    }
+    let state = rig.advance(link, STEP_NS)?;
+    Ok(grasp_failure(replay, state.gripper_width_m).map(Failure::GraspFailed))
+}
+
+/// How much narrower than the demo's grip the fingers may close before the grasp counts as
+/// failed (m): a gripper closing on nothing closes further than the object is wide.
+const GRASP_TOLERANCE_M: f64 = 0.005;
+
+/// Why a replay that ends holding something (its gripper closed during it and stays closed)
+/// grasped nothing: the fingers stand at `width_m`, narrower than the demo's grip.
+fn grasp_failure(replay: &[ReplaySample], width_m: f64) -> Option<String> {
+    let (first, last) = (
+        replay.first()?.gripper_width_m,
+        replay.last()?.gripper_width_m,
+    );
+    let holds = last < first - 2.0 * GRASP_TOLERANCE_M;
+    (holds && width_m < last - GRASP_TOLERANCE_M).then(|| {
+        format!(
+            "the fingers closed to {:.1} mm, the demo held the object at {:.1} mm",
+            width_m * 1e3,
+            last * 1e3
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn replay(widths: &[f64]) -> Vec<ReplaySample> {
+        widths
+            .iter()
+            .enumerate()
+            .map(|(i, &w)| ReplaySample {
+                t_s: i as f64,
+                relative: osil_shared::se3::isometry_to_rows(&Isometry3::identity()),
+                gripper_width_m: w,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_grasp_that_closed_past_the_object_fails_and_others_do_not() {
+        let pick = replay(&[0.08, 0.08, 0.046, 0.046]);
+        assert!(grasp_failure(&pick, 0.046).is_none(), "held as in the demo");
+        assert!(
+            grasp_failure(&pick, 0.043).is_none(),
+            "within the tolerance"
+        );
+        let why = grasp_failure(&pick, 0.0).expect("closed on nothing");
+        assert!(why.contains("0.0 mm") && why.contains("46.0 mm"), "{why}");
+        let place = replay(&[0.046, 0.046, 0.08, 0.08]);
+        assert!(
+            grasp_failure(&place, 0.08).is_none(),
+            "a release holds nothing"
+        );
+        let press = replay(&[0.0, 0.0, 0.0]);
+        assert!(grasp_failure(&press, 0.0).is_none(), "no gripper change");
+    }
+
+    #[test]
+    fn steps_are_shortened_along_their_geodesic() {
+        let delta = Isometry3::new(
+            nalgebra::Vector3::new(0.3, 0.0, 0.0),
+            nalgebra::Vector3::new(0.0, 0.0, 0.2),
+        );
+        let short = limit_step(&delta, 0.1, 1.0);
+        assert!((short.translation.vector.norm() - 0.1).abs() < 1e-3);
+        assert!((short.rotation.angle() - 0.2 / 3.0).abs() < 1e-9);
+        let small = Isometry3::translation(0.01, 0.0, 0.0);
+        assert_eq!(limit_step(&small, 0.1, 1.0), small);
+    }
 }
