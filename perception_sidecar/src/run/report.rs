@@ -243,7 +243,7 @@ fn trajectory(path: &Path, report: &Report, trace: &[TraceSample]) -> Result<(),
         (
             ControllerMode::Moving,
             RGBColor(120, 120, 120),
-            "moving home",
+            "go-to (home, search)",
         ),
     ];
     for (mode, colour, name) in legend {
