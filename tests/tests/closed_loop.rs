@@ -81,7 +81,7 @@ fn assert_successful(report: &Value, task: &str, trials: usize) {
 #[test]
 fn stack_blocks_succeeds_end_to_end_with_figures_and_a_latency_profile() {
     let out = scratch("stack");
-    let report = trials("stack_blocks", "2", "3", &out, &[]);
+    let report = trials("stack_blocks", "2", "1", &out, &[]);
     assert_successful(&report, "stack_blocks", 2);
     for t in report["trials"].as_array().unwrap() {
         assert_eq!(t["subtasks"].as_array().unwrap().len(), 4);
