@@ -108,10 +108,11 @@ fn counting_allocator_sees_allocations_when_armed() {
     );
 }
 
-#[test]
-fn replay_with_gripper_events_allocates_nothing_per_cycle() {
-    let config = common::fast_mock();
-    let samples = pick_and_place(&common::start_pose(&config), 3);
+/// A controller replaying a pick-and-place with two gripper events, and its gripper link.
+fn pick_and_place_replay(
+    config: &osil_shared::config::ControllerConfig,
+) -> (Controller, Arc<GripperLink>) {
+    let samples = pick_and_place(&common::start_pose(config), 3);
     let plan = ReplayPlan::from_samples(&samples, &config.limits).unwrap();
     assert!(plan.gripper_events().len() >= 2);
     let gripper = GripperLink::new(0.08);
@@ -122,6 +123,13 @@ fn replay_with_gripper_events_allocates_nothing_per_cycle() {
         gripper.clone(),
         common::never(),
     );
+    (controller, gripper)
+}
+
+#[test]
+fn replay_with_gripper_events_allocates_nothing_per_cycle() {
+    let config = common::fast_mock();
+    let (controller, gripper) = pick_and_place_replay(&config);
     let (allocations, cycles) = run_counted(
         &config,
         controller,
@@ -141,16 +149,7 @@ fn replay_on_the_virtual_clock_with_the_gripper_served_in_cycle_allocates_nothin
     use rt_controller::rt::VirtualClock;
 
     let config = common::fast_mock();
-    let samples = pick_and_place(&common::start_pose(&config), 3);
-    let plan = ReplayPlan::from_samples(&samples, &config.limits).unwrap();
-    let gripper = GripperLink::new(0.08);
-    let controller = Controller::new(
-        Job::Replay { plan },
-        &config.limits,
-        &config.workspace,
-        gripper.clone(),
-        common::never(),
-    );
+    let (controller, gripper) = pick_and_place_replay(&config);
     let clock = VirtualClock::new(common::never());
     let done = Arc::new(AtomicBool::new(false));
     // The sidecar's part: grants of 10 ms, each once the arm has used the previous one.
