@@ -236,33 +236,34 @@ pub fn run_on(
             let result = arm.control(&mut controller, &mut recorder);
             (arm, controller.stats(), result, setup)
         })?;
-    let (result, stats, end, recovered, rt) = match supervise(rt_thread, &support.heartbeat)? {
-        Some((mut arm, stats, result, rt)) => {
-            let mut recovered = false;
-            if let Err(ArmError::Reflex { .. }) = &result {
-                if config.recovery.on_reflex == ReflexPolicy::Recover
-                    && config.recovery.max_recoveries > 0
-                {
-                    arm.recover().context("automatic error recovery failed")?;
-                    recovered = true;
+    let (result, stats, end, recovered, rt) =
+        match supervise(rt_thread, &support.heartbeat, STALL_NS)? {
+            Some((mut arm, stats, result, rt)) => {
+                let mut recovered = false;
+                if let Err(ArmError::Reflex { .. }) = &result {
+                    if config.recovery.on_reflex == ReflexPolicy::Recover
+                        && config.recovery.max_recoveries > 0
+                    {
+                        arm.recover().context("automatic error recovery failed")?;
+                        recovered = true;
+                    }
                 }
+                (
+                    result,
+                    stats,
+                    arm.read_state().unwrap_or(start),
+                    recovered,
+                    rt,
+                )
             }
-            (
-                result,
-                stats,
-                arm.read_state().unwrap_or(start),
-                recovered,
-                rt,
-            )
-        }
-        None => (
-            Err(stalled_error()),
-            ControllerStats::default(),
-            start,
-            false,
-            RtSetup::default(),
-        ),
-    };
+            None => (
+                Err(stalled_error()),
+                ControllerStats::default(),
+                start,
+                false,
+                RtSetup::default(),
+            ),
+        };
     let (report, gripper_failures) =
         support.finish(backend, fake.as_ref(), None, options.profile_dir.as_deref())?;
     Ok(RunOutcome {
@@ -313,7 +314,7 @@ pub fn serve(
         support.gripper_link.clone(),
         options.stop.clone(),
     );
-    let mut served = ServedController::new(inner, config, bridge.clone(), clock);
+    let mut served = ServedController::new(inner, config, bridge.clone(), clock.clone());
     let rt_config = config.rt.clone();
     let recovery = config.recovery.clone();
     let stop = options.stop.clone();
@@ -343,7 +344,13 @@ pub fn serve(
             };
             (arm, served, result, setup)
         })?;
-    let supervised = supervise(rt_thread, &support.heartbeat)?;
+    // On the virtual clock the loop waits for the sidecar's grants as long as it takes; the
+    // mock arm cannot hang the way libfranka-rs can.
+    let stall_ns = match &clock {
+        Clock::Virtual(_) => u64::MAX,
+        Clock::Monotonic => STALL_NS,
+    };
+    let supervised = supervise(rt_thread, &support.heartbeat, stall_ns)?;
     let (result, end, counts, stats, rt) = match supervised {
         Some((mut arm, served, result, rt)) => (
             result,
@@ -393,17 +400,18 @@ const STALL_NS: u64 = 2_000_000_000;
 
 type ControlResult<H> = (Box<dyn Arm>, H, Result<(), ArmError>, RtSetup);
 
-/// Waits for the control thread; `None` if it stopped cycling for [`STALL_NS`] without
+/// Waits for the control thread; `None` if it stopped cycling for `stall_ns` without
 /// returning (libfranka-rs can block forever when the robot vanishes mid-motion; the robot
 /// itself stops once commands stop arriving). The stuck thread is left behind.
 fn supervise<H>(
     handle: JoinHandle<ControlResult<H>>,
     heartbeat: &AtomicU64,
+    stall_ns: u64,
 ) -> anyhow::Result<Option<ControlResult<H>>> {
     let started = now_ns();
     while !handle.is_finished() {
         let last = heartbeat.load(Ordering::Relaxed).max(started);
-        if now_ns().saturating_sub(last) > STALL_NS {
+        if now_ns().saturating_sub(last) > stall_ns {
             return Ok(None);
         }
         std::thread::sleep(std::time::Duration::from_millis(10));

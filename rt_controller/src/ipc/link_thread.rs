@@ -14,8 +14,8 @@ use hdrhistogram::Histogram;
 use nalgebra::Isometry3;
 use osil_shared::config::ControllerConfig;
 use osil_shared::ipc::{
-    self, newest, publish, ClockGrant, Command, Correction, Heartbeat, Link, Phase, Publisher,
-    RobotState, Status, Subscriber,
+    self, deliver_history, newest, publish, ClockGrant, Command, Correction, Heartbeat, Link,
+    Phase, Publisher, RobotState, Status, Subscriber,
 };
 use osil_shared::se3::isometry_from_franka;
 
@@ -242,12 +242,22 @@ impl Poller {
         self.publish_statuses();
         self.publish_states();
         while self.bridge.disposal.pop().is_some() {}
-        if now.saturating_sub(self.last_heartbeat_ns) >= HEARTBEAT_PERIOD_NS {
-            self.last_heartbeat_ns = now;
+        // Liveness is a wall-clock matter, whatever clock the cycle runs on.
+        let wall = now_ns();
+        if wall.saturating_sub(self.last_heartbeat_ns) >= HEARTBEAT_PERIOD_NS {
+            self.last_heartbeat_ns = wall;
             self.heartbeat_seq += 1;
+            for delivered in [
+                deliver_history(&self.ports.robot_state),
+                deliver_history(&self.ports.status),
+            ] {
+                if let Err(e) = delivered {
+                    tracing::warn!("link: connecting new readers failed: {e}");
+                }
+            }
             let beat = Heartbeat {
                 seq: self.heartbeat_seq,
-                time_ns: now,
+                time_ns: wall,
                 pid: std::process::id(),
                 reserved: 0,
             };

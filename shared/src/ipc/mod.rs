@@ -197,6 +197,16 @@ pub fn publish<T: ZeroCopySend + std::fmt::Debug + Copy + 'static>(
         .map_err(|e| format!("{e:?}"))
 }
 
+/// Connects subscribers that joined since the last sample and hands them the topic's
+/// history: a reader that subscribes while nothing is being published (a controller waiting
+/// for its first time grant) still gets the newest sample.
+pub fn deliver_history<T: ZeroCopySend + std::fmt::Debug + 'static>(
+    publisher: &Publisher<T>,
+) -> Result<(), String> {
+    use iceoryx2::port::update_connections::UpdateConnections;
+    publisher.update_connections().map_err(|e| format!("{e:?}"))
+}
+
 /// Takes every waiting sample and returns the newest (bounded by the topic's buffer).
 pub fn newest<T: ZeroCopySend + std::fmt::Debug + Copy + 'static>(
     subscriber: &Subscriber<T>,
