@@ -10,6 +10,14 @@ use osil_tests::binary;
 use osil_tests::controller::{mock_config, set, start_controller};
 use serde_json::Value;
 
+/// One test at a time: each runs both processes flat out, and the wall-clock one (the fake
+/// Franka at 1 kHz) must not compete with the others for two cores.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
@@ -80,6 +88,7 @@ fn assert_successful(report: &Value, task: &str, trials: usize) {
 
 #[test]
 fn stack_blocks_succeeds_end_to_end_with_figures_and_a_latency_profile() {
+    let _one = serial();
     let out = scratch("stack");
     let report = trials("stack_blocks", "2", "1", &out, &[]);
     assert_successful(&report, "stack_blocks", 2);
@@ -105,6 +114,7 @@ fn stack_blocks_succeeds_end_to_end_with_figures_and_a_latency_profile() {
 
 #[test]
 fn press_button_succeeds_and_the_virtual_clock_makes_it_repeatable() {
+    let _one = serial();
     let a = trials("press_button", "2", "5", &scratch("button-a"), &[]);
     assert_successful(&a, "press_button", 2);
     let b = trials("press_button", "2", "5", &scratch("button-b"), &[]);
@@ -122,6 +132,7 @@ fn press_button_succeeds_and_the_virtual_clock_makes_it_repeatable() {
 
 #[test]
 fn the_incremental_update_also_aligns_and_reports_which_update_ran() {
+    let _one = serial();
     let report = trials(
         "press_button",
         "1",
@@ -138,6 +149,7 @@ fn the_incremental_update_also_aligns_and_reports_which_update_ran() {
 
 #[test]
 fn a_trial_runs_on_the_fake_franka_through_libfranka_on_the_wall_clock() {
+    let _one = serial();
     let out = scratch("fake-franka");
     std::fs::create_dir_all(&out).unwrap();
     let mut table = mock_config(|_| {});
@@ -180,6 +192,7 @@ fn a_trial_runs_on_the_fake_franka_through_libfranka_on_the_wall_clock() {
 
 #[test]
 fn run_executes_a_plan_directory_against_a_serving_controller() {
+    let _one = serial();
     let dir = scratch("run");
     let (demo, plan) = (dir.join("demo"), dir.join("plan"));
     for args in [
@@ -217,6 +230,7 @@ fn run_executes_a_plan_directory_against_a_serving_controller() {
 
 #[test]
 fn a_controller_on_the_virtual_clock_waits_for_a_late_sidecar() {
+    let _one = serial();
     use perception_sidecar::link::SidecarLink;
     use std::time::Duration;
 
@@ -240,6 +254,7 @@ fn a_controller_on_the_virtual_clock_waits_for_a_late_sidecar() {
 
 #[test]
 fn trials_refuse_what_cannot_run_with_a_clear_message() {
+    let _one = serial();
     let out = scratch("refuse");
     let bad_task = sidecar(&["trials", "--task", "juggle", "--out", out.to_str().unwrap()]);
     assert_eq!(bad_task.status.code(), Some(2));
