@@ -191,6 +191,13 @@ fn bad_inputs_are_refused_with_one_line_naming_the_file() {
     );
     std::fs::write(p("bad.toml"), "[gicp]\nneighbours = 1\n").unwrap();
     assert_refused(&f, &["--config", "bad.toml"], "bad.toml", "gicp.neighbours");
+    std::fs::write(p("bad_share.toml"), "[planar]\nequal_match = 1.5\n").unwrap();
+    assert_refused(
+        &f,
+        &["--config", "bad_share.toml"],
+        "bad_share.toml",
+        "planar.equal_match",
+    );
     // A mask over a few pixels only.
     let mut tiny = image::GrayImage::new(640, 480);
     for u in 0..4 {

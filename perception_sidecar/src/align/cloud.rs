@@ -100,6 +100,58 @@ pub fn valid_depth(
     Some(z)
 }
 
+/// A camera's frame with what it needs to tell what it could see.
+#[derive(Debug, Clone, Copy)]
+pub struct View<'a> {
+    /// The frame.
+    pub frame: &'a RgbdFrame,
+    /// Its camera.
+    pub camera: &'a CameraIntrinsics,
+    /// Which depth readings count.
+    pub filter: &'a DepthFilter,
+}
+
+/// What a view's depth says of a point of its camera frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sight {
+    /// Behind the camera, outside the image or within `SIGHT_BORDER_PX` of its edge.
+    Outside,
+    /// No valid reading there (a hole, or the held tool nearer than the filter's minimum).
+    NoReading,
+    /// Something nearer hides it.
+    Hidden,
+    /// The reading is at its depth.
+    Seen,
+    /// The reading lies beyond it: the camera sees past where it would be.
+    Past,
+}
+
+/// Pixels this close to the image border tell nothing (the view cuts what lies there).
+pub const SIGHT_BORDER_PX: u32 = 2;
+
+impl View<'_> {
+    /// What the view's depth says of `p`, a reading within `band_m` of its depth seeing it.
+    pub fn sight(&self, p: &Point3<f64>, band_m: f64) -> Sight {
+        let Some((u, v)) = self.camera.project(p) else {
+            return Sight::Outside;
+        };
+        let (w, h) = self.frame.dimensions();
+        let (u, v) = (u.round(), v.round());
+        let inside = |x: f64, size: u32| {
+            x >= f64::from(SIGHT_BORDER_PX) && x < f64::from(size.saturating_sub(SIGHT_BORDER_PX))
+        };
+        if !(inside(u, w) && inside(v, h)) {
+            return Sight::Outside;
+        }
+        match valid_depth(self.frame, self.camera, self.filter, u as u32, v as u32) {
+            None => Sight::NoReading,
+            Some(z) if z < p.z - band_m => Sight::Hidden,
+            Some(z) if z > p.z + band_m => Sight::Past,
+            Some(_) => Sight::Seen,
+        }
+    }
+}
+
 /// The pixels inside `mask` (all pixels if `None`) with a valid depth.
 pub fn valid_pixels(
     frame: &RgbdFrame,

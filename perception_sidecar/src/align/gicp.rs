@@ -150,7 +150,7 @@ fn build_tree(points: &[[f64; 3]]) -> KdTree<f64, 3> {
 }
 
 /// Covariance of a set of points.
-fn covariance(points: impl Iterator<Item = Vector3<f64>> + Clone) -> Matrix3<f64> {
+pub fn covariance(points: impl Iterator<Item = Vector3<f64>> + Clone) -> Matrix3<f64> {
     let (sum, n) = points
         .clone()
         .fold((Vector3::zeros(), 0usize), |(s, n), p| (s + p, n + 1));

@@ -218,8 +218,9 @@ pub struct Scene {
     scans: Vec<Scan>,
     plane: Option<Plane>,
     plane_inlier_m: f64,
-    /// Clusters of a flat target's colours on the plane, not of what stands on it.
-    flat: bool,
+    /// For clusters of a flat target's colours on the plane (not of what stands on it): per
+    /// colour bin, whether it is one of the target's.
+    flat_colours: Option<Vec<bool>>,
 }
 
 impl GeometricLocalizer {
@@ -303,11 +304,17 @@ impl GeometricLocalizer {
         let plane = self.fit_plane(&scans);
         let height_of = |p: &Point3<f64>| plane.map_or(f64::INFINITY, |pl| pl.height(p));
         let colour_of = |sc: &Scan| live.color.get_pixel(sc.u, sc.v).0;
-        let keep = |sc: &Scan| match flat {
+        let flat_colours: Option<Vec<bool>> = flat.map(|target| {
+            target
+                .histogram
+                .iter()
+                .map(|&h| h >= FLAT_COLOUR_SHARE)
+                .collect()
+        });
+        let keep = |sc: &Scan| match &flat_colours {
             None => height_of(&sc.point) > self.params.plane_inlier_m,
-            Some(target) => {
-                height_of(&sc.point).abs() < FLAT_BAND_M
-                    && target.histogram[colour_bin(&colour_of(sc))] >= FLAT_COLOUR_SHARE
+            Some(colours) => {
+                height_of(&sc.point).abs() < FLAT_BAND_M && colours[colour_bin(&colour_of(sc))]
             }
         };
         let (gw, gh) = (width.div_ceil(s) as usize, height.div_ceil(s) as usize);
@@ -331,7 +338,7 @@ impl GeometricLocalizer {
             scans,
             plane,
             plane_inlier_m: self.params.plane_inlier_m,
-            flat: flat.is_some(),
+            flat_colours,
         })
     }
 }
@@ -447,22 +454,32 @@ impl Scene {
         depth: &DepthFilter,
     ) -> Mask {
         let mut mask = Mask::empty(self.width, self.height);
+        // Block by block, a flat target's edge would be jagged by the stride: its pixels are
+        // those of its colours in and around its blocks.
+        let grow = if self.flat_colours.is_some() {
+            self.stride
+        } else {
+            0
+        };
         for &i in &self.clusters[k] {
             let sc = &self.scans[i];
-            for v in sc.v..(sc.v + self.stride).min(self.height) {
-                for u in sc.u..(sc.u + self.stride).min(self.width) {
+            for v in sc.v.saturating_sub(grow)..(sc.v + self.stride + grow).min(self.height) {
+                for u in sc.u.saturating_sub(grow)..(sc.u + self.stride + grow).min(self.width) {
                     let Some(z) = valid_depth(frame, camera, depth, u, v) else {
                         continue;
                     };
                     if (z - sc.point.z).abs() > 0.02 {
                         continue;
                     }
-                    let p = camera.back_project(f64::from(u), f64::from(v), z);
-                    if self.flat
-                        || self
-                            .plane
-                            .is_none_or(|pl| pl.height(&p) > self.plane_inlier_m)
-                    {
+                    let keep = match &self.flat_colours {
+                        Some(colours) => colours[colour_bin(&frame.color.get_pixel(u, v).0)],
+                        None => {
+                            let p = camera.back_project(f64::from(u), f64::from(v), z);
+                            self.plane
+                                .is_none_or(|pl| pl.height(&p) > self.plane_inlier_m)
+                        }
+                    };
+                    if keep {
                         mask.pixels[(v * self.width + u) as usize] = true;
                     }
                 }

@@ -8,6 +8,7 @@ pub mod gicp;
 pub mod localize;
 pub mod neighbours;
 pub mod pipeline;
+pub mod planar;
 pub mod ransac;
 pub mod synthetic;
 
@@ -38,5 +39,17 @@ impl AlignError {
             file: None,
             message: message.into(),
         }
+    }
+}
+
+/// The share of `items` for which `hit` holds (0 of none).
+pub(crate) fn share<T>(items: impl Iterator<Item = T>, hit: impl Fn(&T) -> bool) -> f64 {
+    let (hits, n) = items.fold((0usize, 0usize), |(h, n), x| {
+        (h + usize::from(hit(&x)), n + 1)
+    });
+    if n == 0 {
+        0.0
+    } else {
+        hits as f64 / n as f64
     }
 }

@@ -10,10 +10,11 @@ use osil_shared::config::Validate;
 use osil_shared::se3::{check_rigid, frobenius_from_identity};
 use serde::{Deserialize, Serialize};
 
-use super::cloud::{sample_points, valid_pixels, voxel_downsample, Cloud, DepthFilter};
+use super::cloud::{sample_points, valid_pixels, voxel_downsample, Cloud, DepthFilter, View};
 use super::frame::{Mask, RgbdFrame};
 use super::gicp::{GicpParams, PreparedCloud, MIN_POINTS};
 use super::localize::{LocalizeParams, TargetLocalizer, TargetSignature};
+use super::planar::{PlanarOutline, PlanarParams};
 use super::ransac::{align_robust, RansacParams};
 use super::AlignError;
 
@@ -54,6 +55,8 @@ pub struct AlignConfig {
     pub ransac: RansacParams,
     /// Weight-free localisation.
     pub localize: LocalizeParams,
+    /// In-plane refinement of flat targets.
+    pub planar: PlanarParams,
 }
 
 impl Validate for AlignConfig {
@@ -85,6 +88,28 @@ impl Validate for AlignConfig {
         }
         if self.gicp.max_iterations == 0 {
             return bad("gicp.max_iterations", "must be at least 1".into());
+        }
+        let planar = &self.planar;
+        if !(1..=72).contains(&planar.hypotheses) {
+            return bad(
+                "planar.hypotheses",
+                format!("must be 1–72, got {}", planar.hypotheses),
+            );
+        }
+        if !(planar.max_shift_m.is_finite() && planar.max_shift_m > 0.0) {
+            return bad(
+                "planar.max_shift_m",
+                format!("must be positive, got {}", planar.max_shift_m),
+            );
+        }
+        for (f, v) in [
+            ("planar.equal_match", planar.equal_match),
+            ("planar.min_matched", planar.min_matched),
+            ("planar.min_covered_when_cut", planar.min_covered_when_cut),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(f, format!("must be a share in [0, 1], got {v}"));
+            }
         }
         Ok(())
     }
@@ -122,8 +147,9 @@ pub struct Alignment {
     pub target_points: usize,
     /// Stage timings of the live side.
     pub timing_ms: StageTimings,
-    /// Whether the live target reaches the image border (its registration is then
-    /// unreliable: only part of it is seen).
+    /// Whether the live target reaches the image border and could not be registered all the
+    /// same (only part of it is seen: a flat target whose outline in view pins its pose
+    /// counts as registered).
     pub cut_off: bool,
     /// The translation-only `ΔT_cam` that brings the live target's centre to where the
     /// keyframe shows it: the safe step toward a target that is cut off.
@@ -145,6 +171,8 @@ pub struct PreparedKeyframe {
     pub prepared: PreparedCloud,
     /// What the localiser looks for.
     pub signature: TargetSignature,
+    /// A flat target's outline in its plane (when in-plane refinement is on).
+    pub outline: Option<PlanarOutline>,
 }
 
 fn keypoints(
@@ -186,10 +214,16 @@ impl PreparedKeyframe {
         let cloud = keypoints(frame, camera, mask, &config.keypoints, what)?;
         let prepared = PreparedCloud::new(&cloud.points, config.gicp.neighbours);
         let signature = TargetSignature::of(&cloud.points, &cloud.colors);
+        let outline = (config.planar.enabled && signature.is_flat())
+            .then(|| {
+                PlanarOutline::new(frame, camera, mask, &cloud.points, &config.keypoints.depth)
+            })
+            .flatten();
         Ok(Self {
             cloud,
             prepared,
             signature,
+            outline,
         })
     }
 }
@@ -231,8 +265,26 @@ pub fn align_live(
     let prepared = PreparedCloud::new(&cloud.points, config.gicp.neighbours);
     let t3 = Instant::now();
     let robust = align_robust(&prepared, &keyframe.prepared, &config.gicp, &config.ransac);
+    let mut live_to_keyframe = robust.live_to_keyframe;
+    let mut cut_off = mask.touches_border(2);
+    if let Some(outline) = &keyframe.outline {
+        let view = View {
+            frame: live,
+            camera,
+            filter: &config.keypoints.depth,
+        };
+        let fit = outline.refine(&view, mask, &live_to_keyframe, &config.planar);
+        // A flat target's outline can register it even when the border cuts it, as long as
+        // the part in view pins all three in-plane degrees of freedom.
+        if let Some(fit) =
+            fit.filter(|f| !cut_off || f.keyframe_covered >= config.planar.min_covered_when_cut)
+        {
+            live_to_keyframe = fit.correction * live_to_keyframe;
+            cut_off = false;
+        }
+    }
     let t4 = Instant::now();
-    let delta_cam = robust.live_to_keyframe.inverse();
+    let delta_cam = live_to_keyframe.inverse();
     let shift = cloud.centroid() - keyframe.cloud.centroid();
     check_rigid(&delta_cam.to_homogeneous()).map_err(|e| {
         AlignError::file(what, format!("registration produced no usable pose: {e}"))
@@ -252,7 +304,7 @@ pub fn align_live(
             register: ms(t3, t4),
             total: ms(t0, t4),
         },
-        cut_off: mask.touches_border(2),
+        cut_off,
         centring_delta_cam: Isometry3::translation(shift.x, shift.y, shift.z),
     })
 }

@@ -207,21 +207,16 @@ impl SidecarLink {
     ) -> Result<Status, LinkClientError> {
         let deadline = Instant::now() + timeout;
         loop {
-            for s in self.statuses() {
-                if s.command_seq != seq {
-                    continue;
-                }
-                let phase = Phase::from_code(s.phase);
-                if phase.is_some_and(|p| phases.contains(&p)) {
-                    return Ok(s);
-                }
-                if phase == Some(Phase::Fault) {
+            match command_answer(self.statuses(), seq, phases) {
+                Some(Ok(s)) => return Ok(s),
+                Some(Err(s)) => {
                     return Err(LinkClientError::Fault {
                         seq,
                         reason: Reason::from_code(s.reason).map_or("unknown", Reason::name),
                         detail: s.detail_text(),
-                    });
+                    })
                 }
+                None => {}
             }
             if Instant::now() > deadline {
                 let names: Vec<_> = phases.iter().map(|p| p.name()).collect();
@@ -375,4 +370,22 @@ impl SidecarLink {
             converged,
         )
     }
+}
+
+/// The first of `statuses` that answers a wait for command `seq` to reach one of `phases`:
+/// `Ok` with the status that reports it there, `Err` with one that reports it faulted,
+/// `None` while neither came.
+pub fn command_answer(
+    statuses: impl IntoIterator<Item = Status>,
+    seq: u64,
+    phases: &[Phase],
+) -> Option<Result<Status, Status>> {
+    statuses
+        .into_iter()
+        .filter(|s| s.command_seq == seq)
+        .find_map(|s| match Phase::from_code(s.phase) {
+            Some(p) if phases.contains(&p) => Some(Ok(s)),
+            Some(Phase::Fault) => Some(Err(s)),
+            _ => None,
+        })
 }

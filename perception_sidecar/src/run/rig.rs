@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::report::TraceSample;
 use super::score::TrialScorer;
 use crate::align::frame::RgbdFrame;
+use crate::link::client::command_answer;
 use crate::link::SidecarLink;
 use crate::sim::SimCamera;
 
@@ -270,18 +271,13 @@ pub fn await_command(
 ) -> anyhow::Result<Result<Status, CommandFailure>> {
     let deadline = rig.now_ns() + timeout_ns;
     loop {
-        for s in link.statuses() {
-            if s.command_seq != seq {
-                continue;
-            }
-            let phase = Phase::from_code(s.phase);
-            if phase.is_some_and(|p| phases.contains(&p)) {
-                return Ok(Ok(s));
-            }
-            if phase == Some(Phase::Fault) {
+        match command_answer(link.statuses(), seq, phases) {
+            Some(Ok(s)) => return Ok(Ok(s)),
+            Some(Err(s)) => {
                 let reason = Reason::from_code(s.reason).unwrap_or(Reason::ArmFailed);
                 return Ok(Err(CommandFailure::Fault(reason, s.detail_text())));
             }
+            None => {}
         }
         if rig.now_ns() > deadline {
             return Ok(Err(CommandFailure::Timeout));

@@ -116,6 +116,8 @@ pub struct Iteration {
     pub photon_to_motion_ms: Option<f64>,
     /// Why the controller refused the correction, if it did.
     pub refused: Option<&'static str>,
+    /// Whether the target was cut off by the image border (the step only centred it).
+    pub cut_off: bool,
 }
 
 /// How one subtask went.
@@ -328,6 +330,7 @@ fn align(
             photon_to_motion_ms: applied_after(&state, seq, at.time_ns),
             refused: (state.corrections_rejected > rejected_before)
                 .then(|| Reason::from_code(state.last_rejection).map_or("unknown", Reason::name)),
+            cut_off: alignment.cut_off,
         });
         if converged {
             outcome.converged = true;

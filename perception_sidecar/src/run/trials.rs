@@ -100,6 +100,8 @@ pub struct SubtaskReport {
     pub frobenius: Vec<f64>,
     /// Corrections the controller refused, by reason.
     pub refused: Vec<&'static str>,
+    /// Per estimate, whether the target was cut off by the image border (a centring step).
+    pub cut_off: Vec<bool>,
     /// Each ΔT estimate's error against the simulation's truth: [mm, degrees].
     pub estimate_errors: Vec<[f64; 2]>,
     /// Rig time aligning (s).
@@ -428,6 +430,7 @@ fn subtask_report(
         converged: o.converged,
         frobenius: o.iterations.iter().map(|i| i.frobenius).collect(),
         refused: o.iterations.iter().filter_map(|i| i.refused).collect(),
+        cut_off: o.iterations.iter().map(|i| i.cut_off).collect(),
         estimate_errors: estimates.iter().map(|&(m, deg)| [m * 1e3, deg]).collect(),
         align_s: o.align_s,
         execute_s: o.execute_s,

@@ -1,0 +1,141 @@
+//! Alignment to flat targets (a smudge, a coaster) on rendered RGB-D frames: the 3-D fit
+//! pins their plane, the outline registration their position and turn within it — also
+//! when the held tool hides part of either view, and without a spurious turn for a round
+//! target.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use osil_shared::camera::CameraIntrinsics;
+use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
+use perception_sidecar::align::synthetic::look_at;
+use perception_sidecar::sim::{Body, DepthModel, Renderer, Shape, Surface, World};
+
+/// The patch's pose in the world: on the table at the origin.
+fn on_table() -> Isometry3<f64> {
+    Isometry3::translation(0.0, 0.0, 0.0005)
+}
+
+/// A table checkered like the sim's, with `patch` lying flat on it; with a `held` box fixed
+/// 12 cm in front of the camera at `t_world_cam` (what the gripper holds) when asked.
+fn world(patch: Shape, t_world_cam: &Isometry3<f64>, held: bool) -> World {
+    let mut world = World::table(Surface::Checker {
+        a: [150, 136, 113],
+        b: [135, 122, 100],
+        size_m: 0.05,
+    });
+    world.bodies.push(Body::single(
+        "patch",
+        patch,
+        Surface::Solid([45, 45, 50]),
+        on_table(),
+    ));
+    if held {
+        world.bodies.push(Body::single(
+            "held",
+            Shape::Cuboid {
+                half: Vector3::new(0.02, 0.025, 0.01),
+            },
+            Surface::Solid([60, 80, 200]),
+            t_world_cam * Isometry3::translation(-0.035, 0.0, 0.12),
+        ));
+    }
+    world
+}
+
+/// A camera 0.35 m above the point (x, y), looking straight down, turned `yaw` about the
+/// vertical.
+fn camera_above(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
+    let down = look_at(Vector3::new(0.0, 0.0, 0.35), Vector3::new(0.0, 0.001, 0.0));
+    Translation3::new(x, y, 0.0) * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * down
+}
+
+/// Where the estimate puts the patch against the truth: the error of its centre (mm) and
+/// of the camera's rotation (degrees), and the estimate's own rotation (degrees).
+fn estimate(
+    patch: Shape,
+    keyframe: &Isometry3<f64>,
+    live: &Isometry3<f64>,
+    held: bool,
+    config: &AlignConfig,
+) -> (f64, f64, f64) {
+    let camera = CameraIntrinsics::d435_640x480();
+    let renderer = Renderer::new(&camera);
+    let sensor = DepthModel::default();
+    let kf = renderer.render(&world(patch, keyframe, held), keyframe, &sensor, 1);
+    let lv = renderer.render(&world(patch, live, held), live, &sensor, 2);
+    let what = std::path::Path::new("flat");
+    let prepared = PreparedKeyframe::new(&kf.frame, &camera, &kf.mask(0), config, what).unwrap();
+    let mask = lv.mask(0);
+    let found = align_live(
+        &prepared,
+        &lv.frame,
+        &camera,
+        LiveTarget::Mask(&mask),
+        config,
+        what,
+    )
+    .unwrap();
+    // T_O_cam(keyframe) = T_O_cam(live)·ΔT_cam.
+    let truth = live.inverse() * keyframe;
+    let centre = keyframe.inverse() * Point3::from(on_table().translation.vector);
+    let centre_mm = (found.delta_cam * centre - truth * centre).norm() * 1e3;
+    let turn_deg = found
+        .delta_cam
+        .rotation
+        .angle_to(&truth.rotation)
+        .to_degrees();
+    (
+        centre_mm,
+        turn_deg,
+        found.delta_cam.rotation.angle().to_degrees(),
+    )
+}
+
+fn square() -> Shape {
+    Shape::Cuboid {
+        half: Vector3::new(0.06, 0.06, 0.0005),
+    }
+}
+
+#[test]
+fn a_flat_square_is_registered_in_its_plane() {
+    let keyframe = camera_above(0.0, 0.0, 0.0);
+    let live = camera_above(0.025, -0.015, 0.35);
+    let (centre_mm, turn_deg, _) =
+        estimate(square(), &keyframe, &live, false, &AlignConfig::default());
+    assert!(
+        centre_mm <= 1.5 && turn_deg <= 0.5,
+        "patch centre off by {centre_mm:.2} mm, turn by {turn_deg:.2}°"
+    );
+}
+
+#[test]
+fn a_flat_square_half_hidden_by_the_held_tool_is_registered_the_short_way_round() {
+    // The live camera turned 40°: a square also fits at −50° (and ±130°); the held tool hides
+    // a different part of it in each view.
+    let keyframe = camera_above(0.0, 0.0, 0.0);
+    let live = camera_above(0.02, 0.01, 40f64.to_radians());
+    let (centre_mm, turn_deg, _) =
+        estimate(square(), &keyframe, &live, true, &AlignConfig::default());
+    assert!(
+        centre_mm <= 2.0 && turn_deg <= 1.0,
+        "patch centre off by {centre_mm:.2} mm, turn by {turn_deg:.2}°"
+    );
+}
+
+#[test]
+fn a_round_target_gets_no_turn_it_cannot_show() {
+    // A coaster seen after a pure shift: any turn about its centre fits its outline; the
+    // estimate must not turn the camera for nothing.
+    let coaster = Shape::Cylinder {
+        radius: 0.05,
+        half_height: 0.0005,
+    };
+    let keyframe = camera_above(0.0, 0.0, 0.0);
+    let live = camera_above(0.03, 0.02, 0.0);
+    let (centre_mm, _, rotation_deg) =
+        estimate(coaster, &keyframe, &live, false, &AlignConfig::default());
+    assert!(
+        centre_mm <= 1.5 && rotation_deg <= 0.5,
+        "coaster centre off by {centre_mm:.2} mm, estimate turns {rotation_deg:.2}°"
+    );
+}
