@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Translation3, Vector2, Vector3};
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::demo::DemoSample;
 use osil_shared::ipc::{Phase, Reason, RobotState};
@@ -16,6 +16,7 @@ use osil_shared::se3::{delta_ee_from_delta_cam, isometry_from_rows};
 use serde::{Deserialize, Serialize};
 
 use super::rig::{await_command, await_rest, CommandFailure, Rig, STEP_NS};
+use crate::align::cloud::{valid_depth, DepthFilter};
 use crate::align::frame::{load_mask, Mask, RgbdFrame};
 use crate::align::localize::GeometricLocalizer;
 use crate::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe, StageTimings};
@@ -41,7 +42,9 @@ pub struct SequencerConfig {
     /// search pose, and after the last one, before "target lost".
     pub lost_frames: usize,
     /// The first place the arm looks from for a target it cannot see is the demo's keyframe
-    /// pose, raised by this much (m): where the demonstrator saw it from, with a wider view.
+    /// pose, raised by this much (m): where the demonstrator saw it from, with a wider view;
+    /// where the held object fills part of the view, the next is a step of this much from
+    /// there toward that side, so that what it hides comes into view.
     pub search_lift_m: f64,
     /// Then an overview pose (`O_T_EE`) with the whole workspace in view, if there is one.
     pub overview_pose: Option<Isometry3<f64>>,
@@ -261,7 +264,7 @@ fn align(
     let live_path = PathBuf::from(format!("live view (subtask {k})"));
     let mut lost = 0;
     let mut frames = 0;
-    let mut search = search_poses(subtask, config).into_iter();
+    let mut searched = 0;
     let mut last_error = f64::INFINITY;
     while outcome.iterations.len() < config.max_iterations {
         let t0 = Instant::now();
@@ -287,9 +290,11 @@ fn align(
                 if lost < config.lost_frames {
                     continue;
                 }
-                let Some(pose) = search.next() else {
+                let poses = search_poses(subtask, config, &live, rig.intrinsics(), &hand_eye);
+                let Some(&pose) = poses.get(searched) else {
                     return Ok(Some(Failure::TargetLost(e.to_string())));
                 };
+                searched += 1;
                 lost = 0;
                 if let Some(f) = look_from(rig, link, k, &pose)? {
                     return Ok(Some(f));
@@ -361,16 +366,58 @@ fn begin_alignment(
     )
 }
 
-/// Where to look from for a target that is not in view, in order.
-fn search_poses(subtask: &PlanSubtask, config: &SequencerConfig) -> Vec<Isometry3<f64>> {
-    let keyframe = subtask
+/// Where to look from for a target that is not in view, in order: above the keyframe pose;
+/// from there, a step toward the side of the image that the held object (or anything
+/// nearer than the depth filter reads) fills in `last`, the latest frame, which brings
+/// what it hides into view; the overview pose.
+fn search_poses(
+    subtask: &PlanSubtask,
+    config: &SequencerConfig,
+    last: &RgbdFrame,
+    camera: &CameraIntrinsics,
+    hand_eye: &Isometry3<f64>,
+) -> Vec<Isometry3<f64>> {
+    let lifted = subtask
         .keyframe_pose
         .and_then(|rows| isometry_from_rows(&rows).ok())
         .map(|mut pose| {
             pose.translation.z += config.search_lift_m;
             pose
         });
-    keyframe.into_iter().chain(config.overview_pose).collect()
+    let aside = lifted
+        .zip(occluded_side(last, camera, &config.align.keypoints.depth))
+        .map(|(pose, side)| {
+            let step = hand_eye.rotation * Vector3::new(side.x, side.y, 0.0) * config.search_lift_m;
+            pose * Translation3::from(step)
+        });
+    lifted
+        .into_iter()
+        .chain(aside)
+        .chain(config.overview_pose)
+        .collect()
+}
+
+/// The direction (camera x-y, unit) from the image centre toward the pixels without a
+/// usable reading — the held object, nearer than the depth filter's minimum — when they
+/// fill over a tenth of the image.
+fn occluded_side(
+    frame: &RgbdFrame,
+    camera: &CameraIntrinsics,
+    filter: &DepthFilter,
+) -> Option<Vector2<f64>> {
+    const STRIDE: usize = 4;
+    let (w, h) = frame.dimensions();
+    let (mut sum, mut hidden, mut all) = (Vector2::zeros(), 0usize, 0usize);
+    for v in (0..h).step_by(STRIDE) {
+        for u in (0..w).step_by(STRIDE) {
+            all += 1;
+            if valid_depth(frame, camera, filter, u, v).is_none() {
+                hidden += 1;
+                sum += Vector2::new(f64::from(u) - camera.cx, f64::from(v) - camera.cy);
+            }
+        }
+    }
+    (hidden * 10 > all && sum.norm() > 0.0).then(|| sum.normalize())
 }
 
 /// Moves to `pose` (`O_T_EE`) to look for the target from there.
