@@ -90,6 +90,26 @@ fn estimate(
     )
 }
 
+/// The estimate with the in-plane refinement, printed beside the one without it
+/// (`-- --nocapture`).
+fn with_and_without(
+    what: &str,
+    patch: Shape,
+    keyframe: &Isometry3<f64>,
+    live: &Isometry3<f64>,
+    held: bool,
+) -> (f64, f64, f64) {
+    let with = estimate(patch, keyframe, live, held, &AlignConfig::default());
+    let mut plain = AlignConfig::default();
+    plain.planar.enabled = false;
+    let without = estimate(patch, keyframe, live, held, &plain);
+    eprintln!(
+        "{what}: centre {:.2} mm, turn {:.2}° with the outline registration; {:.2} mm, {:.2}° without",
+        with.0, with.1, without.0, without.1
+    );
+    with
+}
+
 fn square() -> Shape {
     Shape::Cuboid {
         half: Vector3::new(0.06, 0.06, 0.0005),
@@ -101,7 +121,7 @@ fn a_flat_square_is_registered_in_its_plane() {
     let keyframe = camera_above(0.0, 0.0, 0.0);
     let live = camera_above(0.025, -0.015, 0.35);
     let (centre_mm, turn_deg, _) =
-        estimate(square(), &keyframe, &live, false, &AlignConfig::default());
+        with_and_without("square, 3 cm / 20°", square(), &keyframe, &live, false);
     assert!(
         centre_mm <= 1.5 && turn_deg <= 0.5,
         "patch centre off by {centre_mm:.2} mm, turn by {turn_deg:.2}°"
@@ -115,7 +135,7 @@ fn a_flat_square_half_hidden_by_the_held_tool_is_registered_the_short_way_round(
     let keyframe = camera_above(0.0, 0.0, 0.0);
     let live = camera_above(0.02, 0.01, 40f64.to_radians());
     let (centre_mm, turn_deg, _) =
-        estimate(square(), &keyframe, &live, true, &AlignConfig::default());
+        with_and_without("square half hidden, 40°", square(), &keyframe, &live, true);
     assert!(
         centre_mm <= 2.0 && turn_deg <= 1.0,
         "patch centre off by {centre_mm:.2} mm, turn by {turn_deg:.2}°"
@@ -133,7 +153,7 @@ fn a_round_target_gets_no_turn_it_cannot_show() {
     let keyframe = camera_above(0.0, 0.0, 0.0);
     let live = camera_above(0.03, 0.02, 0.0);
     let (centre_mm, _, rotation_deg) =
-        estimate(coaster, &keyframe, &live, false, &AlignConfig::default());
+        with_and_without("coaster, 3.6 cm shift", coaster, &keyframe, &live, false);
     assert!(
         centre_mm <= 1.5 && rotation_deg <= 0.5,
         "coaster centre off by {centre_mm:.2} mm, estimate turns {rotation_deg:.2}°"
