@@ -26,9 +26,9 @@ use super::share;
 const SURFACE_BAND_M: f64 = 0.012;
 /// Fewest outline points, either side and matched, for a refinement.
 const MIN_OUTLINE: usize = 40;
-/// ICP iterations at most for the winning hypothesis…
+/// ICP iterations at most for the winning hypothesis, on all live outline points…
 const MAX_ITERATIONS: usize = 40;
-/// …and for each hypothesis, on about this many of the live points.
+/// …and for each hypothesis, on about `HYPOTHESIS_POINTS` of them.
 const HYPOTHESIS_ITERATIONS: usize = 30;
 /// Live outline points each hypothesis is refined on.
 const HYPOTHESIS_POINTS: usize = 200;
@@ -83,7 +83,7 @@ impl Default for PlanarParams {
 
 /// The back-projected outline of `mask` (camera frame): object pixels with valid depth that
 /// have a 4-neighbour outside the mask, every such neighbour on the surface around them.
-pub fn outline_points(
+fn outline_points(
     frame: &RgbdFrame,
     camera: &CameraIntrinsics,
     mask: &Mask,

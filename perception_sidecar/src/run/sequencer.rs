@@ -309,7 +309,8 @@ fn align(
         lost = 0;
         rig.estimated(k, &at, &alignment.delta_cam);
         last_error = alignment.frobenius();
-        // A target cut off by the border is only centred in view, never registered.
+        // A target cut off by the border that its outline could not register is only
+        // centred in view.
         let converged = !alignment.cut_off && last_error < subtask.convergence_threshold;
         let delta_cam = if alignment.cut_off {
             alignment.centring_delta_cam
