@@ -15,7 +15,11 @@ use perception_sidecar::align::frame::{load_mask, stem_paths, RgbdFrame};
 use perception_sidecar::align::localize::GeometricLocalizer;
 use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
 use perception_sidecar::align::AlignError;
+use perception_sidecar::planner::gemini::client::{ApiKey, ClientConfig, GeminiClient};
+use perception_sidecar::planner::gemini::plan_gemini;
 use perception_sidecar::planner::ground_truth::plan_from_ground_truth;
+use perception_sidecar::planner::offline::plan_offline;
+use perception_sidecar::planner::plan_dir::check_plan_dir;
 use perception_sidecar::sim::teacher::demonstrate;
 use perception_sidecar::sim::Task;
 use serde_json::json;
@@ -80,9 +84,15 @@ enum Command {
         /// The plan directory to write.
         #[arg(long, required_unless_present = "check")]
         out: Option<PathBuf>,
-        /// Which planner (for now the simulated teacher's ground truth).
-        #[arg(long, value_enum, default_value_t = PlannerKind::GroundTruth)]
+        /// Which planner.
+        #[arg(long, value_enum, default_value_t = PlannerKind::Offline)]
         planner: PlannerKind,
+        /// The Gemini API's base URL (a proxy, or a test server).
+        #[arg(long, default_value = perception_sidecar::planner::gemini::client::DEFAULT_ENDPOINT)]
+        gemini_endpoint: String,
+        /// Limit on one Gemini request (s).
+        #[arg(long, default_value_t = 180.0)]
+        gemini_timeout_s: f64,
         /// Check this plan directory instead.
         #[arg(long, value_name = "PLAN_DIR", conflicts_with_all = ["demo", "out"])]
         check: Option<PathBuf>,
@@ -254,12 +264,51 @@ fn run_align(a: &AlignArgs, json: bool) -> anyhow::Result<()> {
 /// The planners `plan --planner` offers.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 enum PlannerKind {
+    /// From the motion, the gripper and the images alone: no network, no model.
+    Offline,
+    /// The paper's: Gemini 2.5 Pro and Flash (key in GEMINI_API_KEY).
+    Gemini,
     /// The simulated teacher's ground truth (`ground_truth.json` beside the demo).
     GroundTruth,
 }
 
-fn make_plan(demo: &Path, out: &Path) -> anyhow::Result<()> {
-    let plan = plan_from_ground_truth(demo, out)?;
+/// Where and how long to wait for Gemini.
+struct GeminiArgs<'a> {
+    endpoint: &'a str,
+    timeout_s: f64,
+}
+
+fn make_plan(
+    demo: &Path,
+    out: &Path,
+    planner: PlannerKind,
+    gemini: &GeminiArgs,
+) -> anyhow::Result<()> {
+    let progress = indicatif::ProgressBar::new(0).with_style(
+        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")
+            .expect("a valid progress template"),
+    );
+    let plan = match planner {
+        PlannerKind::Offline => plan_offline(demo, out, &progress),
+        PlannerKind::Gemini => {
+            anyhow::ensure!(
+                gemini.timeout_s.is_finite() && gemini.timeout_s > 0.0,
+                "--gemini-timeout-s must be positive"
+            );
+            let client = GeminiClient::new(
+                ApiKey::from_env()?,
+                ClientConfig {
+                    endpoint: gemini.endpoint.to_string(),
+                    timeout: std::time::Duration::from_secs_f64(gemini.timeout_s),
+                    ..ClientConfig::default()
+                },
+            );
+            plan_gemini(demo, out, &client, &progress)
+        }
+        PlannerKind::GroundTruth => plan_from_ground_truth(demo, out),
+    };
+    progress.finish_and_clear();
+    let plan = plan?;
     println!(
         "{}: {} subtasks from {}",
         out.display(),
@@ -279,21 +328,18 @@ fn make_plan(demo: &Path, out: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn check_plan(dir: &Path) -> anyhow::Result<()> {
-    let plan = osil_shared::plan::Plan::load(&dir.join("plan.json"))?;
-    for k in 0..plan.subtasks.len() {
-        for file in [
-            format!("keyframes/{k}.color.png"),
-            format!("keyframes/{k}.depth.png"),
-            format!("keyframes/{k}.mask.png"),
-            format!("keypoints/{k}.ply"),
-        ] {
-            let path = dir.join(&file);
-            anyhow::ensure!(path.exists(), "{}: missing (subtask {k})", path.display());
-        }
+fn check_plan(dir: &Path) -> anyhow::Result<bool> {
+    let problems = check_plan_dir(dir);
+    if problems.is_empty() {
+        let plan = osil_shared::plan::Plan::load(&dir.join("plan.json"))?;
+        println!("{}: ok, {} subtasks", dir.display(), plan.subtasks.len());
+        return Ok(true);
     }
-    println!("{}: ok, {} subtasks", dir.display(), plan.subtasks.len());
-    Ok(())
+    for p in &problems {
+        eprintln!("{p}");
+    }
+    eprintln!("{}: {} problems", dir.display(), problems.len());
+    Ok(false)
 }
 
 fn run_teach(task: &str, out: &Path, seed: u64) -> anyhow::Result<()> {
@@ -357,11 +403,21 @@ fn main() -> ExitCode {
         Command::Plan {
             demo,
             out,
-            planner: PlannerKind::GroundTruth,
+            planner,
+            gemini_endpoint,
+            gemini_timeout_s,
             check,
         } => match (check, demo, out) {
-            (Some(dir), _, _) => check_plan(dir),
-            (None, Some(demo), Some(out)) => make_plan(demo, out),
+            (Some(dir), _, _) => return exit_code(check_plan(dir)),
+            (None, Some(demo), Some(out)) => make_plan(
+                demo,
+                out,
+                *planner,
+                &GeminiArgs {
+                    endpoint: gemini_endpoint,
+                    timeout_s: *gemini_timeout_s,
+                },
+            ),
             _ => unreachable!("clap requires DEMO_DIR and --out without --check"),
         },
         Command::BenchLink {

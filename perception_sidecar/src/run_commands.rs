@@ -80,8 +80,8 @@ pub struct TrialsArgs {
     /// The controller's arm.
     #[arg(long, value_enum, default_value_t = ArmChoice::Mock)]
     arm: ArmChoice,
-    /// Who makes the plan from the demo.
-    #[arg(long, value_enum, default_value_t = PlannerChoice::GroundTruth)]
+    /// Who makes the plan from the demo (the annotation-free offline planner by default).
+    #[arg(long, value_enum, default_value_t = PlannerChoice::Offline)]
     planner: PlannerChoice,
     /// Seed of the demo, the scenes and the sensor noise.
     #[arg(long, default_value_t = 1)]

@@ -22,6 +22,7 @@ fn a_teachers_demo_becomes_a_plan_that_checks_and_a_bad_edit_is_named() {
         .arg(&demo)
         .arg("--out")
         .arg(&out)
+        .args(["--planner", "ground-truth"])
         .status()
         .unwrap();
     assert!(status.success());
@@ -79,9 +80,28 @@ fn a_teachers_demo_becomes_a_plan_that_checks_and_a_bad_edit_is_named() {
     edited.save(&out.join("plan.json")).unwrap();
     let bad = check();
     let stderr = String::from_utf8_lossy(&bad.stderr);
-    assert_eq!(bad.status.code(), Some(2), "{stderr}");
+    assert_eq!(bad.status.code(), Some(1), "{stderr}");
     assert!(
         stderr.contains("plan.json") && stderr.contains("subtasks[0].keyframe"),
         "{stderr}"
     );
+    // A keyframe moved within the alignment phase passes plan.json's own checks, but the
+    // replay and the keyframe images no longer start there.
+    let mut edited = plan.clone();
+    edited.subtasks[0].keyframe = s.keyframe - 3;
+    edited.save(&out.join("plan.json")).unwrap();
+    let moved = check();
+    let stderr = String::from_utf8_lossy(&moved.stderr);
+    assert_eq!(moved.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("subtasks[0].keyframe") && stderr.contains("plan the demo again"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("keyframes/0.color.png: is not demo frame"),
+        "{stderr}"
+    );
+    // The contact sheet shows the plan at a glance.
+    let sheet = image::open(out.join("contact_sheet.png")).unwrap();
+    assert_eq!((sheet.width(), sheet.height()), (640, 280));
 }

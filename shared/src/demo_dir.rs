@@ -88,6 +88,28 @@ pub struct DemoMeta {
     pub source: String,
 }
 
+impl DemoMeta {
+    /// Reads `meta.json`, rejecting other versions.
+    pub fn load(path: &Path) -> Result<Self, DemoFileError> {
+        let text = std::fs::read_to_string(path).map_err(|e| DemoFileError::new(path, e))?;
+        // The version first: a newer file may not parse as this build's schema.
+        let version = serde_json::from_str::<serde_json::Value>(&text)
+            .map_err(|e| DemoFileError::new(path, e))?
+            .get("version")
+            .and_then(serde_json::Value::as_u64);
+        if version != Some(u64::from(DEMO_VERSION)) {
+            return Err(DemoFileError::new(
+                path,
+                format!(
+                    "unknown version {}; this build reads {DEMO_VERSION}",
+                    version.map_or("(none)".into(), |v| v.to_string())
+                ),
+            ));
+        }
+        serde_json::from_str(&text).map_err(|e| DemoFileError::new(path, e))
+    }
+}
+
 /// Writes `value` as pretty JSON to `path`.
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), DemoFileError> {
     let text = serde_json::to_string_pretty(value).map_err(|e| DemoFileError::new(path, e))?;

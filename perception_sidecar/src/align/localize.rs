@@ -190,15 +190,28 @@ pub struct GeometricLocalizer {
 }
 
 /// A plane `n·p + d = 0` with `n` pointing towards the camera.
-#[derive(Debug, Clone, Copy)]
-struct Plane {
-    normal: Vector3<f64>,
-    offset: f64,
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plane {
+    /// Unit normal `n`.
+    pub normal: Vector3<f64>,
+    /// Offset `d`.
+    pub offset: f64,
 }
 
 impl Plane {
-    fn height(&self, p: &Point3<f64>) -> f64 {
+    /// Signed distance of `p` from the plane, positive on the normal's side.
+    pub fn height(&self, p: &Point3<f64>) -> f64 {
         self.normal.dot(&p.coords) + self.offset
+    }
+
+    /// The plane in another frame: `to` maps this frame's points into it.
+    pub fn transformed(&self, to: &nalgebra::Isometry3<f64>) -> Self {
+        let normal = to.rotation * self.normal;
+        let on = to * Point3::from(-self.offset * self.normal);
+        Self {
+            normal,
+            offset: -normal.dot(&on.coords),
+        }
     }
 }
 
@@ -261,7 +274,38 @@ impl GeometricLocalizer {
 
     /// Scans the frame: support plane and the clusters of what stands on it.
     pub fn scene(&self, live: &RgbdFrame, camera: &CameraIntrinsics) -> Result<Scene, AlignError> {
-        self.scan(live, camera, None)
+        self.scan(live, camera, None, None)
+    }
+
+    /// The frame's support plane, if one holds a good share of the view.
+    pub fn support_plane(
+        &self,
+        live: &RgbdFrame,
+        camera: &CameraIntrinsics,
+    ) -> Result<Option<Plane>, AlignError> {
+        Ok(self.scan(live, camera, None, None)?.plane)
+    }
+
+    /// [`Self::scene`] on a support plane known beforehand (in the camera frame): where the
+    /// target fills the view, its own floor would pass for the support.
+    pub fn scene_on(
+        &self,
+        live: &RgbdFrame,
+        camera: &CameraIntrinsics,
+        plane: &Plane,
+    ) -> Result<Scene, AlignError> {
+        self.scan(live, camera, None, Some(*plane))
+    }
+
+    /// [`Self::flat_scene`] on a support plane known beforehand.
+    pub fn flat_scene_on(
+        &self,
+        live: &RgbdFrame,
+        camera: &CameraIntrinsics,
+        target: &TargetSignature,
+        plane: &Plane,
+    ) -> Result<Scene, AlignError> {
+        self.scan(live, camera, Some(target), Some(*plane))
     }
 
     /// Scans the frame for a flat target (a smudge, a coaster, a sheet): clusters of pixels
@@ -272,7 +316,7 @@ impl GeometricLocalizer {
         camera: &CameraIntrinsics,
         target: &TargetSignature,
     ) -> Result<Scene, AlignError> {
-        self.scan(live, camera, Some(target))
+        self.scan(live, camera, Some(target), None)
     }
 
     fn scan(
@@ -280,6 +324,7 @@ impl GeometricLocalizer {
         live: &RgbdFrame,
         camera: &CameraIntrinsics,
         flat: Option<&TargetSignature>,
+        known_plane: Option<Plane>,
     ) -> Result<Scene, AlignError> {
         let (width, height) = live.dimensions();
         let s = self.params.stride.max(1);
@@ -301,7 +346,7 @@ impl GeometricLocalizer {
                 scans.len()
             )));
         }
-        let plane = self.fit_plane(&scans);
+        let plane = known_plane.or_else(|| self.fit_plane(&scans));
         let height_of = |p: &Point3<f64>| plane.map_or(f64::INFINITY, |pl| pl.height(p));
         let colour_of = |sc: &Scan| live.color.get_pixel(sc.u, sc.v).0;
         let flat_colours: Option<Vec<bool>> = flat.map(|target| {
@@ -433,6 +478,29 @@ impl Scene {
             };
             d(a).total_cmp(&d(b))
         })
+    }
+
+    /// The cluster with a scanned pixel nearest pixel (u, v), if one lies within
+    /// `radius_px` of it.
+    pub fn cluster_at(&self, u: u32, v: u32, radius_px: u32) -> Option<usize> {
+        let r2 = i64::from(radius_px).pow(2);
+        self.clusters
+            .iter()
+            .enumerate()
+            .filter_map(|(k, members)| {
+                members
+                    .iter()
+                    .map(|&i| {
+                        let sc = &self.scans[i];
+                        (i64::from(sc.u) - i64::from(u)).pow(2)
+                            + (i64::from(sc.v) - i64::from(v)).pow(2)
+                    })
+                    .min()
+                    .filter(|&d| d <= r2)
+                    .map(|d| (k, d))
+            })
+            .min_by_key(|&(_, d)| d)
+            .map(|(k, _)| k)
     }
 
     /// Whether cluster `k` reaches the image border.

@@ -7,16 +7,13 @@ use std::path::Path;
 use anyhow::Context;
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::demo::read_trajectory;
-use osil_shared::plan::{Plan, PlanSubtask, ReplaySample, PLAN_VERSION};
+use osil_shared::plan::{Plan, PlanSubtask, PLAN_VERSION};
 use osil_shared::se3::isometry_to_rows;
 use serde_json::json;
 
-use super::plan_dir::{write_plan_dir, Keyframe};
+use super::plan_dir::{replay, write_plan_dir, Keyframe, CONVERGENCE_THRESHOLD};
 use crate::align::frame::{load_mask, Mask, RgbdFrame};
 use crate::sim::teacher::{GroundTruth, TRUTH_MASKS_DIR};
-
-/// `‖ΔT_cam − I‖_F` at which the ALIGN loop stops (≈ 5 mm and 0.3° together).
-pub const CONVERGENCE_THRESHOLD: f64 = 0.03;
 
 /// A keyframe shows at least this share of the most target pixels any candidate shows.
 const VISIBLE_SHARE: f64 = 0.7;
@@ -73,16 +70,11 @@ pub fn plan_from_ground_truth(demo: &Path, out: &Path) -> anyhow::Result<Plan> {
             })
         };
         let key_pose = at(keyframe)?.pose;
-        let replay = (keyframe..=s.end_frame)
-            .map(|i| {
-                let sample = at(i)?;
-                Ok(ReplaySample {
-                    t_s: sample.t_s,
-                    relative: isometry_to_rows(&(key_pose.inverse() * sample.pose)),
-                    gripper_width_m: sample.gripper_width_m,
-                })
-            })
-            .collect::<anyhow::Result<Vec<_>>>()?;
+        at(s.end_frame)?;
+        let replay = replay(
+            &samples[keyframe as usize..=s.end_frame as usize],
+            &key_pose,
+        );
         subtasks.push(PlanSubtask {
             name: s.name.clone(),
             target_description: format!("the {}", s.target.replace('_', " ")),
@@ -105,16 +97,7 @@ pub fn plan_from_ground_truth(demo: &Path, out: &Path) -> anyhow::Result<Plan> {
         planner: "ground-truth".into(),
         subtasks,
     };
-    let keyframes: Vec<Keyframe> = frames
-        .iter()
-        .zip(&masks)
-        .enumerate()
-        .map(|(subtask, (frame, mask))| Keyframe {
-            subtask,
-            frame,
-            mask,
-        })
-        .collect();
+    let keyframes: Vec<Keyframe> = frames.into_iter().zip(masks).collect();
     let evidence = json!({
         "planner": "ground-truth",
         "source": truth_path.display().to_string(),

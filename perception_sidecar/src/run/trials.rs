@@ -21,6 +21,7 @@ use super::score::{AlignmentTruth, TrialScorer};
 use super::sequencer::{run_plan, LoadedPlan, SequencerConfig, SubtaskOutcome, Update};
 use crate::link::SidecarLink;
 use crate::planner::ground_truth::plan_from_ground_truth;
+use crate::planner::offline::plan_offline;
 use crate::sim::teacher::{demonstrate, robot_base, GroundTruth};
 use crate::sim::{randomise, SimCamera, Task};
 use osil_shared::ipc::Phase;
@@ -219,9 +220,9 @@ fn prepare(options: &TrialsOptions) -> anyhow::Result<(PathBuf, PathBuf)> {
         PlannerChoice::GroundTruth => {
             plan_from_ground_truth(&demo, &plan)?;
         }
-        PlannerChoice::Offline => bail!(
-            "--planner offline: the annotation-free planner is not built yet; use --planner ground-truth"
-        ),
+        PlannerChoice::Offline => {
+            plan_offline(&demo, &plan, &indicatif::ProgressBar::hidden())?;
+        }
     }
     Ok((demo, plan))
 }

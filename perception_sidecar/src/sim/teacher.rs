@@ -23,9 +23,15 @@ use crate::recording::DemoWriter;
 
 /// Frames per second of the recording (the D435's colour rate).
 pub const FRAME_RATE_HZ: f64 = 30.0;
-/// Where the teacher writes each keyframe candidate's target mask (`<frame>.mask.png`),
-/// inside the demo directory.
+/// Where the teacher writes the target's mask (`<frame>.mask.png`) of every frame that shows
+/// it from [`TRUTH_MASK_WINDOW_S`] before the end of an alignment phase to
+/// [`TRUTH_MASK_AFTER_S`] after it, inside the demo directory: the keyframe candidates' and
+/// those a planner may choose instead (its boundary may be off by a little).
 pub const TRUTH_MASKS_DIR: &str = "truth_masks";
+/// See [`TRUTH_MASKS_DIR`] (s).
+pub const TRUTH_MASK_WINDOW_S: f64 = 2.0;
+/// See [`TRUTH_MASKS_DIR`] (s).
+pub const TRUTH_MASK_AFTER_S: f64 = 0.5;
 /// Seconds before the end of an alignment phase in which keyframe candidates are sought.
 const KEYFRAME_WINDOW_S: f64 = 1.0;
 /// A keyframe shows its target this far from the image border at least (pixels).
@@ -229,6 +235,8 @@ pub fn demonstrate(
     let masks = out.join(TRUTH_MASKS_DIR);
     std::fs::create_dir_all(&masks).map_err(|e| DemoFileError::new(&masks, e))?;
     let window = (KEYFRAME_WINDOW_S * FRAME_RATE_HZ) as u64;
+    let mask_window = (TRUTH_MASK_WINDOW_S * FRAME_RATE_HZ) as u64;
+    let mask_after = (TRUTH_MASK_AFTER_S * FRAME_RATE_HZ) as u64;
     for sample in &samples {
         let hand = sample.pose.hand();
         physics.step(&mut world, &hand);
@@ -251,13 +259,16 @@ pub fn demonstrate(
                 s.target_pose = isometry_to_rows(&world.bodies[body].pose);
             }
         }
-        let late_in_alignment = index < s.execute_frame && index + window >= s.execute_frame;
-        if let Some(body) = world.body_index(&s.target).filter(|_| late_in_alignment) {
-            if fully_visible(&view.labels, body, &camera) {
+        let aligning = |window: u64| index < s.execute_frame && index + window >= s.execute_frame;
+        let near_the_end =
+            index + mask_window >= s.execute_frame && index < s.execute_frame + mask_after;
+        if let Some(body) = world.body_index(&s.target).filter(|_| near_the_end) {
+            let mask = view.mask(body);
+            if mask.count() > 0 {
                 let path = masks.join(format!("{index}.mask.png"));
-                view.mask(body)
-                    .save(&path)
-                    .map_err(|e| DemoFileError::new(&path, e))?;
+                mask.save(&path).map_err(|e| DemoFileError::new(&path, e))?;
+            }
+            if aligning(window) && fully_visible(&view.labels, body, &camera) {
                 s.keyframe_candidates.push(index);
             }
         }

@@ -1,0 +1,270 @@
+//! The paper's planner (`--planner gemini`): Gemini 2.5 Pro decomposes the demonstration from
+//! its frames at 1 fps and the gripper context at 1 Hz, then picks each subtask's keyframe from
+//! its alignment phase at 5 fps; Gemini 2.5 Flash segments the target in the keyframe. Every
+//! prompt and raw answer is kept in `answers/` for audit; an answer that is not what was asked
+//! is sent back once with what is wrong.
+
+pub mod answers;
+pub mod client;
+pub mod prompts;
+
+use std::path::Path;
+
+use anyhow::Context;
+use indicatif::ProgressBar;
+use osil_shared::plan::{Plan, PlanSubtask, PLAN_VERSION};
+use osil_shared::se3::isometry_to_rows;
+use serde_json::{json, Value};
+
+use super::demo::Demo;
+use super::plan_dir::{replay, write_plan_dir, Keyframe, CONVERGENCE_THRESHOLD};
+use crate::align::frame::{Mask, RgbdFrame};
+use answers::{parse_decomposition, parse_keyframe, parse_segmentation, Call};
+use client::{GeminiClient, Part, Turn};
+
+/// The decomposition and keyframe model.
+pub const REASONING_MODEL: &str = "gemini-2.5-pro";
+/// The segmentation model (thinking off, as Google recommends for segmentation).
+pub const SEGMENTATION_MODEL: &str = "gemini-2.5-flash";
+/// Frames per second of the decomposition's video.
+const DECOMPOSE_FPS: f64 = 1.0;
+/// Frames per second of the keyframe selection's clip.
+const KEYFRAME_FPS: f64 = 5.0;
+
+/// The raw answers of a planning run, written to `answers/`.
+struct Transcript {
+    dir: std::path::PathBuf,
+}
+
+impl Transcript {
+    fn new(out: &Path) -> anyhow::Result<Self> {
+        let dir = out.join("answers");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        Ok(Self { dir })
+    }
+
+    fn keep(&self, name: &str, text: &str) -> anyhow::Result<()> {
+        let path = self.dir.join(name);
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+    }
+}
+
+/// Asks `model`, parses the answer with `parse`; an unusable answer is sent back once with
+/// what is wrong. Every prompt text and answer goes to `transcript` as `<name>.*.txt`.
+fn ask<T>(
+    client: &GeminiClient,
+    model: &str,
+    mut turns: Vec<Turn>,
+    config: &Value,
+    transcript: &Transcript,
+    name: &str,
+    parse: impl Fn(&str) -> Result<T, String>,
+) -> anyhow::Result<T> {
+    let prompt: String = turns
+        .iter()
+        .flat_map(|t| &t.parts)
+        .filter_map(|p| match p {
+            Part::Text(t) => Some(t.as_str()),
+            Part::Png(_) => None,
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    transcript.keep(&format!("{name}.prompt.txt"), &prompt)?;
+    let mut problem = String::new();
+    for attempt in 0..2 {
+        let answer = client.generate(model, &turns, config)?;
+        transcript.keep(&format!("{name}.answer{attempt}.txt"), &answer)?;
+        match parse(&answer) {
+            Ok(value) => return Ok(value),
+            Err(why) => {
+                problem = why.clone();
+                turns.push(Turn {
+                    role: "model",
+                    parts: vec![Part::Text(answer)],
+                });
+                turns.push(Turn::user(vec![Part::Text(format!(
+                    "That answer could not be used: {why}. Please answer again, in the format asked."
+                ))]));
+            }
+        }
+    }
+    anyhow::bail!("{model} ({name}): no usable answer after asking again: {problem}")
+}
+
+fn png_of(frame: &RgbdFrame) -> anyhow::Result<Vec<u8>> {
+    let mut bytes = Vec::new();
+    frame
+        .color
+        .write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Png,
+        )
+        .context("encoding a frame as PNG")?;
+    Ok(bytes)
+}
+
+/// The sample nearest `t` seconds into the demo.
+fn sample_at(demo: &Demo, t: f64) -> usize {
+    let t0 = demo.samples[0].t_s;
+    let i = demo.samples.partition_point(|s| s.t_s - t0 < t);
+    match i {
+        0 => 0,
+        i if i >= demo.samples.len() => demo.samples.len() - 1,
+        i => {
+            let (a, b) = (demo.samples[i - 1].t_s - t0, demo.samples[i].t_s - t0);
+            if t - a <= b - t {
+                i - 1
+            } else {
+                i
+            }
+        }
+    }
+}
+
+/// The frames of samples `first..=last` at `fps`, each after a text part with its time
+/// (`MM:SS`, or `MM:SS.s` when `tenths`); returns the parts and the samples sent.
+fn frames_as_parts(
+    demo: &Demo,
+    first: usize,
+    last: usize,
+    fps: f64,
+    tenths: bool,
+) -> anyhow::Result<(Vec<Part>, Vec<usize>)> {
+    let t0 = demo.samples[0].t_s;
+    let (mut parts, mut sent) = (Vec::new(), Vec::new());
+    let mut t = demo.samples[first].t_s - t0;
+    while t <= demo.samples[last].t_s - t0 + 1e-9 {
+        let i = sample_at(demo, t);
+        if sent.last() != Some(&i) {
+            let label = if tenths {
+                format!(
+                    "{}.{}",
+                    prompts::mm_ss(t.trunc()),
+                    ((t.fract()) * 10.0).round() as u32 % 10
+                )
+            } else {
+                prompts::mm_ss(t)
+            };
+            parts.push(Part::Text(label));
+            parts.push(Part::Png(png_of(&demo.frame(i)?)?));
+            sent.push(i);
+        }
+        t += 1.0 / fps;
+    }
+    Ok((parts, sent))
+}
+
+/// Plans `demo_dir` into `out` with Gemini through `client`.
+pub fn plan_gemini(
+    demo_dir: &Path,
+    out: &Path,
+    client: &GeminiClient,
+    progress: &ProgressBar,
+) -> anyhow::Result<Plan> {
+    let demo = Demo::open(demo_dir)?;
+    let transcript = Transcript::new(out)?;
+    let t0 = demo.samples[0].t_s;
+    let duration = demo.samples[demo.samples.len() - 1].t_s - t0;
+    progress.set_message("decomposing");
+    let (video, _) = frames_as_parts(&demo, 0, demo.samples.len() - 1, DECOMPOSE_FPS, false)?;
+    let mut parts = vec![Part::Text(
+        prompts::DECOMPOSE.replace("{gripper_states}", &prompts::gripper_states(&demo.samples)),
+    )];
+    parts.extend(video);
+    let reasoning = json!({});
+    let calls: Vec<Call> = ask(
+        client,
+        REASONING_MODEL,
+        vec![Turn::user(parts)],
+        &reasoning,
+        &transcript,
+        "decompose",
+        |text| parse_decomposition(text, duration),
+    )?;
+    progress.set_length(1 + 2 * calls.len() as u64);
+    progress.inc(1);
+    let (mut subtasks, mut evidence) = (Vec::new(), Vec::new());
+    let mut chosen: Vec<Keyframe> = Vec::new();
+    for (k, call) in calls.iter().enumerate() {
+        let first = sample_at(&demo, call.align[0]);
+        let execute = sample_at(&demo, call.execute[0]).max(first + 1);
+        let end = sample_at(&demo, call.pullback[1]).max(execute);
+        progress.set_message(format!("subtask {k}: keyframe"));
+        let (clip, sent) = frames_as_parts(&demo, first, execute - 1, KEYFRAME_FPS, true)?;
+        let mut parts = vec![Part::Text(
+            prompts::KEYFRAME.replace("{source_object_description}", &call.target),
+        )];
+        parts.extend(clip);
+        let key_time = ask(
+            client,
+            REASONING_MODEL,
+            vec![Turn::user(parts)],
+            &reasoning,
+            &transcript,
+            &format!("keyframe_{k}"),
+            parse_keyframe,
+        )?;
+        let keyframe = *sent
+            .iter()
+            .min_by(|&&a, &&b| {
+                let d = |i: usize| (demo.samples[i].t_s - t0 - key_time).abs();
+                d(a).total_cmp(&d(b))
+            })
+            .expect("the alignment phase sends at least one frame");
+        progress.inc(1);
+        progress.set_message(format!("subtask {k}: segmentation"));
+        let frame = demo.frame(keyframe)?;
+        let parts = vec![
+            Part::Png(png_of(&frame)?),
+            Part::Text(prompts::SEGMENT.replace("{source_object_description}", &call.target)),
+        ];
+        let (w, h) = frame.dimensions();
+        let mask: Mask = ask(
+            client,
+            SEGMENTATION_MODEL,
+            vec![Turn::user(parts)],
+            &json!({ "thinkingConfig": { "thinkingBudget": 0 } }),
+            &transcript,
+            &format!("segment_{k}"),
+            |text| parse_segmentation(text, w, h),
+        )?;
+        progress.inc(1);
+        let index = |i: usize| demo.samples[i].index;
+        let key_pose = demo.samples[keyframe].pose;
+        let name = match &call.verb {
+            Some(verb) => format!("{verb} {}", call.target),
+            None => call.target.clone(),
+        };
+        subtasks.push(PlanSubtask {
+            name,
+            target_description: call.target.clone(),
+            align_frames: [index(first), index(execute - 1)],
+            execute_frames: [index(execute), index(end)],
+            keyframe: index(keyframe),
+            convergence_threshold: CONVERGENCE_THRESHOLD,
+            keyframe_pose: Some(isometry_to_rows(&key_pose)),
+            replay: replay(&demo.samples[keyframe..=end], &key_pose),
+        });
+        evidence.push(
+            json!({ "call": call, "keyframe_time_s": key_time, "keyframe": index(keyframe) }),
+        );
+        chosen.push((frame, mask));
+    }
+    let plan = Plan {
+        version: PLAN_VERSION,
+        task: demo.task(),
+        demo: demo.dir.display().to_string(),
+        planner: "gemini".into(),
+        subtasks,
+    };
+    let evidence = json!({
+        "planner": "gemini",
+        "models": { "reasoning": REASONING_MODEL, "segmentation": SEGMENTATION_MODEL },
+        "demo": demo.dir.display().to_string(),
+        "warnings": demo.truncated_tail.iter().collect::<Vec<_>>(),
+        "answers": "answers/<step>.prompt.txt and answers/<step>.answer<attempt>.txt",
+        "subtasks": evidence,
+    });
+    write_plan_dir(out, &plan, &demo.camera, &chosen, &evidence)?;
+    Ok(plan)
+}

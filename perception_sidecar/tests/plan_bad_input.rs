@@ -1,0 +1,164 @@
+//! A damaged demonstration gets an error naming the file and the row, never a plan made of
+//! garbage; a recording killed mid-write keeps every frame written before the kill.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use perception_sidecar::align::frame::RgbdFrame;
+use perception_sidecar::planner::demo::Demo;
+use perception_sidecar::sim::teacher::demonstrate;
+use perception_sidecar::sim::Task;
+
+fn sidecar() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_perception_sidecar"))
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).unwrap();
+        }
+    }
+}
+
+/// `plan`'s stderr on `demo` (which must fail with exit code 2).
+fn plan_error(demo: &Path) -> String {
+    let out = sidecar()
+        .arg("plan")
+        .arg(demo)
+        .arg("--out")
+        .arg(demo.with_extension("plan"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    stderr
+}
+
+/// A copy of the good demo at `root/name`, damaged by `damage`.
+fn damaged(good: &Path, root: &Path, name: &str, damage: impl FnOnce(&Path)) -> PathBuf {
+    let dir = root.join(name);
+    copy_dir(good, &dir);
+    damage(&dir);
+    dir
+}
+
+fn edit_row(dir: &Path, row: usize, edit: impl FnOnce(&str) -> String) {
+    let csv = dir.join("trajectory.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    lines[row] = edit(&lines[row]);
+    std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
+}
+
+#[test]
+fn damaged_demos_are_refused_naming_the_file_and_the_row() {
+    let root = std::env::temp_dir().join(format!("osil-bad-demo-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let good = root.join("good");
+    demonstrate(Task::PressButton, &Task::PressButton.scene(), &good, 3).unwrap();
+
+    // Line 31 (frame 29) lost half its columns.
+    let cut = damaged(&good, &root, "cut_row", |d| {
+        edit_row(d, 30, |l| {
+            l.split(',').take(9).collect::<Vec<_>>().join(",")
+        })
+    });
+    let e = plan_error(&cut);
+    assert!(
+        e.contains("trajectory.csv: line 31") && e.contains("expected 19 columns, found 9"),
+        "{e}"
+    );
+
+    let nan = damaged(&good, &root, "nan_pose", |d| {
+        edit_row(d, 12, |l| {
+            let mut f: Vec<&str> = l.split(',').collect();
+            f[5] = "NaN";
+            f.join(",")
+        })
+    });
+    let e = plan_error(&nan);
+    assert!(
+        e.contains("trajectory.csv: line 13, column `T03`") && e.contains("not finite"),
+        "{e}"
+    );
+
+    let missing = damaged(&good, &root, "missing_frame", |d| {
+        std::fs::remove_file(d.join("frames/40.depth.png")).unwrap()
+    });
+    let e = plan_error(&missing);
+    assert!(
+        e.contains("trajectory.csv: line 42 (frame 40)") && e.contains("40.depth.png is missing"),
+        "{e}"
+    );
+
+    let newer = damaged(&good, &root, "newer_version", |d| {
+        let meta = std::fs::read_to_string(d.join("meta.json")).unwrap();
+        std::fs::write(
+            d.join("meta.json"),
+            meta.replace("\"version\": 1", "\"version\": 7"),
+        )
+        .unwrap();
+    });
+    let e = plan_error(&newer);
+    assert!(
+        e.contains("meta.json: unknown version 7; this build reads 1"),
+        "{e}"
+    );
+
+    // A recording whose last row was cut off mid-write still plans, from the rows before it,
+    // and says so in the evidence.
+    let crashed = damaged(&good, &root, "crashed", |d| {
+        let csv = d.join("trajectory.csv");
+        let text = std::fs::read_to_string(&csv).unwrap();
+        std::fs::write(&csv, &text[..text.len() - 40]).unwrap();
+    });
+    let out = sidecar()
+        .arg("plan")
+        .arg(&crashed)
+        .arg("--out")
+        .arg(root.join("crashed.plan"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let evidence = std::fs::read_to_string(root.join("crashed.plan/evidence.json")).unwrap();
+    assert!(evidence.contains("was cut off mid-write"), "{evidence}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_recording_killed_mid_write_keeps_every_frame_before_the_kill() {
+    let dir = std::env::temp_dir().join(format!("osil-killed-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut child = sidecar()
+        .args(["teach", "--task", "sort_fruits", "--out"])
+        .arg(&dir)
+        .spawn()
+        .unwrap();
+    let csv = dir.join("trajectory.csv");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while std::fs::read_to_string(&csv).map_or(0, |t| t.lines().count()) < 40 {
+        assert!(Instant::now() < deadline, "the recording never got going");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // SIGKILL: no chance to flush or clean up.
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let demo = Demo::open(&dir).unwrap();
+    assert!(demo.samples.len() >= 39, "{} rows", demo.samples.len());
+    for k in 0..demo.samples.len() {
+        let frame: RgbdFrame = demo.frame(k).unwrap();
+        assert_eq!(frame.dimensions(), (640, 480));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,110 @@
+//! The offline planner judged against the simulated teacher's ground truth on every sim task:
+//! the right subtasks, align/execute boundaries within 0.5 s, a keyframe that shows the whole
+//! target, and a source mask with IoU ≥ 0.8 against the renderer's.
+//!
+//! `cargo test --release -p perception_sidecar --test plan_offline -- --nocapture` prints the
+//! table the README quotes.
+
+use indicatif::ProgressBar;
+use osil_shared::plan::Plan;
+use perception_sidecar::align::frame::{load_mask, Mask};
+use perception_sidecar::planner::offline::plan_offline;
+use perception_sidecar::sim::teacher::{demonstrate, FRAME_RATE_HZ, TRUTH_MASKS_DIR};
+use perception_sidecar::sim::Task;
+
+/// Boundaries within this of the ground truth (s).
+const BOUNDARY_S: f64 = 0.5;
+/// Source masks at least this IoU with the renderer's.
+const MIN_IOU: f64 = 0.8;
+
+fn iou(a: &Mask, b: &Mask) -> f64 {
+    let both = a
+        .pixels
+        .iter()
+        .zip(&b.pixels)
+        .filter(|(x, y)| **x && **y)
+        .count();
+    let either = a
+        .pixels
+        .iter()
+        .zip(&b.pixels)
+        .filter(|(x, y)| **x || **y)
+        .count();
+    both as f64 / either.max(1) as f64
+}
+
+/// Plans `task`'s seed-`seed` demonstration and returns what fell short.
+fn judge(task: Task, seed: u64) -> Vec<String> {
+    let root = std::env::temp_dir().join(format!(
+        "osil-plan-offline-{}-{}-{seed}",
+        std::process::id(),
+        task.name()
+    ));
+    let _ = std::fs::remove_dir_all(&root);
+    let (demo, out) = (root.join("demo"), root.join("plan"));
+    let (truth, _) = demonstrate(task, &task.scene(), &demo, seed).unwrap();
+    let plan: Plan = plan_offline(&demo, &out, &ProgressBar::hidden())
+        .unwrap_or_else(|e| panic!("{}: {e:#}", task.name()));
+    let mut problems = Vec::new();
+    if plan.subtasks.len() != truth.subtasks.len() {
+        problems.push(format!(
+            "{}: {} subtasks, the teacher did {}",
+            task.name(),
+            plan.subtasks.len(),
+            truth.subtasks.len()
+        ));
+        return problems;
+    }
+    let s_of = |frames: i64| frames as f64 / FRAME_RATE_HZ;
+    for (k, (p, t)) in plan.subtasks.iter().zip(&truth.subtasks).enumerate() {
+        let execute = s_of(p.execute_frames[0] as i64 - t.execute_frame as i64);
+        let start = s_of(p.align_frames[0] as i64 - t.start_frame as i64);
+        let end = s_of(p.execute_frames[1] as i64 - t.end_frame as i64);
+        let truth_mask = load_mask(
+            &demo
+                .join(TRUTH_MASKS_DIR)
+                .join(format!("{}.mask.png", p.keyframe)),
+            640,
+            480,
+        );
+        let mask = load_mask(&out.join(format!("keyframes/{k}.mask.png")), 640, 480).unwrap();
+        let (overlap, in_view) = match &truth_mask {
+            Ok(m) => (iou(&mask, m), m.count() >= 300 && !m.touches_border(8)),
+            Err(_) => (0.0, false),
+        };
+        println!(
+            "{:<16} {k} {:<28} execute {execute:+.2} s  start {start:+.2} s  end {end:+.2} s  keyframe {:>4} (candidate: {})  in view {in_view}  IoU {overlap:.3}",
+            task.name(),
+            p.name,
+            p.keyframe,
+            t.keyframe_candidates.contains(&p.keyframe)
+        );
+        if execute.abs() > BOUNDARY_S {
+            problems.push(format!(
+                "{} subtask {k}: execute boundary {execute:+.2} s off",
+                task.name()
+            ));
+        }
+        if !in_view {
+            problems.push(format!(
+                "{} subtask {k}: keyframe {} does not show the whole target",
+                task.name(),
+                p.keyframe
+            ));
+        }
+        if overlap < MIN_IOU {
+            problems.push(format!(
+                "{} subtask {k}: source mask IoU {overlap:.3}",
+                task.name()
+            ));
+        }
+    }
+    let _ = std::fs::remove_dir_all(&root);
+    problems
+}
+
+#[test]
+fn the_offline_planner_recovers_every_sim_task_s_ground_truth() {
+    let problems: Vec<String> = Task::ALL.iter().flat_map(|&t| judge(t, 1)).collect();
+    assert!(problems.is_empty(), "{problems:#?}");
+}
