@@ -7,6 +7,7 @@ use std::time::Instant;
 use clap::{Parser, Subcommand};
 
 mod link_commands;
+mod record_commands;
 mod run_commands;
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::config::load_toml;
@@ -75,6 +76,10 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// Record a demonstration (the DESIGN.md demo format, appended and fsync'ed frame by
+    /// frame): camera frames at the camera's rate with the arm's state from a controller in
+    /// record mode (`rt_controller --config FILE record`, the arm guided by hand).
+    Record(record_commands::RecordArgs),
     /// Make a plan directory from a demonstration (`plan DEMO_DIR --out PLAN_DIR`), or check a
     /// plan directory after editing it by hand (`plan --check PLAN_DIR`).
     Plan {
@@ -398,6 +403,7 @@ fn main() -> ExitCode {
         ),
         Command::Link { config, action } => link_commands::run_link(config, action),
         Command::Run(args) => return exit_code(run_commands::run(args)),
+        Command::Record(args) => record_commands::run(args),
         Command::Trials(args) => return exit_code(run_commands::trials(args)),
         Command::Teach { task, out, seed } => run_teach(task, out, *seed),
         Command::Plan {

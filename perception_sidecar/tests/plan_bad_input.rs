@@ -1,12 +1,9 @@
 //! A damaged demonstration gets an error naming the file and the row, never a plan made of
-//! garbage; a recording killed mid-write keeps every frame written before the kill.
+//! garbage (a recording killed mid-write: `tests/tests/record.rs`).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::{Duration, Instant};
 
-use perception_sidecar::align::frame::RgbdFrame;
-use perception_sidecar::planner::demo::Demo;
 use perception_sidecar::sim::teacher::demonstrate;
 use perception_sidecar::sim::Task;
 
@@ -134,31 +131,4 @@ fn damaged_demos_are_refused_naming_the_file_and_the_row() {
     let evidence = std::fs::read_to_string(root.join("crashed.plan/evidence.json")).unwrap();
     assert!(evidence.contains("was cut off mid-write"), "{evidence}");
     let _ = std::fs::remove_dir_all(&root);
-}
-
-#[test]
-fn a_recording_killed_mid_write_keeps_every_frame_before_the_kill() {
-    let dir = std::env::temp_dir().join(format!("osil-killed-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let mut child = sidecar()
-        .args(["teach", "--task", "sort_fruits", "--out"])
-        .arg(&dir)
-        .spawn()
-        .unwrap();
-    let csv = dir.join("trajectory.csv");
-    let deadline = Instant::now() + Duration::from_secs(120);
-    while std::fs::read_to_string(&csv).map_or(0, |t| t.lines().count()) < 40 {
-        assert!(Instant::now() < deadline, "the recording never got going");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    // SIGKILL: no chance to flush or clean up.
-    child.kill().unwrap();
-    child.wait().unwrap();
-    let demo = Demo::open(&dir).unwrap();
-    assert!(demo.samples.len() >= 39, "{} rows", demo.samples.len());
-    for k in 0..demo.samples.len() {
-        let frame: RgbdFrame = demo.frame(k).unwrap();
-        assert_eq!(frame.dimensions(), (640, 480));
-    }
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -6,6 +6,7 @@ pub mod arm;
 pub mod control;
 pub mod demo_synth;
 pub mod fake_franka;
+pub mod guided;
 pub mod ipc;
 pub mod motion;
 pub mod profile;

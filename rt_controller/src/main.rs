@@ -73,6 +73,10 @@ enum Command {
         #[arg(long)]
         echo: bool,
     },
+    /// Record mode, until Ctrl-C: only read the arm (guide it by hand) and publish its state
+    /// and the gripper width on the link for `perception_sidecar record`; no command the link
+    /// carries can move it.
+    Record,
     /// Serve the wire-level fake Franka (FCI protocol of libfranka-rs 0.9) until Ctrl-C.
     FakeFranka {
         /// Loopback address to bind (TCP port 1337).
@@ -209,6 +213,21 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             let outcome = serve(&config, &options, echo)?;
             print_outcome(&outcome);
             return Ok(outcome.error.is_none());
+        }
+        Command::Record => {
+            let flag = options.stop.clone();
+            ctrlc::set_handler(move || flag.store(true, Ordering::Release))
+                .context("installing the Ctrl-C handler")?;
+            println!(
+                "recording: publishing the {:?} arm's state on osil/{} (read only); Ctrl-C to stop",
+                config.arm.backend, config.link.instance
+            );
+            let summary = rt_controller::guided::record(&config, &options.stop)?;
+            println!(
+                "published {} robot states ({} failed gripper readings)",
+                summary.states, summary.gripper_failures
+            );
+            return Ok(true);
         }
         Command::Replay { path } => {
             let job = replay_job(&path, &config)?;

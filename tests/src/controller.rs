@@ -28,3 +28,11 @@ pub fn start_controller(edits: impl FnOnce(&mut toml::Table)) -> ControllerProce
     let dir = std::env::temp_dir().join(format!("osil-{instance}"));
     ControllerProcess::start(&binary("rt_controller"), &table, &dir, false).unwrap()
 }
+
+/// Starts `rt_controller record` (read only) on `config/mock.toml` with `edits`.
+pub fn start_recording_controller(edits: impl FnOnce(&mut toml::Table)) -> ControllerProcess {
+    let table = mock_config(edits);
+    let instance = table["link"]["instance"].as_str().unwrap().to_string();
+    let dir = std::env::temp_dir().join(format!("osil-{instance}"));
+    ControllerProcess::start_recording(&binary("rt_controller"), &table, &dir).unwrap()
+}

@@ -1,4 +1,4 @@
-//! A `rt_controller serve` child process with its own config file, link instance and log:
+//! A `rt_controller serve` (or `record`) child process with its own config file, link instance and log:
 //! how the trials (and the end-to-end tests) run the real controller beside the sidecar.
 
 use std::path::{Path, PathBuf};
@@ -60,6 +60,25 @@ impl ControllerProcess {
         dir: &Path,
         profile: bool,
     ) -> anyhow::Result<Self> {
+        Self::launch(binary, config, dir, profile, "serve")
+    }
+
+    /// As [`Self::start`], in record mode (`record`: the arm only read and published).
+    pub fn start_recording(
+        binary: &Path,
+        config: &toml::Table,
+        dir: &Path,
+    ) -> anyhow::Result<Self> {
+        Self::launch(binary, config, dir, false, "record")
+    }
+
+    fn launch(
+        binary: &Path,
+        config: &toml::Table,
+        dir: &Path,
+        profile: bool,
+        subcommand: &str,
+    ) -> anyhow::Result<Self> {
         let instance = config
             .get("link")
             .and_then(|l| l.get("instance"))
@@ -79,7 +98,7 @@ impl ControllerProcess {
             command.arg("--profile").arg(dir.join("controller_profile"));
         }
         let child = command
-            .arg("serve")
+            .arg(subcommand)
             .stdout(Stdio::from(out.try_clone()?))
             .stderr(Stdio::from(out))
             .spawn()

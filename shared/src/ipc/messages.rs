@@ -61,6 +61,8 @@ coded_enum! {
         Stopped = 4 => "stopped",
         /// The arm failed (reflex, lost connection); see the status reason.
         Fault = 5 => "fault",
+        /// Record mode: the arm is only read while the user guides it by hand.
+        Guided = 6 => "guided",
     }
 }
 

@@ -1,0 +1,96 @@
+//! `perception_sidecar record`: a demonstration from a camera and a controller in record mode.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+use osil_shared::config::{load_toml, ControllerConfig};
+use perception_sidecar::link::SidecarLink;
+use perception_sidecar::recording::session::{record, RecordOptions};
+use perception_sidecar::recording::source::{FrameSource, ReplaySource, SimSource};
+use perception_sidecar::sim::Task;
+
+/// Where the frames come from.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum CameraChoice {
+    /// The simulated wrist camera in `--task`'s scene, at the arm's reported pose.
+    Sim,
+    /// The frames of the demo directory `--from`, in order.
+    Replay,
+}
+
+/// `record`'s arguments.
+#[derive(clap::Args)]
+pub struct RecordArgs {
+    /// The controller's config (its [link] instance); run `rt_controller --config FILE record`.
+    #[arg(long)]
+    config: PathBuf,
+    /// The demo directory to create (must not hold a recording yet).
+    #[arg(long)]
+    out: PathBuf,
+    /// The camera.
+    #[arg(long, value_enum, default_value_t = CameraChoice::Sim)]
+    camera: CameraChoice,
+    /// The scene of the simulated camera.
+    #[arg(long, default_value = "press_button")]
+    task: String,
+    /// The demo directory a replayed camera plays.
+    #[arg(long)]
+    from: Option<PathBuf>,
+    /// Frames per second.
+    #[arg(long, default_value_t = 30.0)]
+    rate_hz: f64,
+    /// Stop after this many frames (default: Ctrl-C, or the end of a replay).
+    #[arg(long)]
+    frames: Option<u64>,
+    /// Seed of the simulated sensor noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+/// Records until Ctrl-C, `--frames`, or the source's end.
+pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
+    let controller: ControllerConfig = load_toml(&args.config)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::Release))
+        .context("installing the Ctrl-C handler")?;
+    let mut link = SidecarLink::connect(&controller.link.instance)?;
+    let first = link
+        .wait_for_controller(Duration::from_secs(10))
+        .context("waiting for the controller (is `rt_controller record` running?)")?;
+    let (mut source, description): (Box<dyn FrameSource>, String) = match args.camera {
+        CameraChoice::Sim => {
+            let Some(task) = Task::from_name(&args.task) else {
+                let names: Vec<_> = Task::ALL.iter().map(|t| t.name()).collect();
+                anyhow::bail!("unknown task {:?}; one of {}", args.task, names.join(", "));
+            };
+            (
+                Box::new(SimSource::new(task, &first, args.seed)),
+                format!("recorded: {} (sim scene)", task.name()),
+            )
+        }
+        CameraChoice::Replay => {
+            let from = args
+                .from
+                .as_ref()
+                .context("--camera replay needs --from DEMO_DIR")?;
+            (
+                Box::new(ReplaySource::open(from)?),
+                format!("recorded: replay of {}", from.display()),
+            )
+        }
+    };
+    let options = RecordOptions {
+        rate_hz: args.rate_hz,
+        frames: args.frames,
+        robot: format!("{:?}", controller.arm.backend).to_lowercase(),
+        description,
+    };
+    println!("recording into {}; Ctrl-C to stop", args.out.display());
+    let frames = record(&mut link, source.as_mut(), &args.out, &options, &stop)?;
+    println!("{}: {frames} frames", args.out.display());
+    Ok(())
+}

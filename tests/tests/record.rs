@@ -1,0 +1,139 @@
+//! Recording a demonstration through both processes: `rt_controller record` (the arm only read,
+//! its state published) and `perception_sidecar record` (frames at the camera's rate with that
+//! state). A recording killed with SIGKILL keeps every frame before the kill; a controller that
+//! falls silent stops the recording with the frames kept; nothing the sidecar sends moves an
+//! arm in record mode.
+
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use osil_shared::ipc::ControllerMode;
+use osil_shared::se3::isometry_from_franka;
+use osil_tests::binary;
+use osil_tests::controller::{start_recording_controller, ControllerProcess};
+use perception_sidecar::link::SidecarLink;
+use perception_sidecar::planner::demo::Demo;
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("osil-record-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn recorder(controller: &ControllerProcess, out: &Path, extra: &[&str]) -> Command {
+    let mut c = Command::new(binary("perception_sidecar"));
+    c.arg("record")
+        .arg("--config")
+        .arg(&controller.config)
+        .arg("--out")
+        .arg(out)
+        .args(extra);
+    c
+}
+
+fn text(out: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+/// Waits until `out/trajectory.csv` holds `rows` samples.
+fn wait_for_rows(child: &mut Child, out: &Path, rows: usize) {
+    let csv = out.join("trajectory.csv");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while std::fs::read_to_string(&csv).map_or(0, |t| t.lines().count()) < rows + 1 {
+        assert!(
+            matches!(child.try_wait(), Ok(None)),
+            "the recorder exited early"
+        );
+        assert!(Instant::now() < deadline, "the recording never got going");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_guided_arm_is_recorded_and_cannot_be_moved_over_the_link() {
+    let controller = start_recording_controller(|_| {});
+    let out = scratch("guided");
+    let done = recorder(
+        &controller,
+        &out,
+        &["--task", "press_button", "--frames", "12"],
+    )
+    .output()
+    .unwrap();
+    assert!(
+        done.status.success(),
+        "{}\n{}",
+        text(&done),
+        controller.log_text()
+    );
+    let demo = Demo::open(&out).unwrap();
+    assert_eq!(demo.samples.len(), 12);
+    assert_eq!(demo.meta.robot, "mock");
+    assert_eq!(demo.meta.camera, "sim-d435");
+    // The mock is not guided: every row holds its start pose, at the camera's rate.
+    for pair in demo.samples.windows(2) {
+        assert_eq!(pair[0].pose, pair[1].pose);
+        let dt = pair[1].t_s - pair[0].t_s;
+        assert!((0.02..0.1).contains(&dt), "frames {dt} s apart");
+    }
+    for k in 0..demo.samples.len() {
+        assert_eq!(demo.frame(k).unwrap().dimensions(), (640, 480));
+    }
+
+    let mut link = SidecarLink::connect(&controller.instance).unwrap();
+    let before = link.wait_for_controller(Duration::from_secs(5)).unwrap();
+    assert_eq!(
+        ControllerMode::from_code(before.mode),
+        Some(ControllerMode::Guided)
+    );
+    let start = isometry_from_franka(&before.o_t_ee).unwrap();
+    let away = nalgebra::Translation3::new(0.0, 0.0, 0.05) * start;
+    link.goto(0, &away).unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let after = link.latest_state().unwrap();
+    assert!(after.seq > before.seq, "the controller stopped publishing");
+    assert_eq!(isometry_from_franka(&after.o_t_ee).unwrap(), start);
+    assert_eq!(controller.stop(), Some(0));
+}
+
+#[test]
+fn a_recording_killed_with_sigkill_keeps_every_earlier_frame() {
+    let controller = start_recording_controller(|_| {});
+    let out = scratch("killed");
+    let mut child = recorder(&controller, &out, &["--task", "sort_fruits"])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for_rows(&mut child, &out, 15);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let demo = Demo::open(&out).unwrap();
+    assert!(demo.samples.len() >= 15, "{} rows", demo.samples.len());
+    for k in 0..demo.samples.len() {
+        demo.frame(k).unwrap();
+    }
+    controller.stop();
+}
+
+#[test]
+fn a_silent_controller_stops_the_recording_with_its_frames_kept() {
+    let controller = start_recording_controller(|_| {});
+    let out = scratch("silent");
+    let mut child = recorder(&controller, &out, &["--task", "press_button"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_rows(&mut child, &out, 5);
+    controller.stop();
+    let done = child.wait_with_output().unwrap();
+    let said = String::from_utf8_lossy(&done.stderr);
+    assert_eq!(done.status.code(), Some(2), "{said}");
+    assert!(said.contains("the controller has been silent"), "{said}");
+    assert!(Demo::open(&out).unwrap().samples.len() >= 5);
+}
