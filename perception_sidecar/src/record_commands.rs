@@ -7,9 +7,10 @@ use std::time::Duration;
 
 use anyhow::Context;
 use osil_shared::config::{load_toml, ControllerConfig};
+use osil_shared::demo_dir::HandEyeFile;
 use perception_sidecar::link::SidecarLink;
 use perception_sidecar::recording::session::{record, RecordOptions};
-use perception_sidecar::recording::source::{FrameSource, ReplaySource, SimSource};
+use perception_sidecar::recording::source::{BagSource, FrameSource, ReplaySource, SimSource};
 use perception_sidecar::sim::Task;
 
 /// Where the frames come from.
@@ -19,6 +20,10 @@ pub enum CameraChoice {
     Sim,
     /// The frames of the demo directory `--from`, in order.
     Replay,
+    /// The frames of the RealSense recording `--from FILE.bag`, in order (with `--hand-eye`).
+    Bag,
+    /// A live RealSense (with `--hand-eye`; a build with `--features realsense`).
+    Realsense,
 }
 
 /// `record`'s arguments.
@@ -36,9 +41,12 @@ pub struct RecordArgs {
     /// The scene of the simulated camera.
     #[arg(long, default_value = "press_button")]
     task: String,
-    /// The demo directory a replayed camera plays.
+    /// The demo directory or `.bag` a replayed camera plays.
     #[arg(long)]
     from: Option<PathBuf>,
+    /// The camera's pose on the hand (`hand_eye.json` format) for a `.bag`.
+    #[arg(long)]
+    hand_eye: Option<PathBuf>,
     /// Frames per second.
     #[arg(long, default_value_t = 30.0)]
     rate_hz: f64,
@@ -82,6 +90,22 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
                 format!("recorded: replay of {}", from.display()),
             )
         }
+        CameraChoice::Bag => {
+            let from = args
+                .from
+                .as_ref()
+                .context("--camera bag needs --from FILE.bag")?;
+            let hand_eye = args
+                .hand_eye
+                .as_ref()
+                .context("--camera bag needs --hand-eye FILE (the camera's pose on the hand)")?;
+            let t_ee_cam = HandEyeFile::load(hand_eye)?;
+            (
+                Box::new(BagSource::open(from, t_ee_cam)?),
+                format!("recorded: {}", from.display()),
+            )
+        }
+        CameraChoice::Realsense => (live_camera(args)?, "recorded: live".into()),
     };
     let options = RecordOptions {
         rate_hz: args.rate_hz,
@@ -93,4 +117,26 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
     let frames = record(&mut link, source.as_mut(), &args.out, &options, &stop)?;
     println!("{}: {frames} frames", args.out.display());
     Ok(())
+}
+
+/// The live RealSense at 640×480, `--rate-hz` fps.
+#[cfg(feature = "realsense")]
+fn live_camera(args: &RecordArgs) -> anyhow::Result<Box<dyn FrameSource>> {
+    let hand_eye = args
+        .hand_eye
+        .as_ref()
+        .context("--camera realsense needs --hand-eye FILE (the camera's pose on the hand)")?;
+    let t_ee_cam = HandEyeFile::load(hand_eye)?;
+    let fps = args.rate_hz.round() as usize;
+    Ok(Box::new(
+        perception_sidecar::recording::realsense::RealSenseSource::open(640, 480, fps, t_ee_cam)?,
+    ))
+}
+
+/// This build has no RealSense support.
+#[cfg(not(feature = "realsense"))]
+fn live_camera(_args: &RecordArgs) -> anyhow::Result<Box<dyn FrameSource>> {
+    anyhow::bail!(
+        "this build has no live RealSense: build with `cargo build --release --features perception_sidecar/realsense` on a machine with librealsense2 (README, \"Deploying on a real Franka\")"
+    )
 }

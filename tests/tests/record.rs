@@ -137,3 +137,41 @@ fn a_silent_controller_stops_the_recording_with_its_frames_kept() {
     assert!(said.contains("the controller has been silent"), "{said}");
     assert!(Demo::open(&out).unwrap().samples.len() >= 5);
 }
+
+#[test]
+fn a_realsense_bag_is_recorded_frame_by_frame_until_it_ends() {
+    let controller = start_recording_controller(|_| {});
+    let out = scratch("bag");
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let bag = repo.join("perception_sidecar/tests/fixtures/tiny_d435.bag");
+    let hand_eye = repo.join("config/hand_eye_d435.json");
+    let done = recorder(
+        &controller,
+        &out,
+        &[
+            "--camera",
+            "bag",
+            "--from",
+            bag.to_str().unwrap(),
+            "--hand-eye",
+            hand_eye.to_str().unwrap(),
+        ],
+    )
+    .output()
+    .unwrap();
+    assert!(done.status.success(), "{}", text(&done));
+    let demo = Demo::open(&out).unwrap();
+    assert_eq!(demo.samples.len(), 3);
+    assert_eq!((demo.camera.width, demo.camera.height), (32, 24));
+    assert!(demo.meta.camera.starts_with("realsense bag"));
+    // The hand-eye calibration given is the demo's.
+    let given = osil_shared::demo_dir::HandEyeFile::load(&hand_eye).unwrap();
+    assert!(
+        (demo.t_ee_cam.to_homogeneous() - given.to_homogeneous())
+            .abs()
+            .max()
+            < 1e-9
+    );
+    assert_eq!(demo.frame(2).unwrap().depth.get_pixel(18, 12)[0], 400);
+    controller.stop();
+}

@@ -1,6 +1,7 @@
 //! Where a recording's frames come from: the simulated wrist camera looking at a task's scene
-//! from the arm's reported pose, or the frames of a demo directory replayed in order (to test
-//! the recorder and the link without a camera). A live camera implements the same trait.
+//! from the arm's reported pose, the frames of a demo directory or of a RealSense `.bag`
+//! replayed in order (to test the recorder and the link without a camera). A live camera
+//! implements the same trait.
 
 use std::path::Path;
 
@@ -8,6 +9,7 @@ use nalgebra::Isometry3;
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::ipc::RobotState;
 
+use super::bag::BagRecording;
 use crate::align::frame::RgbdFrame;
 use crate::planner::demo::Demo;
 use crate::sim::{SimCamera, Task};
@@ -95,5 +97,45 @@ impl FrameSource for ReplaySource {
         }
         self.next += 1;
         self.demo.frame(self.next - 1).map(Some)
+    }
+}
+
+/// The frames of a RealSense `.bag`, in order, on a hand-eye calibration given beside it.
+pub struct BagSource {
+    path: std::path::PathBuf,
+    recording: BagRecording,
+    t_ee_cam: Isometry3<f64>,
+    next: usize,
+}
+
+impl BagSource {
+    /// Reads `path` (the whole recording); the camera sits at `t_ee_cam` on the hand.
+    pub fn open(path: &Path, t_ee_cam: Isometry3<f64>) -> anyhow::Result<Self> {
+        Ok(Self {
+            path: path.to_path_buf(),
+            recording: BagRecording::open(path)?,
+            t_ee_cam,
+            next: 0,
+        })
+    }
+}
+
+impl FrameSource for BagSource {
+    fn describe(&self) -> String {
+        format!("realsense bag {}", self.path.display())
+    }
+
+    fn intrinsics(&self) -> CameraIntrinsics {
+        self.recording.camera
+    }
+
+    fn hand_eye(&self) -> Isometry3<f64> {
+        self.t_ee_cam
+    }
+
+    fn capture(&mut self, _state: &RobotState) -> anyhow::Result<Option<RgbdFrame>> {
+        let frame = self.recording.frames.get(self.next).map(|(_, f)| f.clone());
+        self.next += 1;
+        Ok(frame)
     }
 }

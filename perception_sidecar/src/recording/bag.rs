@@ -1,0 +1,371 @@
+//! RealSense recordings (`.bag`) in pure Rust: ROS1 bags with lz4 chunks as librealsense
+//! writes them (`/device_0/sensor_<s>/<Stream>_<i>/image/data` as `sensor_msgs/Image`, their
+//! `info/camera_info`, each stream's extrinsics from the reference stream as `tf/<ref>`
+//! (`geometry_msgs/Transform`, the map reference → stream), the depth units as
+//! `/device_0/sensor_0/option/Depth Units/value`). Depth is aligned to colour here (each depth
+//! pixel's footprint projected into the colour image, nearest surface kept), so the frames are
+//! in the demo format's colour-aligned convention. Lens distortion is not modelled: D400 depth
+//! has none and its colour stream's is close to zero.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use anyhow::{bail, Context};
+use image::{ImageBuffer, Luma, RgbImage};
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
+use osil_shared::camera::CameraIntrinsics;
+use rosbag::{ChunkRecord, MessageRecord, RosBag};
+
+use crate::align::frame::{DepthImage, RgbdFrame};
+
+/// The depth units librealsense uses unless the bag says otherwise (m).
+const DEFAULT_DEPTH_UNITS_M: f64 = 0.001;
+
+/// A reader of ROS1-serialised fields (little endian).
+struct Fields<'a> {
+    data: &'a [u8],
+    at: usize,
+}
+
+impl<'a> Fields<'a> {
+    fn new(data: &'a [u8]) -> Self {
+        Self { data, at: 0 }
+    }
+
+    fn take(&mut self, n: usize) -> anyhow::Result<&'a [u8]> {
+        let end = self.at.checked_add(n).filter(|&e| e <= self.data.len());
+        let end = end.with_context(|| format!("message cut off at byte {}", self.at))?;
+        let bytes = &self.data[self.at..end];
+        self.at = end;
+        Ok(bytes)
+    }
+
+    fn u32(&mut self) -> anyhow::Result<u32> {
+        Ok(u32::from_le_bytes(self.take(4)?.try_into()?))
+    }
+
+    fn f32(&mut self) -> anyhow::Result<f32> {
+        Ok(f32::from_le_bytes(self.take(4)?.try_into()?))
+    }
+
+    fn f64(&mut self) -> anyhow::Result<f64> {
+        Ok(f64::from_le_bytes(self.take(8)?.try_into()?))
+    }
+
+    fn string(&mut self) -> anyhow::Result<String> {
+        let n = self.u32()? as usize;
+        Ok(String::from_utf8_lossy(self.take(n)?).into_owned())
+    }
+
+    fn bytes(&mut self) -> anyhow::Result<&'a [u8]> {
+        let n = self.u32()? as usize;
+        self.take(n)
+    }
+
+    /// `std_msgs/Header`; returns its stamp (ns).
+    fn header(&mut self) -> anyhow::Result<u64> {
+        let _seq = self.u32()?;
+        let (sec, nsec) = (self.u32()?, self.u32()?);
+        let _frame = self.string()?;
+        Ok(u64::from(sec) * 1_000_000_000 + u64::from(nsec))
+    }
+}
+
+/// A decoded `sensor_msgs/Image`.
+struct ImageMsg {
+    stamp_ns: u64,
+    width: u32,
+    height: u32,
+    encoding: String,
+    data: Vec<u8>,
+}
+
+fn image(data: &[u8]) -> anyhow::Result<ImageMsg> {
+    let mut f = Fields::new(data);
+    let stamp_ns = f.header()?;
+    let (height, width) = (f.u32()?, f.u32()?);
+    let encoding = f.string()?;
+    let big_endian = f.take(1)?[0] != 0;
+    let step = f.u32()? as usize;
+    let pixels = f.bytes()?;
+    let bpp = match encoding.as_str() {
+        "rgb8" | "bgr8" => 3,
+        "rgba8" | "bgra8" => 4,
+        "mono16" | "16UC1" | "z16" => 2,
+        other => {
+            bail!("image encoding {other:?} is not read (rgb8, bgr8, rgba8, bgra8, mono16, 16UC1)")
+        }
+    };
+    if big_endian && bpp == 2 {
+        bail!("big-endian depth is not read");
+    }
+    let row = width as usize * bpp;
+    if step < row || pixels.len() < step * height as usize {
+        bail!(
+            "{width}×{height} {encoding} image with step {step} holds only {} bytes",
+            pixels.len()
+        );
+    }
+    let mut out = Vec::with_capacity(row * height as usize);
+    for r in 0..height as usize {
+        out.extend_from_slice(&pixels[r * step..r * step + row]);
+    }
+    Ok(ImageMsg {
+        stamp_ns,
+        width,
+        height,
+        encoding,
+        data: out,
+    })
+}
+
+/// `sensor_msgs/CameraInfo`: size and K.
+fn camera_info(data: &[u8]) -> anyhow::Result<(u32, u32, [f64; 9])> {
+    let mut f = Fields::new(data);
+    f.header()?;
+    let (height, width) = (f.u32()?, f.u32()?);
+    let _model = f.string()?;
+    let n = f.u32()? as usize;
+    for _ in 0..n {
+        f.f64()?;
+    }
+    let mut k = [0.0; 9];
+    for v in &mut k {
+        *v = f.f64()?;
+    }
+    Ok((width, height, k))
+}
+
+/// `geometry_msgs/Transform` as an isometry.
+fn transform(data: &[u8]) -> anyhow::Result<Isometry3<f64>> {
+    let mut f = Fields::new(data);
+    let t = Translation3::new(f.f64()?, f.f64()?, f.f64()?);
+    let (x, y, z, w) = (f.f64()?, f.f64()?, f.f64()?, f.f64()?);
+    Ok(Isometry3::from_parts(
+        t,
+        UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
+    ))
+}
+
+/// The stream part of a topic (`/device_0/sensor_1/Color_0`), if it is one of `kind`.
+fn stream_of<'t>(topic: &'t str, kind: &str) -> Option<&'t str> {
+    let parts: Vec<&str> = topic.splitn(5, '/').collect();
+    (parts.len() >= 4 && parts[3].starts_with(kind))
+        .then(|| &topic[..parts[..4].iter().map(|p| p.len() + 1).sum::<usize>() - 1])
+}
+
+fn intrinsics(width: u32, height: u32, k: &[f64; 9], depth_scale: f64) -> CameraIntrinsics {
+    CameraIntrinsics {
+        width,
+        height,
+        fx: k[0],
+        fy: k[4],
+        cx: k[2],
+        cy: k[5],
+        depth_scale,
+    }
+}
+
+/// A RealSense recording's colour frames, each with the nearest depth frame aligned to it.
+pub struct BagRecording {
+    /// The colour camera (depth in the bag's depth units).
+    pub camera: CameraIntrinsics,
+    /// Frames in time order: (stamp in s from the first, frame).
+    pub frames: Vec<(f64, RgbdFrame)>,
+}
+
+impl BagRecording {
+    /// Reads `path`.
+    pub fn open(path: &Path) -> anyhow::Result<Self> {
+        let named = |e: anyhow::Error| e.context(format!("{}", path.display()));
+        Self::read(path).map_err(named)
+    }
+
+    fn read(path: &Path) -> anyhow::Result<Self> {
+        let bag = RosBag::new(path).context("not a ROS1 bag")?;
+        let mut topics: HashMap<u32, String> = HashMap::new();
+        let (mut colour, mut depth) = (Vec::new(), Vec::new());
+        let mut infos: HashMap<String, (u32, u32, [f64; 9])> = HashMap::new();
+        let mut extrinsics: HashMap<String, Isometry3<f64>> = HashMap::new();
+        let mut units = DEFAULT_DEPTH_UNITS_M;
+        for record in bag.chunk_records() {
+            let ChunkRecord::Chunk(chunk) = record.context("a chunk does not read")? else {
+                continue;
+            };
+            for message in chunk.messages() {
+                match message.context("a message does not read")? {
+                    MessageRecord::Connection(c) => {
+                        topics.insert(c.id, c.topic.to_string());
+                    }
+                    MessageRecord::MessageData(m) => {
+                        let Some(topic) = topics.get(&m.conn_id) else {
+                            continue;
+                        };
+                        let at = |e: anyhow::Error| e.context(format!("topic {topic}"));
+                        if topic.ends_with("/image/data") {
+                            if stream_of(topic, "Color").is_some() {
+                                colour.push(image(m.data).map_err(at)?);
+                            } else if stream_of(topic, "Depth").is_some() {
+                                depth.push(image(m.data).map_err(at)?);
+                            }
+                        } else if topic.ends_with("/info/camera_info") {
+                            let stream = topic.trim_end_matches("/info/camera_info").to_string();
+                            infos.insert(stream, camera_info(m.data).map_err(at)?);
+                        } else if topic.contains("/tf/") {
+                            let stream = topic[..topic.find("/tf/").unwrap_or(0)].to_string();
+                            extrinsics.insert(stream, transform(m.data).map_err(at)?);
+                        } else if topic.ends_with("/option/Depth Units/value") {
+                            // The f32's shortest decimal (0.001, not 0.0010000000475).
+                            let f = Fields::new(m.data).f32().map_err(at)?;
+                            units = f.to_string().parse().unwrap_or(f64::from(f));
+                        }
+                    }
+                }
+            }
+        }
+        anyhow::ensure!(
+            !colour.is_empty(),
+            "no colour images (…/Color_*/image/data)"
+        );
+        anyhow::ensure!(!depth.is_empty(), "no depth images (…/Depth_*/image/data)");
+        anyhow::ensure!(
+            units.is_finite() && units > 0.0,
+            "depth units {units} are not positive"
+        );
+        let stream = |kind: &str| {
+            infos
+                .keys()
+                .find(|s| stream_of(&format!("{s}/x"), kind).is_some())
+                .cloned()
+                .with_context(|| format!("no {kind} camera_info"))
+        };
+        let (colour_stream, depth_stream) = (stream("Color")?, stream("Depth")?);
+        let (cw, ch, ck) = infos[&colour_stream];
+        let (dw, dh, dk) = infos[&depth_stream];
+        let camera = intrinsics(cw, ch, &ck, units);
+        let depth_camera = intrinsics(dw, dh, &dk, units);
+        // Each stream's tf maps the reference stream into it: depth → colour is T_c · T_d⁻¹.
+        let of = |s: &str| {
+            extrinsics
+                .get(s)
+                .copied()
+                .unwrap_or_else(Isometry3::identity)
+        };
+        let depth_to_colour = of(&colour_stream) * of(&depth_stream).inverse();
+        colour.sort_by_key(|m| m.stamp_ns);
+        depth.sort_by_key(|m| m.stamp_ns);
+        let t0 = colour[0].stamp_ns;
+        let frames = colour
+            .iter()
+            .map(|c| {
+                let d = depth
+                    .iter()
+                    .min_by_key(|d| d.stamp_ns.abs_diff(c.stamp_ns))
+                    .expect("depth is not empty");
+                let frame = RgbdFrame {
+                    color: rgb(c, &camera)?,
+                    depth: align(d, &depth_camera, &camera, &depth_to_colour)?,
+                };
+                Ok(((c.stamp_ns - t0) as f64 * 1e-9, frame))
+            })
+            .collect::<anyhow::Result<_>>()?;
+        Ok(Self { camera, frames })
+    }
+}
+
+/// The colour image as RGB.
+fn rgb(m: &ImageMsg, camera: &CameraIntrinsics) -> anyhow::Result<RgbImage> {
+    anyhow::ensure!(
+        (m.width, m.height) == (camera.width, camera.height),
+        "colour image {}×{} does not match its camera_info {}×{}",
+        m.width,
+        m.height,
+        camera.width,
+        camera.height
+    );
+    let bpp = m.data.len() / (m.width * m.height) as usize;
+    let bgr = m.encoding.starts_with("bgr");
+    Ok(RgbImage::from_fn(m.width, m.height, |x, y| {
+        let i = (y * m.width + x) as usize * bpp;
+        let p = &m.data[i..i + 3];
+        image::Rgb(if bgr {
+            [p[2], p[1], p[0]]
+        } else {
+            [p[0], p[1], p[2]]
+        })
+    }))
+}
+
+/// The depth image re-projected into the colour camera: each depth pixel's footprint
+/// (its corners at ±½ pixel) covers the colour pixels whose centres it lands on; the nearest
+/// reading wins, and colour pixels no depth pixel reaches (behind a nearer edge) read nothing.
+fn align(
+    m: &ImageMsg,
+    depth_camera: &CameraIntrinsics,
+    camera: &CameraIntrinsics,
+    depth_to_colour: &Isometry3<f64>,
+) -> anyhow::Result<DepthImage> {
+    anyhow::ensure!(
+        (m.width, m.height) == (depth_camera.width, depth_camera.height),
+        "depth image {}×{} does not match its camera_info {}×{}",
+        m.width,
+        m.height,
+        depth_camera.width,
+        depth_camera.height
+    );
+    let mut out: DepthImage = ImageBuffer::from_pixel(camera.width, camera.height, Luma([0u16]));
+    for v in 0..m.height {
+        for u in 0..m.width {
+            let i = (v * m.width + u) as usize * 2;
+            let raw = u16::from_le_bytes([m.data[i], m.data[i + 1]]);
+            if raw == 0 {
+                continue;
+            }
+            let z = f64::from(raw) * depth_camera.depth_scale;
+            let corner = |du: f64, dv: f64| -> Option<(f64, f64, f64)> {
+                let p = depth_camera.back_project(f64::from(u) + du, f64::from(v) + dv, z);
+                let q: Point3<f64> = depth_to_colour * p;
+                camera.project(&q).map(|(x, y)| (x, y, q.z))
+            };
+            let (Some(a), Some(b)) = (corner(-0.5, -0.5), corner(0.5, 0.5)) else {
+                continue;
+            };
+            let reading = (((a.2 + b.2) / 2.0) / camera.depth_scale)
+                .round()
+                .clamp(1.0, 65535.0) as u16;
+            // The colour pixels whose centres (at integer coordinates) the footprint covers.
+            let (x0, x1) = (a.0.min(b.0).ceil().max(0.0), a.0.max(b.0).ceil());
+            let (y0, y1) = (a.1.min(b.1).ceil().max(0.0), a.1.max(b.1).ceil());
+            let mut y = y0;
+            while y < y1 && y < f64::from(camera.height) {
+                let mut x = x0;
+                while x < x1 && x < f64::from(camera.width) {
+                    let px = out.get_pixel_mut(x as u32, y as u32);
+                    if px[0] == 0 || reading < px[0] {
+                        px[0] = reading;
+                    }
+                    x += 1.0;
+                }
+                y += 1.0;
+            }
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stream_names_come_from_topics() {
+        assert_eq!(
+            stream_of("/device_0/sensor_1/Color_0/image/data", "Color"),
+            Some("/device_0/sensor_1/Color_0")
+        );
+        assert_eq!(
+            stream_of("/device_0/sensor_1/Color_0/image/data", "Depth"),
+            None
+        );
+    }
+}
