@@ -203,9 +203,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             return Ok(true);
         }
         Command::Serve { echo } => {
-            let flag = options.stop.clone();
-            ctrlc::set_handler(move || flag.store(true, Ordering::Release))
-                .context("installing the Ctrl-C handler")?;
+            stop_on_ctrl_c(&options)?;
             println!(
                 "serving osil/{} on the {:?} arm; Ctrl-C to stop",
                 config.link.instance, config.arm.backend
@@ -215,9 +213,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             return Ok(outcome.error.is_none());
         }
         Command::Record => {
-            let flag = options.stop.clone();
-            ctrlc::set_handler(move || flag.store(true, Ordering::Release))
-                .context("installing the Ctrl-C handler")?;
+            stop_on_ctrl_c(&options)?;
             println!(
                 "recording: publishing the {:?} arm's state on osil/{} (read only); Ctrl-C to stop",
                 config.arm.backend, config.link.instance
@@ -249,15 +245,20 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             Box::new(move |_| Ok(Job::Replay { plan }))
         }
     };
-    let flag = options.stop.clone();
-    ctrlc::set_handler(move || flag.store(true, Ordering::Release))
-        .context("installing the Ctrl-C handler")?;
+    stop_on_ctrl_c(&options)?;
     let outcome = run_job(&config, job_for, &options)?;
     print_outcome(&outcome);
     if let Some(dir) = &options.profile_dir {
         println!("wrote {}/latency.json and latency.png", dir.display());
     }
     Ok(outcome.error.is_none())
+}
+
+/// Ctrl-C sets `options.stop`: the run brakes and ends.
+fn stop_on_ctrl_c(options: &RunOptions) -> anyhow::Result<()> {
+    let flag = options.stop.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::Release))
+        .context("installing the Ctrl-C handler")
 }
 
 fn main() -> ExitCode {
