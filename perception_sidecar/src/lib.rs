@@ -4,6 +4,7 @@
 
 pub mod align;
 pub mod link;
+pub mod models;
 pub mod planner;
 pub mod recording;
 pub mod run;
