@@ -1,0 +1,344 @@
+//! Dense features from a vision encoder (DINOv2, Perception Encoder spatial, …): the frame
+//! resized to a multiple of the patch size and normalised, the encoder run, its patch tokens
+//! (CLS and register tokens skipped) laid out as a grid, and features sampled bilinearly at
+//! any pixel of the original frame; correspondence of keyframe features to a live grid by
+//! cosine similarity, mutual nearest neighbours where there are any, and the prompt point for
+//! SAM2 from the matches (their centroid, or the median for robustness).
+
+use image::RgbImage;
+use ndarray::{ArrayD, IxDyn};
+use serde::{Deserialize, Serialize};
+
+use super::runtime::{ModelError, ModelSession, ModelSpec, TensorSpec};
+
+/// The I/O of a DINOv2-style encoder export.
+pub const ENCODER_SPEC: ModelSpec = ModelSpec {
+    inputs: &[TensorSpec {
+        names: &["pixel_values", "input", "image"],
+        shape: &[Some(1), Some(3), None, None],
+    }],
+    outputs: &[TensorSpec {
+        names: &["last_hidden_state", "features", "output"],
+        shape: &[Some(1), None, None],
+    }],
+};
+
+/// `[features]` settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FeatureParams {
+    /// The encoder's patch size (pixels).
+    pub patch: u32,
+    /// The frame is resized to this width and height, each rounded down to a multiple of
+    /// `patch` (pixels).
+    pub input_size: [u32; 2],
+    /// Per-channel mean subtracted after scaling to [0, 1].
+    pub mean: [f32; 3],
+    /// Per-channel standard deviation divided by.
+    pub std: [f32; 3],
+    /// Tokens before the patch tokens (1 for CLS, 5 with 4 registers).
+    pub skip_tokens: usize,
+}
+
+impl Default for FeatureParams {
+    fn default() -> Self {
+        Self {
+            patch: 14,
+            input_size: [448, 336],
+            // ImageNet statistics, as DINOv2 is trained with.
+            mean: [0.485, 0.456, 0.406],
+            std: [0.229, 0.224, 0.225],
+            skip_tokens: 1,
+        }
+    }
+}
+
+impl FeatureParams {
+    /// The model's input size: `input_size` rounded down to multiples of the patch.
+    pub fn model_size(&self) -> (u32, u32) {
+        let p = self.patch.max(1);
+        (
+            (self.input_size[0] / p).max(1) * p,
+            (self.input_size[1] / p).max(1) * p,
+        )
+    }
+}
+
+/// `frame` resized and normalised as `params` says: a [1, 3, H, W] tensor.
+pub fn preprocess(frame: &RgbImage, params: &FeatureParams) -> ArrayD<f32> {
+    let (w, h) = params.model_size();
+    let resized = image::imageops::resize(frame, w, h, image::imageops::FilterType::Triangle);
+    ArrayD::from_shape_fn(IxDyn(&[1, 3, h as usize, w as usize]), |i| {
+        let c = i[1];
+        let v = f32::from(resized.get_pixel(i[3] as u32, i[2] as u32)[c]) / 255.0;
+        (v - params.mean[c]) / params.std[c]
+    })
+}
+
+/// An encoder's patch features over a frame.
+#[derive(Debug, Clone)]
+pub struct FeatureGrid {
+    /// Patches across.
+    pub columns: usize,
+    /// Patches down.
+    pub rows: usize,
+    /// Feature dimension.
+    pub dim: usize,
+    /// Unit-length features, row-major by patch.
+    features: Vec<f32>,
+    /// Patches per original pixel, across and down.
+    scale: [f64; 2],
+}
+
+impl FeatureGrid {
+    /// Runs `encoder` on `frame`.
+    pub fn of(
+        encoder: &mut ModelSession,
+        frame: &RgbImage,
+        params: &FeatureParams,
+    ) -> Result<Self, ModelError> {
+        let input = preprocess(frame, params);
+        let output = encoder.run(vec![input])?.remove(0);
+        let (w, h) = params.model_size();
+        let (columns, rows) = ((w / params.patch) as usize, (h / params.patch) as usize);
+        Self::from_tokens(
+            &output,
+            columns,
+            rows,
+            params.skip_tokens,
+            frame.dimensions(),
+        )
+        .map_err(|message| ModelError::Runtime {
+            what: "the encoder's output".into(),
+            message,
+        })
+    }
+
+    /// The grid of `tokens` ([1, skip + columns·rows, D]) over a frame of `size` pixels.
+    pub fn from_tokens(
+        tokens: &ArrayD<f32>,
+        columns: usize,
+        rows: usize,
+        skip: usize,
+        size: (u32, u32),
+    ) -> Result<Self, String> {
+        let shape = tokens.shape();
+        if shape.len() != 3 || shape[1] != skip + columns * rows {
+            return Err(format!(
+                "{shape:?} tokens, expected [1, {skip} + {columns}×{rows}, D]"
+            ));
+        }
+        let dim = shape[2];
+        let mut features = Vec::with_capacity(columns * rows * dim);
+        for t in skip..shape[1] {
+            let row: Vec<f32> = (0..dim).map(|d| tokens[[0, t, d]]).collect();
+            features.extend(unit(&row));
+        }
+        Ok(Self {
+            columns,
+            rows,
+            dim,
+            features,
+            scale: [
+                columns as f64 / f64::from(size.0.max(1)),
+                rows as f64 / f64::from(size.1.max(1)),
+            ],
+        })
+    }
+
+    fn cell(&self, column: usize, row: usize) -> &[f32] {
+        let i = (row * self.columns + column) * self.dim;
+        &self.features[i..i + self.dim]
+    }
+
+    /// The feature at original pixel (u, v), bilinear between patch centres, unit length.
+    pub fn sample(&self, u: f64, v: f64) -> Vec<f32> {
+        let gx = ((u + 0.5) * self.scale[0] - 0.5).clamp(0.0, (self.columns - 1) as f64);
+        let gy = ((v + 0.5) * self.scale[1] - 0.5).clamp(0.0, (self.rows - 1) as f64);
+        let (x0, y0) = (gx.floor() as usize, gy.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.columns - 1), (y0 + 1).min(self.rows - 1));
+        let (fx, fy) = ((gx - x0 as f64) as f32, (gy - y0 as f64) as f32);
+        let mixed: Vec<f32> = (0..self.dim)
+            .map(|d| {
+                let top = self.cell(x0, y0)[d] * (1.0 - fx) + self.cell(x1, y0)[d] * fx;
+                let bottom = self.cell(x0, y1)[d] * (1.0 - fx) + self.cell(x1, y1)[d] * fx;
+                top * (1.0 - fy) + bottom * fy
+            })
+            .collect();
+        unit(&mixed)
+    }
+
+    /// The original pixel at the centre of patch (column, row).
+    pub fn centre(&self, column: usize, row: usize) -> (f64, f64) {
+        (
+            (column as f64 + 0.5) / self.scale[0] - 0.5,
+            (row as f64 + 0.5) / self.scale[1] - 0.5,
+        )
+    }
+}
+
+fn unit(v: &[f32]) -> Vec<f32> {
+    let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+    if n > 0.0 {
+        v.iter().map(|x| x / n).collect()
+    } else {
+        v.to_vec()
+    }
+}
+
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// A keyframe feature's best patch in the live grid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Match {
+    /// Index of the keyframe feature.
+    pub source: usize,
+    /// The live patch (column, row).
+    pub cell: (usize, usize),
+    /// Cosine similarity.
+    pub similarity: f32,
+    /// Whether that patch's best keyframe feature is this one too.
+    pub mutual: bool,
+}
+
+/// Each of `sources` (unit features sampled at the keyframe's keypoints) matched to its most
+/// similar patch of `live`.
+pub fn correspond(sources: &[Vec<f32>], live: &FeatureGrid) -> Vec<Match> {
+    let cells: Vec<(usize, usize)> = (0..live.rows)
+        .flat_map(|r| (0..live.columns).map(move |c| (c, r)))
+        .collect();
+    let best_cell = |f: &[f32]| {
+        cells
+            .iter()
+            .map(|&(c, r)| ((c, r), dot(f, live.cell(c, r))))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+    };
+    let best_source = |c: usize, r: usize| {
+        (0..sources.len()).max_by(|&a, &b| {
+            dot(&sources[a], live.cell(c, r)).total_cmp(&dot(&sources[b], live.cell(c, r)))
+        })
+    };
+    sources
+        .iter()
+        .enumerate()
+        .filter_map(|(i, f)| {
+            let (cell, similarity) = best_cell(f)?;
+            Some(Match {
+                source: i,
+                cell,
+                similarity,
+                mutual: best_source(cell.0, cell.1) == Some(i),
+            })
+        })
+        .collect()
+}
+
+/// How the SAM2 prompt point is made from the matches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PromptRule {
+    /// The centroid of the matched patches (the paper's).
+    Centroid,
+    /// Their per-axis median: a few wrong matches cannot drag it off the object.
+    Median,
+}
+
+/// The prompt point (original pixels) from `matches` in `live`: of the mutual matches where
+/// there are any, else of all.
+pub fn prompt_point(matches: &[Match], live: &FeatureGrid, rule: PromptRule) -> Option<(f64, f64)> {
+    let mutual: Vec<&Match> = matches.iter().filter(|m| m.mutual).collect();
+    let chosen: Vec<&Match> = if mutual.is_empty() {
+        matches.iter().collect()
+    } else {
+        mutual
+    };
+    if chosen.is_empty() {
+        return None;
+    }
+    let points: Vec<(f64, f64)> = chosen
+        .iter()
+        .map(|m| live.centre(m.cell.0, m.cell.1))
+        .collect();
+    Some(match rule {
+        PromptRule::Centroid => {
+            let n = points.len() as f64;
+            (
+                points.iter().map(|p| p.0).sum::<f64>() / n,
+                points.iter().map(|p| p.1).sum::<f64>() / n,
+            )
+        }
+        PromptRule::Median => {
+            let median = |mut v: Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
+            (
+                median(points.iter().map(|p| p.0).collect()),
+                median(points.iter().map(|p| p.1).collect()),
+            )
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 2×2 grid over a 40×40 frame whose patches point along the axes x, y, z, w.
+    fn grid() -> FeatureGrid {
+        let tokens = ArrayD::from_shape_fn(IxDyn(&[1, 5, 4]), |i| {
+            if i[1] == 0 {
+                9.0 // CLS, skipped
+            } else {
+                f32::from(u8::from(i[2] == i[1] - 1)) * 3.0
+            }
+        });
+        FeatureGrid::from_tokens(&tokens, 2, 2, 1, (40, 40)).unwrap()
+    }
+
+    #[test]
+    fn features_are_sampled_between_patch_centres() {
+        let g = grid();
+        // Patch (1, 0)'s centre is pixel (29.5, 9.5): its own unit feature.
+        assert_eq!(g.centre(1, 0), (29.5, 9.5));
+        assert_eq!(g.sample(29.5, 9.5), vec![0.0, 1.0, 0.0, 0.0]);
+        // Halfway between patches (0, 0) and (1, 0): an even mix, renormalised.
+        let mid = g.sample(19.5, 9.5);
+        assert!((mid[0] - mid[1]).abs() < 1e-6 && (mid[0] - 0.5f32.sqrt()).abs() < 1e-6);
+        let wrong = ArrayD::<f32>::zeros(IxDyn(&[1, 4, 4]));
+        assert!(FeatureGrid::from_tokens(&wrong, 2, 2, 1, (40, 40)).is_err());
+    }
+
+    #[test]
+    fn prompts_come_from_mutual_matches_and_the_median_ignores_a_stray_one() {
+        let g = grid();
+        let m = |cell, mutual| Match {
+            source: 0,
+            cell,
+            similarity: 1.0,
+            mutual,
+        };
+        // Only mutual matches count where there are any.
+        let matches = [m((1, 1), true), m((0, 0), false), m((0, 0), false)];
+        assert_eq!(
+            prompt_point(&matches, &g, PromptRule::Median),
+            Some((29.5, 29.5))
+        );
+        let near = [
+            m((0, 0), true),
+            m((0, 0), true),
+            m((0, 0), true),
+            m((1, 1), true),
+        ];
+        assert_eq!(
+            prompt_point(&near, &g, PromptRule::Median),
+            Some((9.5, 9.5))
+        );
+        assert_eq!(
+            prompt_point(&near, &g, PromptRule::Centroid),
+            Some((14.5, 14.5))
+        );
+    }
+}
