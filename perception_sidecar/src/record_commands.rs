@@ -114,7 +114,14 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
         description,
     };
     println!("recording into {}; Ctrl-C to stop", args.out.display());
-    let frames = record(&mut link, source.as_mut(), &args.out, &options, &stop)?;
+    let frames = record(
+        &mut link,
+        &first,
+        source.as_mut(),
+        &args.out,
+        &options,
+        &stop,
+    )?;
     println!("{}: {frames} frames", args.out.display());
     Ok(())
 }

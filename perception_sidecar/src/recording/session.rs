@@ -6,7 +6,6 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use osil_shared::demo_dir::{DemoMeta, DEMO_VERSION};
 use osil_shared::ipc::RobotState;
 use osil_shared::se3::isometry_from_franka;
@@ -31,10 +30,12 @@ pub struct RecordOptions {
     pub description: String,
 }
 
-/// Records into `out` from `source` with the states `link` receives, until `stop` is set or
-/// `options` says; returns the frames written.
+/// Records into `out` from `source` with the states `link` receives (times counted from
+/// `first`, the state the controller was found with), until `stop` is set or `options` says;
+/// returns the frames written.
 pub fn record(
     link: &mut SidecarLink,
+    first: &RobotState,
     source: &mut dyn FrameSource,
     out: &Path,
     options: &RecordOptions,
@@ -44,9 +45,6 @@ pub fn record(
         options.rate_hz.is_finite() && options.rate_hz > 0.0,
         "the frame rate must be positive"
     );
-    let first = link
-        .wait_for_controller(Duration::from_secs(10))
-        .context("waiting for the controller (is `rt_controller record` running?)")?;
     let meta = DemoMeta {
         version: DEMO_VERSION,
         robot: options.robot.clone(),
