@@ -1,6 +1,6 @@
 //! ONNX Runtime loaded from the PyPI wheel (`ORT_DYLIB_PATH`, printed by
 //! `scripts/install_onnxruntime.sh`) runs a model with a DINOv2 export's exact I/O
-//! (`fixtures/tiny_encoder.onnx`, made by `fixtures/make_tiny_models.sh`): its features are the
+//! (`fixtures/tiny_encoder.onnx`, made by `fixtures/make_fixtures.sh`): its features are the
 //! patch-mean colours, so the numbers can be checked; a model without the I/O a stage needs is
 //! refused listing what was expected and what was found.
 

@@ -1,5 +1,5 @@
 //! A RealSense `.bag` (the committed fixture `fixtures/tiny_d435.bag`, made by
-//! `fixtures/make_realsense_bag.sh` with the Python `rosbags` package the way librealsense
+//! `fixtures/make_fixtures.sh` with the Python `rosbags` package the way librealsense
 //! lays one out) reads in pure Rust: colour as recorded, depth aligned to colour through the
 //! bag's own intrinsics and extrinsics, in its depth units.
 
