@@ -336,37 +336,25 @@ fn stream_udp(
     let mut buf = [0u8; 2048];
     let mut deadline = now_ns() + PERIOD_NS;
     while !stop.load(Ordering::Acquire) {
-        // Between two states: take the client's commands as they arrive, timestamped on arrival.
+        // Between two states: take the client's commands as they arrive, timestamped on
+        // arrival. Whatever is already queued is read even when this thread comes late, so a
+        // command the client sent in time is never counted lost for the fake's own delay.
         loop {
+            while let Ok((n, _)) = udp.recv_from(&mut buf) {
+                take_command(&buf[..n], now_ns(), shared, round_trips);
+            }
             let now = now_ns();
             if now >= deadline {
                 break;
             }
             // ppoll sleeps on a high-resolution timer (SO_RCVTIMEO would round to jiffies).
-            if !wait_readable(&udp, deadline - now) {
-                continue;
-            }
-            let Ok((n, _)) = udp.recv_from(&mut buf) else {
-                continue;
-            };
-            let arrived = now_ns();
-            let Some(cmd) = wire::decode::<RobotCommandWire>(&buf[..n]) else {
-                continue;
-            };
-            let mut s = lock(shared);
-            s.stats.commands_received += 1;
-            let sent = s.sent_at[(cmd.message_id as usize) % SENT_RING];
-            if sent != 0 && cmd.message_id + SENT_RING as u64 > s.state.message_id {
-                let _ = round_trips.push(arrived.saturating_sub(sent));
-            }
-            if s.latest_command
-                .is_none_or(|c| cmd.message_id > c.message_id)
-            {
-                s.latest_command = Some(cmd);
-            }
+            wait_readable(&udp, deadline - now);
         }
+        // A fake that was descheduled resumes its 1 kHz beat from now instead of sending the
+        // missed states back to back: a burst would leave the client no time to answer and
+        // charge the fake's lateness to it as lost commands. The real robot is never late.
         deadline += PERIOD_NS;
-        if now_ns() > deadline + 20 * PERIOD_NS {
+        if now_ns() > deadline {
             deadline = now_ns() + PERIOD_NS;
         }
         let mut s = lock(shared);
@@ -387,8 +375,31 @@ fn stream_udp(
     }
 }
 
-/// Waits up to `timeout_ns` for `udp` to become readable.
-fn wait_readable(udp: &UdpSocket, timeout_ns: u64) -> bool {
+/// Records one datagram from the client: its round trip, and the command if it is the newest.
+fn take_command(
+    datagram: &[u8],
+    arrived: u64,
+    shared: &Mutex<Shared>,
+    round_trips: &ArrayQueue<u64>,
+) {
+    let Some(cmd) = wire::decode::<RobotCommandWire>(datagram) else {
+        return;
+    };
+    let mut s = lock(shared);
+    s.stats.commands_received += 1;
+    let sent = s.sent_at[(cmd.message_id as usize) % SENT_RING];
+    if sent != 0 && cmd.message_id + SENT_RING as u64 > s.state.message_id {
+        let _ = round_trips.push(arrived.saturating_sub(sent));
+    }
+    if s.latest_command
+        .is_none_or(|c| cmd.message_id > c.message_id)
+    {
+        s.latest_command = Some(cmd);
+    }
+}
+
+/// Waits up to `timeout_ns` for `udp` to become readable (or a signal).
+fn wait_readable(udp: &UdpSocket, timeout_ns: u64) {
     use std::os::fd::AsRawFd;
     let mut fds = libc::pollfd {
         fd: udp.as_raw_fd(),
@@ -400,7 +411,7 @@ fn wait_readable(udp: &UdpSocket, timeout_ns: u64) -> bool {
         tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
     };
     // SAFETY: one valid pollfd, a valid timespec, no signal mask.
-    unsafe { libc::ppoll(&mut fds, 1, &ts, std::ptr::null()) > 0 }
+    unsafe { libc::ppoll(&mut fds, 1, &ts, std::ptr::null()) };
 }
 
 /// One millisecond of the arm with the newest command not yet applied.
