@@ -11,7 +11,7 @@ use std::time::Instant;
 use image::ImageFormat;
 use nalgebra::Vector3;
 use perception_sidecar::align::frame::RgbdFrame;
-use perception_sidecar::align::localize::GeometricLocalizer;
+use perception_sidecar::align::localize::{GeometricLocalizer, KeyframeObject, TargetLocalizer};
 use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
 use perception_sidecar::align::synthetic::{look_at, three_object_table};
 use perception_sidecar::sim::{DepthModel, Renderer};
@@ -65,6 +65,14 @@ fn main() {
         params: config.localize,
         depth: config.keypoints.depth,
     };
+    let prepared = localizer
+        .prepare(&KeyframeObject {
+            frame: &kf,
+            mask: &kf_masks[0],
+            camera: &camera,
+            signature: &keyframe.signature,
+        })
+        .unwrap();
     println!("whole align path per live frame (640×480, RANSAC on, keyframe prepared once), {repeats} repeats, ms");
     for (name, localise) in [("given target mask", false), ("localised target", true)] {
         let mut times = Vec::new();
@@ -80,7 +88,7 @@ fn main() {
             let frame = RgbdFrame { color, depth };
             let decode = t.elapsed().as_secs_f64() * 1e3;
             let target = if localise {
-                LiveTarget::Localize(&localizer)
+                LiveTarget::Localize(prepared.as_ref())
             } else {
                 LiveTarget::Mask(&live_masks[0])
             };

@@ -13,7 +13,8 @@ use osil_shared::camera::CameraIntrinsics;
 use osil_shared::config::load_toml;
 use osil_shared::se3::{isometry_to_rows, rotation_distance};
 use perception_sidecar::align::frame::{load_mask, stem_paths, RgbdFrame};
-use perception_sidecar::align::localize::GeometricLocalizer;
+use perception_sidecar::align::localize::{GeometricLocalizer, KeyframeObject};
+use perception_sidecar::align::localizer_choice::build_localizer;
 use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
 use perception_sidecar::align::AlignError;
 use perception_sidecar::planner::gemini::client::{ApiKey, ClientConfig, GeminiClient};
@@ -171,7 +172,9 @@ fn run_align(a: &AlignArgs, json: bool) -> anyhow::Result<()> {
             .into());
         }
     }
-    let localizer = GeometricLocalizer {
+    // Without a source mask the keyframe's object is the most central one standing on the
+    // support plane, whichever localiser finds it in the target frame.
+    let scene_finder = GeometricLocalizer {
         params: config.localize,
         depth: config.keypoints.depth,
     };
@@ -180,10 +183,12 @@ fn run_align(a: &AlignArgs, json: bool) -> anyhow::Result<()> {
     let source_mask = match a.source_mask {
         Some(p) => load_mask(p, camera.width, camera.height)?,
         None => {
-            let scene = localizer.scene(&source, &camera).map_err(|e| AlignError {
-                file: Some(source_color.clone()),
-                ..e
-            })?;
+            let scene = scene_finder
+                .scene(&source, &camera)
+                .map_err(|e| AlignError {
+                    file: Some(source_color.clone()),
+                    ..e
+                })?;
             let k = scene.most_central().ok_or_else(|| {
                 AlignError::file(&source_color, "no object stands on the support plane")
             })?;
@@ -202,10 +207,26 @@ fn run_align(a: &AlignArgs, json: bool) -> anyhow::Result<()> {
         &config,
         a.source_mask.unwrap_or(&source_color),
     )?;
+    let localizer = match target_mask {
+        Some(_) => None,
+        None => Some(build_localizer(&config)?),
+    };
+    let prepared = localizer
+        .as_ref()
+        .map(|l| {
+            l.prepare(&KeyframeObject {
+                frame: &source,
+                mask: &source_mask,
+                camera: &camera,
+                signature: &keyframe.signature,
+            })
+        })
+        .transpose()?;
     let t_keyframe = Instant::now();
-    let live = match &target_mask {
-        Some(m) => LiveTarget::Mask(m),
-        None => LiveTarget::Localize(&localizer),
+    let live = match (&target_mask, &prepared) {
+        (Some(m), _) => LiveTarget::Mask(m),
+        (None, Some(p)) => LiveTarget::Localize(p.as_ref()),
+        (None, None) => unreachable!("a localiser is built when no target mask is given"),
     };
     let result = align_live(
         &keyframe,

@@ -7,6 +7,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Args;
 use osil_shared::config::{load_toml, Backend, ControllerConfig, Pacing};
+use perception_sidecar::align::localizer_choice::build_localizer;
 use perception_sidecar::align::pipeline::AlignConfig;
 use perception_sidecar::link::SidecarLink;
 use perception_sidecar::run::{
@@ -224,7 +225,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<bool> {
     } else {
         SimRig::on_wall_clock(camera, state)
     };
-    let outcomes = run_plan(&plan, &mut rig, &mut link, &args.sequencer.config()?)?;
+    let sequencer = args.sequencer.config()?;
+    let localizer = build_localizer(&sequencer.align)?;
+    let outcomes = run_plan(&plan, &mut rig, &mut link, &sequencer, localizer.as_ref())?;
     for (k, o) in outcomes.iter().enumerate() {
         println!(
             "subtask {k} {}: {} iterations, {}",

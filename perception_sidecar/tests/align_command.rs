@@ -150,6 +150,68 @@ fn without_any_mask_the_central_object_is_aligned() {
     check_accurate(&f, &out, SINGLE_SHOT_MM);
 }
 
+/// An alignment config selecting the neural localiser with the committed stand-in models
+/// (`fixtures/make_fixtures.sh`): the colour-feature encoder and the SAM2 exports' I/O.
+fn neural_config(f: &Fixture, sam2: &str) -> &'static str {
+    let fixtures = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let model = |name: &str| fixtures.join(name).display().to_string();
+    let toml = format!(
+        "[localizer]\nkind = \"neural\"\n\n[localizer.neural]\nencoder = {:?}\n\n\
+         [localizer.neural.sam2]\nencoder = {:?}\ndecoder = {:?}\npad_prompt = {}\n",
+        model("tiny_encoder.onnx"),
+        model(&format!("tiny_{sam2}encoder.onnx")),
+        model(&format!("tiny_{sam2}decoder.onnx")),
+        sam2 == "sam2_",
+    );
+    std::fs::write(f.dir.join("neural.toml"), toml).unwrap();
+    "neural.toml"
+}
+
+#[test]
+fn the_neural_localiser_selected_in_config_finds_the_target_for_both_sam2_exporters() {
+    assert!(
+        std::env::var_os("ORT_DYLIB_PATH").is_some(),
+        "run through scripts/with_onnxruntime.sh (it sets ORT_DYLIB_PATH)"
+    );
+    let f = fixture("neural");
+    // samexporter's names and ONNX Runtime's own (int32 labels, full-size bool masks).
+    for sam2 in ["sam2_", "sam2_ort_"] {
+        let config = neural_config(&f, sam2);
+        let (code, out, err) = align(&f, &["--config", config, "--source-mask", "kf.mask.png"]);
+        assert_eq!(code, 0, "{sam2}: {err}");
+        check_accurate(&f, &out, SINGLE_SHOT_MM);
+    }
+}
+
+#[test]
+fn a_neural_config_without_models_or_with_a_wrong_one_is_refused_by_name() {
+    let f = fixture("neural-bad");
+    std::fs::write(
+        f.dir.join("no_models.toml"),
+        "[localizer]\nkind = \"neural\"\n",
+    )
+    .unwrap();
+    assert_refused(
+        &f,
+        &["--config", "no_models.toml"],
+        "no_models.toml",
+        "localizer.neural",
+    );
+    // The dense-feature encoder given as SAM2's decoder: refused listing what was expected.
+    let config = neural_config(&f, "sam2_");
+    let toml = std::fs::read_to_string(f.dir.join(config)).unwrap();
+    let swapped = toml.replace("tiny_sam2_decoder.onnx", "tiny_encoder.onnx");
+    std::fs::write(f.dir.join("swapped.toml"), swapped).unwrap();
+    let (code, _, err) = align(
+        &f,
+        &["--config", "swapped.toml", "--source-mask", "kf.mask.png"],
+    );
+    assert_eq!(code, 2, "{err}");
+    for expected in ["tiny_encoder.onnx", "point_coords", "found", "pixel_values"] {
+        assert!(err.contains(expected), "`{expected}` in: {err}");
+    }
+}
+
 fn assert_refused(f: &Fixture, extra: &[&str], file: &str, reason: &str) {
     let (code, out, err) = align(f, extra);
     assert_eq!(code, 2, "stdout {out} stderr {err}");

@@ -10,6 +10,7 @@ use ndarray::{ArrayD, IxDyn};
 use perception_sidecar::models::runtime::{
     ModelError, ModelSession, ModelSpec, RuntimeConfig, TensorSpec, LIBRARY_VARIABLE,
 };
+use perception_sidecar::models::sam2;
 
 fn fixture(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -29,10 +30,12 @@ const ENCODER: ModelSpec = ModelSpec {
     inputs: &[TensorSpec {
         names: &["pixel_values"],
         shape: &[Some(1), Some(3), None, None],
+        optional: false,
     }],
     outputs: &[TensorSpec {
         names: &["last_hidden_state"],
         shape: &[Some(1), None, None],
+        optional: false,
     }],
 };
 
@@ -67,29 +70,24 @@ fn a_model_with_an_encoder_s_io_runs_on_the_wheel_s_runtime() {
 
 #[test]
 fn a_model_without_the_stage_s_io_is_refused_listing_both() {
-    const SAM2_ENCODER: ModelSpec = ModelSpec {
-        inputs: &[TensorSpec {
-            names: &["image"],
-            shape: &[Some(1), Some(3), Some(1024), Some(1024)],
-        }],
-        outputs: &[TensorSpec {
-            names: &["image_embed"],
-            shape: &[Some(1), Some(256), Some(64), Some(64)],
-        }],
-    };
-    let e = ModelSession::load(&fixture("tiny_encoder.onnx"), &config(), &SAM2_ENCODER)
-        .err()
-        .unwrap();
+    // The dense-feature encoder offered as SAM2's image encoder.
+    let e = ModelSession::load(
+        &fixture("tiny_encoder.onnx"),
+        &config(),
+        &sam2::ENCODER_SPEC,
+    )
+    .err()
+    .unwrap();
     assert!(matches!(e, ModelError::WrongModel { .. }), "{e}");
     let text = e.to_string();
     assert!(text.contains("tiny_encoder.onnx"), "{text}");
     assert!(
-        text.contains("expected inputs image [1, 3, 1024, 1024]"),
+        text.contains("expected inputs image|input_image [1, 3, 1024, 1024]; outputs image_embed|image_embeddings [1, 256, 64, 64]"),
         "{text}"
     );
     assert!(
         text.contains(
-            "found    inputs pixel_values [1, 3, ?, ?]; outputs last_hidden_state [1, ?, 4]"
+            "found    inputs pixel_values f32 [1, 3, ?, ?]; outputs last_hidden_state f32 [1, ?, 4]"
         ),
         "{text}"
     );

@@ -112,6 +112,61 @@ fn stack_blocks_succeeds_end_to_end_with_figures_and_a_latency_profile() {
     );
 }
 
+/// `config/align_neural.toml` with its models replaced by the committed stand-ins
+/// (`perception_sidecar/tests/fixtures`, the real exports' I/O), written to `dir`.
+fn neural_config_on_stand_ins(dir: &Path) -> PathBuf {
+    let fixtures = repo().join("perception_sidecar/tests/fixtures");
+    let stand_in = |name: &str| fixtures.join(name).display().to_string();
+    let shipped = std::fs::read_to_string(repo().join("config/align_neural.toml")).unwrap();
+    let config = shipped
+        .replace(
+            "models/dinov2_vitl14_reg.onnx",
+            &stand_in("tiny_encoder.onnx"),
+        )
+        .replace(
+            "models/sam2.1_hiera_large.encoder.onnx",
+            &stand_in("tiny_sam2_encoder.onnx"),
+        )
+        .replace(
+            "models/sam2.1_hiera_large.decoder.onnx",
+            &stand_in("tiny_sam2_decoder.onnx"),
+        )
+        .replace("skip_tokens = 5", "skip_tokens = 1")
+        .replace("threads = 4", "threads = 1")
+        .replace("[\"cuda\", \"cpu\"]", "[\"cpu\"]");
+    assert_ne!(
+        config, shipped,
+        "the shipped config names the models it did"
+    );
+    std::fs::create_dir_all(dir).unwrap();
+    let path = dir.join("align_neural.toml");
+    std::fs::write(&path, config).unwrap();
+    path
+}
+
+#[test]
+fn stack_blocks_succeeds_with_the_neural_localiser_selected_in_config() {
+    assert!(
+        std::env::var_os("ORT_DYLIB_PATH").is_some(),
+        "run through scripts/with_onnxruntime.sh (it sets ORT_DYLIB_PATH)"
+    );
+    let _one = serial();
+    let out = scratch("neural");
+    let config = neural_config_on_stand_ins(&out.join("config"));
+    let report = trials(
+        "stack_blocks",
+        "2",
+        "1",
+        &out.join("trials"),
+        &["--align-config", config.to_str().unwrap()],
+    );
+    assert_successful(&report, "stack_blocks", 2);
+    assert_eq!(
+        report["localizer"], "neural",
+        "the report names the localiser"
+    );
+}
+
 #[test]
 fn press_button_succeeds_and_the_virtual_clock_makes_it_repeatable() {
     let _one = serial();

@@ -134,15 +134,34 @@ fn extents(points: &[Point3<f64>]) -> [f64; 3] {
     [e[0], e[1], e[2]]
 }
 
-/// Finds the target object in a live frame.
+/// The keyframe's object as a localiser is shown it, once per subtask.
+#[derive(Clone, Copy)]
+pub struct KeyframeObject<'a> {
+    /// The keyframe.
+    pub frame: &'a RgbdFrame,
+    /// The object's mask in it.
+    pub mask: &'a Mask,
+    /// The keyframe camera's intrinsics.
+    pub camera: &'a CameraIntrinsics,
+    /// The object's colour and size.
+    pub signature: &'a TargetSignature,
+}
+
+/// Finds the target object in live frames: the weight-free [`GeometricLocalizer`], or the
+/// neural one (`models::localizer`), selected in config.
 pub trait TargetLocalizer {
-    /// The live frame's mask of the object that `target` describes.
-    fn localize(
-        &self,
-        target: &TargetSignature,
-        live: &RgbdFrame,
-        camera: &CameraIntrinsics,
-    ) -> Result<Mask, AlignError>;
+    /// Learns what to look for from the keyframe's object (once per subtask: the keyframe's
+    /// features are computed here, not per live frame).
+    fn prepare<'s>(
+        &'s self,
+        keyframe: &KeyframeObject,
+    ) -> Result<Box<dyn PreparedTarget + 's>, AlignError>;
+}
+
+/// A localiser primed with one keyframe's object.
+pub trait PreparedTarget {
+    /// The live frame's mask of that object.
+    fn localize(&self, live: &RgbdFrame, camera: &CameraIntrinsics) -> Result<Mask, AlignError>;
 }
 
 /// Settings of the weight-free localiser.
@@ -557,8 +576,33 @@ impl Scene {
     }
 }
 
+/// The geometric localiser primed with a signature.
+struct SignatureTarget<'s> {
+    localizer: &'s GeometricLocalizer,
+    signature: TargetSignature,
+}
+
 impl TargetLocalizer for GeometricLocalizer {
-    fn localize(
+    fn prepare<'s>(
+        &'s self,
+        keyframe: &KeyframeObject,
+    ) -> Result<Box<dyn PreparedTarget + 's>, AlignError> {
+        Ok(Box::new(SignatureTarget {
+            localizer: self,
+            signature: keyframe.signature.clone(),
+        }))
+    }
+}
+
+impl PreparedTarget for SignatureTarget<'_> {
+    fn localize(&self, live: &RgbdFrame, camera: &CameraIntrinsics) -> Result<Mask, AlignError> {
+        self.localizer.localize(&self.signature, live, camera)
+    }
+}
+
+impl GeometricLocalizer {
+    /// The live frame's mask of the object that `target` describes.
+    pub fn localize(
         &self,
         target: &TargetSignature,
         live: &RgbdFrame,

@@ -6,6 +6,7 @@ pub mod cloud;
 pub mod frame;
 pub mod gicp;
 pub mod localize;
+pub mod localizer_choice;
 pub mod neighbours;
 pub mod pipeline;
 pub mod planar;

@@ -13,7 +13,8 @@ use serde::{Deserialize, Serialize};
 use super::cloud::{sample_points, valid_pixels, voxel_downsample, Cloud, DepthFilter, View};
 use super::frame::{Mask, RgbdFrame};
 use super::gicp::{GicpParams, PreparedCloud, MIN_POINTS};
-use super::localize::{LocalizeParams, TargetLocalizer, TargetSignature};
+use super::localize::{LocalizeParams, PreparedTarget, TargetSignature};
+use super::localizer_choice::LocalizerConfig;
 use super::planar::{PlanarOutline, PlanarParams};
 use super::ransac::{align_robust, RansacParams};
 use super::AlignError;
@@ -44,7 +45,7 @@ impl Default for KeypointParams {
 }
 
 /// Everything the alignment reads from its TOML file (`--config`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct AlignConfig {
     /// Keypoints.
@@ -53,6 +54,8 @@ pub struct AlignConfig {
     pub gicp: GicpParams,
     /// Robust stage.
     pub ransac: RansacParams,
+    /// Which localiser finds the target in live frames.
+    pub localizer: LocalizerConfig,
     /// Weight-free localisation.
     pub localize: LocalizeParams,
     /// In-plane refinement of flat targets.
@@ -62,6 +65,9 @@ pub struct AlignConfig {
 impl Validate for AlignConfig {
     fn validate(&self) -> Result<(), (String, String)> {
         let bad = |f: &str, why: String| Err((f.to_string(), why));
+        if let Some(problem) = self.localizer.problem() {
+            return Err(problem);
+        }
         if self.keypoints.points < MIN_POINTS {
             return bad("keypoints.points", format!("must be at least {MIN_POINTS}"));
         }
@@ -232,8 +238,8 @@ impl PreparedKeyframe {
 pub enum LiveTarget<'a> {
     /// A given mask.
     Mask(&'a Mask),
-    /// Found by a localiser.
-    Localize(&'a dyn TargetLocalizer),
+    /// Found by a localiser primed with the keyframe's object.
+    Localize(&'a dyn PreparedTarget),
 }
 
 /// Aligns one live frame to a prepared keyframe; `what` names the live input in errors.
@@ -249,13 +255,11 @@ pub fn align_live(
     let localized;
     let mask = match target {
         LiveTarget::Mask(m) => m,
-        LiveTarget::Localize(localizer) => {
-            localized = localizer
-                .localize(&keyframe.signature, live, camera)
-                .map_err(|e| AlignError {
-                    file: Some(what.to_path_buf()),
-                    ..e
-                })?;
+        LiveTarget::Localize(target) => {
+            localized = target.localize(live, camera).map_err(|e| AlignError {
+                file: Some(what.to_path_buf()),
+                ..e
+            })?;
             &localized
         }
     };

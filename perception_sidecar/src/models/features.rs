@@ -6,9 +6,10 @@
 //! SAM2 from the matches (their centroid, or the median for robustness).
 
 use image::RgbImage;
-use ndarray::{ArrayD, IxDyn};
+use ndarray::{Array2, ArrayD, ArrayView2};
 use serde::{Deserialize, Serialize};
 
+use super::image_tensor::{image_tensor, Normalisation, IMAGENET};
 use super::runtime::{ModelError, ModelSession, ModelSpec, TensorSpec};
 
 /// The I/O of a DINOv2-style encoder export.
@@ -16,10 +17,12 @@ pub const ENCODER_SPEC: ModelSpec = ModelSpec {
     inputs: &[TensorSpec {
         names: &["pixel_values", "input", "image"],
         shape: &[Some(1), Some(3), None, None],
+        optional: false,
     }],
     outputs: &[TensorSpec {
         names: &["last_hidden_state", "features", "output"],
         shape: &[Some(1), None, None],
+        optional: false,
     }],
 };
 
@@ -45,9 +48,9 @@ impl Default for FeatureParams {
         Self {
             patch: 14,
             input_size: [448, 336],
-            // ImageNet statistics, as DINOv2 is trained with.
-            mean: [0.485, 0.456, 0.406],
-            std: [0.229, 0.224, 0.225],
+            // As DINOv2 is trained with.
+            mean: IMAGENET.mean,
+            std: IMAGENET.std,
             skip_tokens: 1,
         }
     }
@@ -64,15 +67,14 @@ impl FeatureParams {
     }
 }
 
-/// `frame` resized and normalised as `params` says: a [1, 3, H, W] tensor.
+/// `frame` resized (bilinearly) and normalised as `params` says: a [1, 3, H, W] tensor.
 pub fn preprocess(frame: &RgbImage, params: &FeatureParams) -> ArrayD<f32> {
     let (w, h) = params.model_size();
-    let resized = image::imageops::resize(frame, w, h, image::imageops::FilterType::Triangle);
-    ArrayD::from_shape_fn(IxDyn(&[1, 3, h as usize, w as usize]), |i| {
-        let c = i[1];
-        let v = f32::from(resized.get_pixel(i[3] as u32, i[2] as u32)[c]) / 255.0;
-        (v - params.mean[c]) / params.std[c]
-    })
+    let norm = Normalisation {
+        mean: params.mean,
+        std: params.std,
+    };
+    image_tensor(frame, w, h, &norm)
 }
 
 /// An encoder's patch features over a frame.
@@ -84,8 +86,8 @@ pub struct FeatureGrid {
     pub rows: usize,
     /// Feature dimension.
     pub dim: usize,
-    /// Unit-length features, row-major by patch.
-    features: Vec<f32>,
+    /// Unit-length features, one row per patch, row-major by patch.
+    features: Array2<f32>,
     /// Patches per original pixel, across and down.
     scale: [f64; 2],
 }
@@ -129,10 +131,10 @@ impl FeatureGrid {
             ));
         }
         let dim = shape[2];
-        let mut features = Vec::with_capacity(columns * rows * dim);
-        for t in skip..shape[1] {
-            let row: Vec<f32> = (0..dim).map(|d| tokens[[0, t, d]]).collect();
-            features.extend(unit(&row));
+        let mut features = Array2::zeros((columns * rows, dim));
+        for (i, mut row) in features.rows_mut().into_iter().enumerate() {
+            let token: Vec<f32> = (0..dim).map(|d| tokens[[0, skip + i, d]]).collect();
+            row.assign(&ndarray::ArrayView1::from(&unit(&token)[..]));
         }
         Ok(Self {
             columns,
@@ -147,8 +149,10 @@ impl FeatureGrid {
     }
 
     fn cell(&self, column: usize, row: usize) -> &[f32] {
-        let i = (row * self.columns + column) * self.dim;
-        &self.features[i..i + self.dim]
+        self.features
+            .row(row * self.columns + column)
+            .to_slice()
+            .expect("rows of a standard-layout array are contiguous")
     }
 
     /// The feature at original pixel (u, v), bilinear between patch centres, unit length.
@@ -186,10 +190,6 @@ fn unit(v: &[f32]) -> Vec<f32> {
     }
 }
 
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
 /// A keyframe feature's best patch in the live grid.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Match {
@@ -204,33 +204,42 @@ pub struct Match {
 }
 
 /// Each of `sources` (unit features sampled at the keyframe's keypoints) matched to its most
-/// similar patch of `live`.
+/// similar patch of `live`. The similarities are one matrix product (sources × patches), so
+/// a 1024-wide encoder's 100 keypoints against a 32×24 grid cost a few milliseconds.
 pub fn correspond(sources: &[Vec<f32>], live: &FeatureGrid) -> Vec<Match> {
-    let cells: Vec<(usize, usize)> = (0..live.rows)
-        .flat_map(|r| (0..live.columns).map(move |c| (c, r)))
-        .collect();
-    let best_cell = |f: &[f32]| {
-        cells
+    if sources.is_empty() || live.features.nrows() == 0 {
+        return Vec::new();
+    }
+    let flat: Vec<f32> = sources.iter().flatten().copied().collect();
+    let Ok(keyframe) = ArrayView2::from_shape((sources.len(), live.dim), &flat) else {
+        return Vec::new(); // features of another dimension match nothing
+    };
+    let similarity = keyframe.dot(&live.features.t());
+    let argmax = |values: ndarray::ArrayView1<f32>| {
+        values
             .iter()
-            .map(|&(c, r)| ((c, r), dot(f, live.cell(c, r))))
-            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(i, &v)| (i, v))
+            .expect("a non-empty row")
     };
-    let best_source = |c: usize, r: usize| {
-        (0..sources.len()).max_by(|&a, &b| {
-            dot(&sources[a], live.cell(c, r)).total_cmp(&dot(&sources[b], live.cell(c, r)))
-        })
-    };
-    sources
-        .iter()
+    let best_source: Vec<usize> = similarity
+        .columns()
+        .into_iter()
+        .map(|c| argmax(c).0)
+        .collect();
+    similarity
+        .rows()
+        .into_iter()
         .enumerate()
-        .filter_map(|(i, f)| {
-            let (cell, similarity) = best_cell(f)?;
-            Some(Match {
+        .map(|(i, row)| {
+            let (patch, similarity) = argmax(row);
+            Match {
                 source: i,
-                cell,
+                cell: (patch % live.columns, patch / live.columns),
                 similarity,
-                mutual: best_source(cell.0, cell.1) == Some(i),
-            })
+                mutual: best_source[patch] == i,
+            }
         })
         .collect()
 }
@@ -285,6 +294,7 @@ pub fn prompt_point(matches: &[Match], live: &FeatureGrid, rule: PromptRule) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ndarray::IxDyn;
 
     /// A 2×2 grid over a 40×40 frame whose patches point along the axes x, y, z, w.
     fn grid() -> FeatureGrid {

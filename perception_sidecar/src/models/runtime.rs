@@ -11,7 +11,7 @@ use ndarray::ArrayD;
 use ort::environment::Environment;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::session::Session;
-use ort::value::{Outlet, Tensor};
+use ort::value::{DynValue, Outlet, Tensor, TensorElementType};
 use serde::{Deserialize, Serialize};
 
 /// The environment variable naming the ONNX Runtime library.
@@ -128,16 +128,20 @@ pub fn environment(config: &RuntimeConfig) -> Result<&'static Environment, Model
 }
 
 /// A tensor a stage needs: its name (any of the exporters' spellings) and shape (`None` for
-/// a dimension of any size).
+/// a dimension of any size). Its element type is the model's: values are converted from and
+/// to `f32` (exporters differ, e.g. in int32 or float point labels, bool or logit masks).
 #[derive(Debug, Clone, Copy)]
 pub struct TensorSpec {
     /// Accepted names.
     pub names: &'static [&'static str],
     /// Dimensions.
     pub shape: &'static [Option<i64>],
+    /// Whether a model may lack it (an input some exporters add, such as the original image
+    /// size): then it is not fed.
+    pub optional: bool,
 }
 
-/// The inputs and outputs a stage needs (f32 tensors).
+/// The inputs and outputs a stage needs.
 #[derive(Debug, Clone, Copy)]
 pub struct ModelSpec {
     /// Inputs, in the order [`ModelSession::run`] takes them.
@@ -153,7 +157,8 @@ fn describe_spec(specs: &[TensorSpec]) -> String {
             .iter()
             .map(|d| d.map_or("?".into(), |n| n.to_string()))
             .collect();
-        format!("{} [{}]", s.names.join("|"), dims.join(", "))
+        let optional = if s.optional { " (optional)" } else { "" };
+        format!("{} [{}]{optional}", s.names.join("|"), dims.join(", "))
     };
     specs.iter().map(one).collect::<Vec<_>>().join(", ")
 }
@@ -169,7 +174,11 @@ fn describe_outlets(outlets: &[Outlet]) -> String {
                     .collect();
                 format!("[{}]", d.join(", "))
             });
-            format!("{} {dims}", o.name())
+            let ty = o
+                .dtype()
+                .tensor_type()
+                .map_or(String::new(), |t| format!(" {t}"));
+            format!("{}{ty} {dims}", o.name())
         })
         .collect::<Vec<_>>()
         .join(", ")
@@ -190,12 +199,76 @@ fn find<'o>(outlets: &'o [Outlet], spec: &TensorSpec) -> Option<&'o Outlet> {
     })
 }
 
+/// Element types a stage's `f32` values are converted to and from.
+const CONVERTIBLE: [TensorElementType; 4] = [
+    TensorElementType::Float32,
+    TensorElementType::Int32,
+    TensorElementType::Int64,
+    TensorElementType::Bool,
+];
+
+/// A model's tensor that a spec resolved to: its name and element type.
+#[derive(Debug, Clone)]
+struct Bound {
+    name: String,
+    ty: TensorElementType,
+}
+
+/// The model's tensors for `specs`, in order (`None` for an optional one the model lacks);
+/// `None` overall when a required one is missing or of an unusable type.
+fn bind(outlets: &[Outlet], specs: &[TensorSpec]) -> Option<Vec<Option<Bound>>> {
+    specs
+        .iter()
+        .map(|spec| match find(outlets, spec) {
+            Some(o) => {
+                let ty = o.dtype().tensor_type()?;
+                CONVERTIBLE.contains(&ty).then(|| {
+                    Some(Bound {
+                        name: o.name().to_string(),
+                        ty,
+                    })
+                })
+            }
+            None => spec.optional.then_some(None),
+        })
+        .collect()
+}
+
+/// `array` as a tensor of element type `ty` (integers and booleans from rounded values).
+fn to_value(array: ArrayD<f32>, ty: TensorElementType) -> ort::Result<DynValue> {
+    Ok(match ty {
+        TensorElementType::Int32 => {
+            Tensor::from_array(array.mapv(|x| x.round() as i32))?.into_dyn()
+        }
+        TensorElementType::Int64 => {
+            Tensor::from_array(array.mapv(|x| x.round() as i64))?.into_dyn()
+        }
+        TensorElementType::Bool => Tensor::from_array(array.mapv(|x| x != 0.0))?.into_dyn(),
+        _ => Tensor::from_array(array)?.into_dyn(),
+    })
+}
+
+/// `value` (of element type `ty`) as `f32`; a boolean is +1 for true and −1 for false, so
+/// that a thresholded mask reads like logits.
+fn from_value(value: &DynValue, ty: TensorElementType) -> ort::Result<ArrayD<f32>> {
+    Ok(match ty {
+        TensorElementType::Int32 => value.try_extract_array::<i32>()?.mapv(|x| x as f32),
+        TensorElementType::Int64 => value.try_extract_array::<i64>()?.mapv(|x| x as f32),
+        TensorElementType::Bool => {
+            value
+                .try_extract_array::<bool>()?
+                .mapv(|x| if x { 1.0 } else { -1.0 })
+        }
+        _ => value.try_extract_array::<f32>()?.to_owned(),
+    })
+}
+
 /// A loaded model checked against its stage's [`ModelSpec`].
 pub struct ModelSession {
     session: Session,
     path: PathBuf,
-    inputs: Vec<String>,
-    outputs: Vec<String>,
+    inputs: Vec<Option<Bound>>,
+    outputs: Vec<Bound>,
 }
 
 impl ModelSession {
@@ -223,12 +296,6 @@ impl ModelSession {
             .and_then(|b| Ok(b.with_execution_providers(providers)?))
             .and_then(|mut b| b.commit_from_file(path))
             .map_err(|e| runtime(path, e))?;
-        let resolve = |outlets: &[Outlet], specs: &[TensorSpec]| -> Option<Vec<String>> {
-            specs
-                .iter()
-                .map(|s| find(outlets, s).map(|o| o.name().to_string()))
-                .collect()
-        };
         let wrong = |session: &Session| ModelError::WrongModel {
             model: path.display().to_string(),
             expected: format!(
@@ -243,8 +310,9 @@ impl ModelSession {
             ),
         };
         let (Some(inputs), Some(outputs)) = (
-            resolve(session.inputs(), spec.inputs),
-            resolve(session.outputs(), spec.outputs),
+            bind(session.inputs(), spec.inputs),
+            bind(session.outputs(), spec.outputs)
+                .and_then(|o| o.into_iter().collect::<Option<Vec<_>>>()),
         ) else {
             return Err(wrong(&session));
         };
@@ -256,26 +324,29 @@ impl ModelSession {
         })
     }
 
-    /// Runs the model on `inputs` (in the spec's order); returns the outputs in the spec's
-    /// order.
+    /// Whether the model has the spec's `index`-th input (an optional one may be missing).
+    pub fn has_input(&self, index: usize) -> bool {
+        self.inputs.get(index).is_some_and(Option::is_some)
+    }
+
+    /// Runs the model on `inputs` (one per spec input, in the spec's order; those the model
+    /// lacks are not fed); returns the outputs in the spec's order.
     pub fn run(&mut self, inputs: Vec<ArrayD<f32>>) -> Result<Vec<ArrayD<f32>>, ModelError> {
         let path = self.path.clone();
         let values = inputs
             .into_iter()
             .zip(&self.inputs)
-            .map(|(array, name)| {
-                let tensor = Tensor::from_array(array).map_err(|e| runtime(&path, e))?;
-                Ok((name.clone(), tensor.into_dyn()))
+            .filter_map(|(array, bound)| Some((array, bound.as_ref()?)))
+            .map(|(array, bound)| {
+                let value = to_value(array, bound.ty).map_err(|e| runtime(&path, e))?;
+                Ok((bound.name.clone(), value))
             })
             .collect::<Result<Vec<_>, ModelError>>()?;
         let outputs = self.session.run(values).map_err(|e| runtime(&path, e))?;
         self.outputs
             .iter()
-            .map(|name| {
-                outputs[name.as_str()]
-                    .try_extract_array::<f32>()
-                    .map(|view| view.to_owned())
-                    .map_err(|e| runtime(&path, e))
+            .map(|bound| {
+                from_value(&outputs[bound.name.as_str()], bound.ty).map_err(|e| runtime(&path, e))
             })
             .collect()
     }

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use super::rig::{await_command, await_rest, CommandFailure, Rig, STEP_NS};
 use crate::align::cloud::{valid_depth, DepthFilter};
 use crate::align::frame::{load_mask, Mask, RgbdFrame};
-use crate::align::localize::GeometricLocalizer;
+use crate::align::localize::{KeyframeObject, TargetLocalizer};
 use crate::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe, StageTimings};
 use crate::link::SidecarLink;
 
@@ -178,20 +178,23 @@ impl LoadedPlan {
     }
 }
 
-/// Runs `plan` on `rig` through `link`, subtask by subtask, stopping at the first failure;
-/// returns every subtask attempted. Link trouble is an `Err`.
+/// Runs `plan` on `rig` through `link`, subtask by subtask, stopping at the first failure,
+/// finding each target with `localizer` (built once from `config.align`, see
+/// [`build_localizer`](crate::align::localizer_choice::build_localizer)); returns every
+/// subtask attempted. Link trouble is an `Err`.
 pub fn run_plan(
     plan: &LoadedPlan,
     rig: &mut dyn Rig,
     link: &mut SidecarLink,
     config: &SequencerConfig,
+    localizer: &dyn TargetLocalizer,
 ) -> anyhow::Result<Vec<SubtaskOutcome>> {
     if let Some(dir) = &config.save_frames {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let mut outcomes = Vec::new();
     for k in 0..plan.plan.subtasks.len() {
-        let outcome = run_subtask(plan, k, rig, link, config)?;
+        let outcome = run_subtask(plan, k, rig, link, config, localizer)?;
         let failed = outcome.failure.is_some();
         outcomes.push(outcome);
         if failed {
@@ -217,6 +220,7 @@ fn run_subtask(
     rig: &mut dyn Rig,
     link: &mut SidecarLink,
     config: &SequencerConfig,
+    localizer: &dyn TargetLocalizer,
 ) -> anyhow::Result<SubtaskOutcome> {
     let subtask = &plan.plan.subtasks[k];
     let mut outcome = SubtaskOutcome {
@@ -228,7 +232,7 @@ fn run_subtask(
         failure: None,
     };
     let started = rig.now_ns();
-    outcome.failure = align(plan, k, rig, link, config, &mut outcome)?;
+    outcome.failure = align(plan, k, rig, link, config, localizer, &mut outcome)?;
     outcome.align_s = (rig.now_ns() - started) as f64 / 1e9;
     if outcome.failure.is_none() {
         let started = rig.now_ns();
@@ -245,6 +249,7 @@ fn align(
     rig: &mut dyn Rig,
     link: &mut SidecarLink,
     config: &SequencerConfig,
+    localizer: &dyn TargetLocalizer,
     outcome: &mut SubtaskOutcome,
 ) -> anyhow::Result<Option<Failure>> {
     let subtask = &plan.plan.subtasks[k];
@@ -252,10 +257,14 @@ fn align(
     let key_path = plan.dir.join("keyframes").join(k.to_string());
     let keyframe = PreparedKeyframe::new(frame, &plan.camera, mask, &config.align, &key_path)
         .with_context(|| format!("subtask {k} ({})", subtask.name))?;
-    let localizer = GeometricLocalizer {
-        params: config.align.localize,
-        depth: config.align.keypoints.depth,
-    };
+    let target = localizer
+        .prepare(&KeyframeObject {
+            frame,
+            mask,
+            camera: &plan.camera,
+            signature: &keyframe.signature,
+        })
+        .with_context(|| format!("subtask {k} ({}): the localiser", subtask.name))?;
     let hand_eye = rig.hand_eye();
     let mut align_seq = match begin_alignment(rig, link, k)? {
         Ok(seq) => seq,
@@ -278,7 +287,7 @@ fn align(
             &keyframe,
             &live,
             rig.intrinsics(),
-            LiveTarget::Localize(&localizer),
+            LiveTarget::Localize(target.as_ref()),
             &config.align,
             &live_path,
         );

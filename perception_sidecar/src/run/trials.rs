@@ -19,6 +19,7 @@ use super::report::{write_figures, Percentiles};
 use super::rig::{await_command, LatencyModel, Rig, SimRig};
 use super::score::{AlignmentTruth, TrialScorer};
 use super::sequencer::{run_plan, LoadedPlan, SequencerConfig, SubtaskOutcome, Update};
+use crate::align::localizer_choice::{build_localizer, LocalizerKind};
 use crate::link::SidecarLink;
 use crate::planner::ground_truth::plan_from_ground_truth;
 use crate::planner::offline::plan_offline;
@@ -184,6 +185,8 @@ pub struct Report {
     pub arm: ArmChoice,
     /// The planner.
     pub planner: PlannerChoice,
+    /// Which localiser found the targets in live frames.
+    pub localizer: LocalizerKind,
     /// The correction update.
     pub update: Update,
     /// The controller's tracking gain.
@@ -319,6 +322,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<Report> {
     let mut iterations = Vec::new();
     let mut trace = Vec::new();
     let mut successes = 0;
+    let localizer = build_localizer(&options.sequencer.align)?;
     for index in 0..options.trials {
         let trial_seed = options.seed.wrapping_mul(1_000).wrapping_add(index as u64);
         let mut rng = SmallRng::seed_from_u64(trial_seed);
@@ -347,7 +351,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<Report> {
             overview_pose: Some(home.pose),
             ..options.sequencer.clone()
         };
-        let outcomes = run_plan(&plan, &mut rig, &mut link, &sequencer)?;
+        let outcomes = run_plan(&plan, &mut rig, &mut link, &sequencer, localizer.as_ref())?;
         let verdict = options
             .task
             .check(rig.camera().world(), rig.camera().physics());
@@ -482,6 +486,7 @@ fn assemble(
         max_final_error_deg: errors_deg.iter().copied().fold(0.0, f64::max),
         arm: options.arm,
         planner: options.planner,
+        localizer: options.sequencer.align.localizer.kind,
         update: options.sequencer.update,
         gain: if options.sequencer.update == Update::FullStep {
             1.0

@@ -1,0 +1,200 @@
+//! The paper's neural target localiser: dense features of the keyframe sampled at keypoints
+//! inside its object mask (once per subtask), matched by cosine similarity into each live
+//! frame's feature grid, the matches' centre (or median) as the point prompt to SAM2, and
+//! SAM2's best mask as the live target, provided it looks like the keyframe's object (the
+//! weight-free localiser's colour-and-size test: better "target lost" than aligning to
+//! another object when the target is out of view). It implements the same [`TargetLocalizer`] trait as
+//! the weight-free localiser and is selected in config (`[localizer] kind = "neural"`).
+
+use std::path::PathBuf;
+use std::sync::{Mutex, MutexGuard};
+
+use osil_shared::camera::CameraIntrinsics;
+use serde::{Deserialize, Serialize};
+
+use super::features::{
+    correspond, prompt_point, FeatureGrid, FeatureParams, PromptRule, ENCODER_SPEC,
+};
+use super::runtime::{ModelError, ModelSession, RuntimeConfig};
+use super::sam2::{Sam2, Sam2Config};
+use crate::align::cloud::{sample_points, valid_pixels, DepthFilter};
+use crate::align::frame::{Mask, RgbdFrame};
+use crate::align::localize::{KeyframeObject, PreparedTarget, TargetLocalizer, TargetSignature};
+use crate::align::AlignError;
+
+/// `[localizer.neural]` settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NeuralConfig {
+    /// ONNX Runtime session settings, shared by the three models.
+    #[serde(default)]
+    pub runtime: RuntimeConfig,
+    /// The dense-feature encoder export (DINOv2, PE-spatial).
+    pub encoder: PathBuf,
+    /// Its pre-processing and token layout.
+    #[serde(default)]
+    pub features: FeatureParams,
+    /// Keypoints sampled uniformly in the keyframe's mask whose features are matched.
+    #[serde(default = "default_keypoints")]
+    pub keypoints: usize,
+    /// How the prompt point is made from the matches.
+    #[serde(default = "default_prompt")]
+    pub prompt: PromptRule,
+    /// Matches less similar than this (cosine) are not used.
+    #[serde(default = "default_min_similarity")]
+    pub min_similarity: f32,
+    /// The SAM2 exports.
+    pub sam2: Sam2Config,
+}
+
+fn default_keypoints() -> usize {
+    100
+}
+
+fn default_prompt() -> PromptRule {
+    PromptRule::Median
+}
+
+fn default_min_similarity() -> f32 {
+    0.5
+}
+
+/// Points of a live mask whose colour and size are compared with the keyframe's object.
+const CHECK_POINTS: usize = 500;
+
+/// The neural localiser: its three sessions, loaded once.
+pub struct NeuralLocalizer {
+    encoder: Mutex<ModelSession>,
+    sam2: Mutex<Sam2>,
+    config: NeuralConfig,
+    depth: DepthFilter,
+    min_similarity: f64,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+fn model_error(e: ModelError) -> AlignError {
+    AlignError::other(e.to_string())
+}
+
+fn lost(why: String) -> AlignError {
+    AlignError::other(format!("target lost: {why}"))
+}
+
+impl NeuralLocalizer {
+    /// Loads the encoder and SAM2 and checks their I/O. Keypoints are taken where `depth`
+    /// says the depth is usable; a live mask less like the keyframe's object than
+    /// `min_similarity` (colour overlap × size agreement) is not the target.
+    pub fn load(
+        config: &NeuralConfig,
+        depth: DepthFilter,
+        min_similarity: f64,
+    ) -> Result<Self, ModelError> {
+        Ok(Self {
+            encoder: Mutex::new(ModelSession::load(
+                &config.encoder,
+                &config.runtime,
+                &ENCODER_SPEC,
+            )?),
+            sam2: Mutex::new(Sam2::load(&config.sam2, &config.runtime)?),
+            config: config.clone(),
+            depth,
+            min_similarity,
+        })
+    }
+
+    fn features(&self, frame: &RgbdFrame) -> Result<FeatureGrid, AlignError> {
+        FeatureGrid::of(
+            &mut lock(&self.encoder),
+            &frame.color,
+            &self.config.features,
+        )
+        .map_err(model_error)
+    }
+}
+
+/// The keyframe's features at its keypoints, and its object's colour and size.
+struct FeatureTarget<'s> {
+    localizer: &'s NeuralLocalizer,
+    sources: Vec<Vec<f32>>,
+    signature: TargetSignature,
+}
+
+impl TargetLocalizer for NeuralLocalizer {
+    fn prepare<'s>(
+        &'s self,
+        keyframe: &KeyframeObject,
+    ) -> Result<Box<dyn PreparedTarget + 's>, AlignError> {
+        let pixels = valid_pixels(
+            keyframe.frame,
+            keyframe.camera,
+            &self.depth,
+            Some(keyframe.mask),
+        );
+        if pixels.is_empty() {
+            return Err(AlignError::other(
+                "the keyframe's mask has no pixel with usable depth",
+            ));
+        }
+        let grid = self.features(keyframe.frame)?;
+        let n = self.config.keypoints.clamp(1, pixels.len());
+        // Evenly through the mask's pixels in scan order: uniform over the object.
+        let sources = (0..n)
+            .map(|i| {
+                let (u, v, _) = pixels[i * pixels.len() / n];
+                grid.sample(f64::from(u), f64::from(v))
+            })
+            .collect();
+        Ok(Box::new(FeatureTarget {
+            localizer: self,
+            sources,
+            signature: keyframe.signature.clone(),
+        }))
+    }
+}
+
+impl PreparedTarget for FeatureTarget<'_> {
+    fn localize(&self, live: &RgbdFrame, camera: &CameraIntrinsics) -> Result<Mask, AlignError> {
+        let l = self.localizer;
+        let grid = l.features(live)?;
+        let matches: Vec<_> = correspond(&self.sources, &grid)
+            .into_iter()
+            .filter(|m| m.similarity >= l.config.min_similarity)
+            .collect();
+        let point = prompt_point(&matches, &grid, l.config.prompt).ok_or_else(|| {
+            lost(format!(
+                "no keyframe feature matches the live view with similarity ≥ {}",
+                l.config.min_similarity
+            ))
+        })?;
+        let mut sam2 = lock(&l.sam2);
+        let embedding = sam2.embed(&live.color).map_err(model_error)?;
+        let segmentation = sam2.segment(&embedding, point).map_err(model_error)?;
+        let mask = segmentation.mask;
+        let pixels = valid_pixels(live, camera, &l.depth, Some(&mask));
+        if pixels.is_empty() {
+            return Err(lost(format!(
+                "SAM2's mask at the prompt ({:.0}, {:.0}) has no pixel with usable depth",
+                point.0, point.1
+            )));
+        }
+        let cloud = sample_points(live, camera, &pixels, CHECK_POINTS, 1);
+        let seen = TargetSignature::of(&cloud.points, &cloud.colors);
+        // A mask cut off by the border is judged by colour only (its visible size is not its
+        // size), as the weight-free localiser judges a cut-off cluster.
+        let similarity = if mask.touches_border(2) {
+            self.signature.colour_similarity(&seen)
+        } else {
+            self.signature.similarity(&seen)
+        };
+        if similarity < l.min_similarity {
+            return Err(lost(format!(
+                "SAM2's mask at the prompt ({:.0}, {:.0}) has similarity {similarity:.2} to the keyframe's object (below {})",
+                point.0, point.1, l.min_similarity
+            )));
+        }
+        Ok(mask)
+    }
+}

@@ -1,0 +1,347 @@
+//! SAM2 (sam2.1_hiera_*) through ONNX Runtime: the image encoder once per live frame, the
+//! mask decoder on a point prompt, the mask with the highest predicted IoU, brought to the
+//! frame's size and reduced to the connected region under the prompt. The exporters' names
+//! differ (samexporter-style `image_embed`/`high_res_feats_*`/`mask_input`; ONNX Runtime's
+//! own `image_embeddings`/`image_features_*`/`input_masks` with int32 labels and full-size
+//! bool masks): each is resolved from the session.
+
+use std::path::PathBuf;
+
+use image::RgbImage;
+use ndarray::{ArrayD, IxDyn};
+use serde::{Deserialize, Serialize};
+
+use super::image_tensor::{image_tensor, taps, IMAGENET};
+use super::runtime::{ModelError, ModelSession, ModelSpec, RuntimeConfig, TensorSpec};
+use crate::align::frame::Mask;
+
+/// The side of SAM2's square input (the frame is resized to it, aspect not kept).
+pub const INPUT_SIDE: u32 = 1024;
+/// The side of its low-resolution masks and mask input.
+const LOW_RES_SIDE: i64 = 256;
+
+const IMAGE_EMBED: TensorSpec = TensorSpec {
+    names: &["image_embed", "image_embeddings"],
+    shape: &[Some(1), Some(256), Some(64), Some(64)],
+    optional: false,
+};
+const HIGH_RES_0: TensorSpec = TensorSpec {
+    names: &["high_res_feats_0", "image_features_0"],
+    shape: &[Some(1), Some(32), Some(256), Some(256)],
+    optional: false,
+};
+const HIGH_RES_1: TensorSpec = TensorSpec {
+    names: &["high_res_feats_1", "image_features_1"],
+    shape: &[Some(1), Some(64), Some(128), Some(128)],
+    optional: false,
+};
+
+/// The image encoder's I/O: `image` [1, 3, 1024, 1024] → embedding and high-res features.
+pub const ENCODER_SPEC: ModelSpec = ModelSpec {
+    inputs: &[TensorSpec {
+        names: &["image", "input_image"],
+        shape: &[Some(1), Some(3), Some(1024), Some(1024)],
+        optional: false,
+    }],
+    outputs: &[IMAGE_EMBED, HIGH_RES_0, HIGH_RES_1],
+};
+
+/// The mask decoder's I/O (point prompts; the original size only where the export has it).
+pub const DECODER_SPEC: ModelSpec = ModelSpec {
+    inputs: &[
+        IMAGE_EMBED,
+        HIGH_RES_0,
+        HIGH_RES_1,
+        TensorSpec {
+            names: &["point_coords"],
+            shape: &[None, None, Some(2)],
+            optional: false,
+        },
+        TensorSpec {
+            names: &["point_labels"],
+            shape: &[None, None],
+            optional: false,
+        },
+        TensorSpec {
+            names: &["mask_input", "input_masks"],
+            shape: &[None, Some(1), Some(LOW_RES_SIDE), Some(LOW_RES_SIDE)],
+            optional: false,
+        },
+        TensorSpec {
+            names: &["has_mask_input", "has_input_masks"],
+            shape: &[None],
+            optional: false,
+        },
+        TensorSpec {
+            names: &["orig_im_size", "original_image_size"],
+            shape: &[Some(2)],
+            optional: true,
+        },
+    ],
+    outputs: &[
+        TensorSpec {
+            names: &["masks"],
+            shape: &[None, None, None, None],
+            optional: false,
+        },
+        TensorSpec {
+            names: &["iou_predictions"],
+            shape: &[None, None],
+            optional: false,
+        },
+    ],
+};
+
+/// `[localizer.neural.sam2]` settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sam2Config {
+    /// The image encoder export.
+    pub encoder: PathBuf,
+    /// The mask decoder export.
+    pub decoder: PathBuf,
+    /// Append the (0, 0) point labelled −1 to the prompt, as the official SAM and samexporter
+    /// decoders expect; false for an export that pads inside its graph (ONNX Runtime's).
+    #[serde(default = "yes")]
+    pub pad_prompt: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// The encoder's outputs for one frame.
+pub struct ImageEmbedding {
+    /// [1, 256, 64, 64].
+    embed: ArrayD<f32>,
+    /// [1, 32, 256, 256].
+    high_res_0: ArrayD<f32>,
+    /// [1, 64, 128, 128].
+    high_res_1: ArrayD<f32>,
+    /// The frame's width and height.
+    size: (u32, u32),
+}
+
+/// The decoder's chosen mask.
+#[derive(Debug, Clone)]
+pub struct Segmentation {
+    /// The object region at the frame's size.
+    pub mask: Mask,
+    /// Its predicted IoU.
+    pub iou: f32,
+    /// How many masks the decoder offered.
+    pub candidates: usize,
+}
+
+/// The SAM2 encoder and decoder sessions.
+pub struct Sam2 {
+    encoder: ModelSession,
+    decoder: ModelSession,
+    pad_prompt: bool,
+}
+
+impl Sam2 {
+    /// Loads both exports and checks their I/O.
+    pub fn load(config: &Sam2Config, runtime: &RuntimeConfig) -> Result<Self, ModelError> {
+        Ok(Self {
+            encoder: ModelSession::load(&config.encoder, runtime, &ENCODER_SPEC)?,
+            decoder: ModelSession::load(&config.decoder, runtime, &DECODER_SPEC)?,
+            pad_prompt: config.pad_prompt,
+        })
+    }
+
+    /// Runs the image encoder on `frame`.
+    pub fn embed(&mut self, frame: &RgbImage) -> Result<ImageEmbedding, ModelError> {
+        let input = image_tensor(frame, INPUT_SIDE, INPUT_SIDE, &IMAGENET);
+        let mut out = self.encoder.run(vec![input])?.into_iter();
+        let mut next = || out.next().expect("one output per spec output");
+        Ok(ImageEmbedding {
+            embed: next(),
+            high_res_0: next(),
+            high_res_1: next(),
+            size: frame.dimensions(),
+        })
+    }
+
+    /// The mask of the object at pixel `point` of the embedded frame.
+    pub fn segment(
+        &mut self,
+        embedding: &ImageEmbedding,
+        point: (f64, f64),
+    ) -> Result<Segmentation, ModelError> {
+        let inputs = decoder_inputs(embedding, point, self.pad_prompt);
+        let mut out = self.decoder.run(inputs)?.into_iter();
+        let (masks, iou) = (out.next(), out.next());
+        let (Some(masks), Some(iou)) = (masks, iou) else {
+            unreachable!("one output per spec output")
+        };
+        best_mask(&masks, &iou, embedding.size, point).map_err(|message| ModelError::Runtime {
+            what: "the SAM2 decoder's output".into(),
+            message,
+        })
+    }
+}
+
+/// The decoder's inputs, in [`DECODER_SPEC`] order, for one positive point.
+fn decoder_inputs(embedding: &ImageEmbedding, point: (f64, f64), pad: bool) -> Vec<ArrayD<f32>> {
+    let (w, h) = embedding.size;
+    let side = f64::from(INPUT_SIDE);
+    let x = (point.0 + 0.5) * side / f64::from(w);
+    let y = (point.1 + 0.5) * side / f64::from(h);
+    let mut coords = vec![x as f32, y as f32];
+    let mut labels = vec![1.0];
+    if pad {
+        coords.extend([0.0, 0.0]);
+        labels.push(-1.0);
+    }
+    let n = labels.len();
+    let array = |shape: &[usize], v: Vec<f32>| {
+        ArrayD::from_shape_vec(IxDyn(shape), v).expect("the shape fits the values")
+    };
+    let low = LOW_RES_SIDE as usize;
+    vec![
+        embedding.embed.clone(),
+        embedding.high_res_0.clone(),
+        embedding.high_res_1.clone(),
+        array(&[1, n, 2], coords),
+        array(&[1, n], labels),
+        ArrayD::zeros(IxDyn(&[1, 1, low, low])),
+        array(&[1], vec![0.0]),
+        array(&[2], vec![h as f32, w as f32]),
+    ]
+}
+
+/// The mask with the highest predicted IoU among `masks` ([1, M, h, w] logits, at low
+/// resolution or the frame's), at the frame's `size`, reduced to the region under `point`.
+fn best_mask(
+    masks: &ArrayD<f32>,
+    iou: &ArrayD<f32>,
+    size: (u32, u32),
+    point: (f64, f64),
+) -> Result<Segmentation, String> {
+    let shape = masks.shape();
+    if shape.len() != 4 || shape[0] != 1 || shape[1] == 0 || iou.len() != shape[1] {
+        return Err(format!(
+            "masks {shape:?} with iou_predictions {:?}: expected [1, M, h, w] and [1, M]",
+            iou.shape()
+        ));
+    }
+    let (best, &score) = iou
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .expect("at least one mask");
+    let logits = masks.index_axis(ndarray::Axis(0), 0);
+    let logits = logits.index_axis(ndarray::Axis(0), best);
+    let mask = threshold_resized(&logits, size);
+    Ok(Segmentation {
+        mask: region_at(&mask, point),
+        iou: score,
+        candidates: shape[1],
+    })
+}
+
+/// `logits` ([h, w]) sampled bilinearly at the centres of a `size` frame's pixels, > 0 kept.
+fn threshold_resized(logits: &ndarray::ArrayViewD<f32>, size: (u32, u32)) -> Mask {
+    let (lh, lw) = (logits.shape()[0], logits.shape()[1]);
+    let (w, h) = size;
+    let (across, down) = (taps(lw, w as usize), taps(lh, h as usize));
+    let mut mask = Mask::empty(w, h);
+    for (v, &(y0, y1, fy)) in down.iter().enumerate() {
+        for (u, &(x0, x1, fx)) in across.iter().enumerate() {
+            let at = |y: usize, x: usize| logits[[y, x]];
+            let top = at(y0, x0) + (at(y0, x1) - at(y0, x0)) * fx;
+            let bottom = at(y1, x0) + (at(y1, x1) - at(y1, x0)) * fx;
+            mask.pixels[v * w as usize + u] = top + (bottom - top) * fy > 0.0;
+        }
+    }
+    mask
+}
+
+/// The 4-connected region of `mask` that holds `point`, or its largest region when the point
+/// falls outside it: one prompt means one object, so stray blobs elsewhere are dropped.
+fn region_at(mask: &Mask, point: (f64, f64)) -> Mask {
+    let (w, h) = (mask.width as usize, mask.height as usize);
+    let mut label = vec![0u32; w * h];
+    let mut sizes = vec![0usize];
+    let mut stack = Vec::new();
+    for start in 0..w * h {
+        if !mask.pixels[start] || label[start] != 0 {
+            continue;
+        }
+        let id = sizes.len() as u32;
+        sizes.push(0);
+        label[start] = id;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            sizes[id as usize] += 1;
+            let (x, y) = (i % w, i / w);
+            let neighbours = [
+                (x > 0).then(|| i - 1),
+                (x + 1 < w).then(|| i + 1),
+                (y > 0).then(|| i - w),
+                (y + 1 < h).then(|| i + w),
+            ];
+            for j in neighbours.into_iter().flatten() {
+                if mask.pixels[j] && label[j] == 0 {
+                    label[j] = id;
+                    stack.push(j);
+                }
+            }
+        }
+    }
+    let (px, py) = (point.0.round(), point.1.round());
+    let under = (px >= 0.0 && py >= 0.0 && (px as usize) < w && (py as usize) < h)
+        .then(|| label[py as usize * w + px as usize])
+        .filter(|&id| id != 0);
+    let keep = under.or_else(|| (1..sizes.len()).max_by_key(|&i| sizes[i]).map(|i| i as u32));
+    Mask {
+        width: mask.width,
+        height: mask.height,
+        pixels: label.iter().map(|&l| keep == Some(l) && l != 0).collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_mask_with_the_best_predicted_iou_is_taken_at_the_frames_size() {
+        // Two 4×4 low-res masks over an 8×8 frame: the first covers the left half, the second
+        // the top-right quarter; the second has the higher predicted IoU.
+        let masks = ArrayD::from_shape_fn(IxDyn(&[1, 2, 4, 4]), |i| {
+            let (m, y, x) = (i[1], i[2], i[3]);
+            let on = if m == 0 { x < 2 } else { x >= 2 && y < 2 };
+            if on {
+                5.0
+            } else {
+                -5.0
+            }
+        });
+        let iou = ArrayD::from_shape_vec(IxDyn(&[1, 2]), vec![0.4, 0.9]).unwrap();
+        let s = best_mask(&masks, &iou, (8, 8), (6.0, 1.0)).unwrap();
+        assert_eq!((s.iou, s.candidates), (0.9, 2));
+        assert_eq!(s.mask.count(), 16);
+        assert!(s.mask.get(7, 0) && s.mask.get(4, 3) && !s.mask.get(3, 0) && !s.mask.get(4, 4));
+        let wrong = ArrayD::<f32>::zeros(IxDyn(&[1, 3, 4, 4]));
+        assert!(best_mask(&wrong, &iou, (8, 8), (0.0, 0.0)).is_err());
+    }
+
+    #[test]
+    fn only_the_region_under_the_prompt_is_kept() {
+        let mut mask = Mask::empty(10, 4);
+        for u in [0, 1, 6, 7, 8] {
+            for v in 0..4 {
+                mask.pixels[v * 10 + u] = true;
+            }
+        }
+        let left = region_at(&mask, (1.0, 2.0));
+        assert_eq!(left.count(), 8);
+        assert!(left.get(0, 0) && !left.get(7, 0));
+        // A prompt off the mask keeps the largest region.
+        let largest = region_at(&mask, (4.0, 2.0));
+        assert_eq!(largest.count(), 12);
+        assert!(largest.get(8, 3));
+    }
+}
