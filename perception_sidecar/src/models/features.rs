@@ -131,10 +131,18 @@ impl FeatureGrid {
             ));
         }
         let dim = shape[2];
-        let mut features = Array2::zeros((columns * rows, dim));
-        for (i, mut row) in features.rows_mut().into_iter().enumerate() {
-            let token: Vec<f32> = (0..dim).map(|d| tokens[[0, skip + i, d]]).collect();
-            row.assign(&ndarray::ArrayView1::from(&unit(&token)[..]));
+        let tokens = tokens.as_standard_layout();
+        let flat = tokens.as_slice().expect("standard layout is contiguous");
+        let mut features = Array2::from_shape_vec(
+            (columns * rows, dim),
+            flat[skip * dim..(skip + columns * rows) * dim].to_vec(),
+        )
+        .expect("the slice holds columns × rows tokens");
+        for mut row in features.rows_mut() {
+            let n = row.dot(&row).sqrt();
+            if n > 0.0 {
+                row /= n;
+            }
         }
         Ok(Self {
             columns,

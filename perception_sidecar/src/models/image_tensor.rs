@@ -35,32 +35,47 @@ pub(super) fn taps(from: usize, to: usize) -> Vec<(usize, usize, f32)> {
 }
 
 /// `frame` resized to `width` × `height` and normalised: a [1, 3, height, width] tensor.
+/// Separable: the source rows are resized across and normalised once (the normalisation is
+/// affine, so it commutes with interpolation), then output rows are blends of two of them.
 pub fn image_tensor(
     frame: &RgbImage,
     width: u32,
     height: u32,
     norm: &Normalisation,
 ) -> ArrayD<f32> {
-    let (fw, fh) = frame.dimensions();
-    let across = taps(fw as usize, width as usize);
-    let down = taps(fh as usize, height as usize);
+    let (fw, fh) = (frame.width() as usize, frame.height() as usize);
+    let (w, h) = (width as usize, height as usize);
+    let across = taps(fw, w);
+    let down = taps(fh, h);
     let raw = frame.as_raw();
-    let stride = fw as usize * 3;
     let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * norm.std[c]));
     let offset: [f32; 3] = std::array::from_fn(|c| norm.mean[c] / norm.std[c]);
-    let (w, h) = (width as usize, height as usize);
+    let mut needed = vec![false; fh];
+    for &(y0, y1, _) in &down {
+        needed[y0] = true;
+        needed[y1] = true;
+    }
+    // Resized source rows, channel-planar: [c][source row][x].
+    let mut rows = vec![0f32; 3 * fh * w];
+    for (sy, _) in needed.iter().enumerate().filter(|(_, &n)| n) {
+        let row = &raw[sy * fw * 3..][..fw * 3];
+        for c in 0..3 {
+            let out = &mut rows[(c * fh + sy) * w..][..w];
+            for (o, &(x0, x1, fx)) in out.iter_mut().zip(&across) {
+                let (a, b) = (f32::from(row[x0 * 3 + c]), f32::from(row[x1 * 3 + c]));
+                *o = (a + (b - a) * fx) * scale[c] - offset[c];
+            }
+        }
+    }
     let mut out = Array4::<f32>::zeros((1, 3, h, w));
     let data = out.as_slice_mut().expect("a new array is contiguous");
-    let plane = w * h;
-    for (y, &(y0, y1, fy)) in down.iter().enumerate() {
-        let (top, bottom) = (&raw[y0 * stride..][..stride], &raw[y1 * stride..][..stride]);
-        for (x, &(x0, x1, fx)) in across.iter().enumerate() {
-            for c in 0..3 {
-                let at = |row: &[u8], i: usize| f32::from(row[i * 3 + c]);
-                let upper = at(top, x0) + (at(top, x1) - at(top, x0)) * fx;
-                let lower = at(bottom, x0) + (at(bottom, x1) - at(bottom, x0)) * fx;
-                let value = upper + (lower - upper) * fy;
-                data[c * plane + y * w + x] = value * scale[c] - offset[c];
+    for c in 0..3 {
+        for (y, &(y0, y1, fy)) in down.iter().enumerate() {
+            let top = &rows[(c * fh + y0) * w..][..w];
+            let bottom = &rows[(c * fh + y1) * w..][..w];
+            let dst = &mut data[(c * h + y) * w..][..w];
+            for ((d, &t), &b) in dst.iter_mut().zip(top).zip(bottom) {
+                *d = t + (b - t) * fy;
             }
         }
     }

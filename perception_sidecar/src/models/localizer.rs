@@ -171,7 +171,7 @@ impl PreparedTarget for FeatureTarget<'_> {
         })?;
         let mut sam2 = lock(&l.sam2);
         let embedding = sam2.embed(&live.color).map_err(model_error)?;
-        let segmentation = sam2.segment(&embedding, point).map_err(model_error)?;
+        let segmentation = sam2.segment(embedding, point).map_err(model_error)?;
         let mask = segmentation.mask;
         let pixels = valid_pixels(live, camera, &l.depth, Some(&mask));
         if pixels.is_empty() {

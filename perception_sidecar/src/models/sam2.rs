@@ -111,6 +111,7 @@ fn yes() -> bool {
 }
 
 /// The encoder's outputs for one frame.
+#[derive(Debug, Clone)]
 pub struct ImageEmbedding {
     /// [1, 256, 64, 64].
     embed: ArrayD<f32>,
@@ -120,6 +121,34 @@ pub struct ImageEmbedding {
     high_res_1: ArrayD<f32>,
     /// The frame's width and height.
     size: (u32, u32),
+}
+
+impl ImageEmbedding {
+    /// The encoder's outputs for a frame of `size` (width, height), checked against
+    /// [`ENCODER_SPEC`]'s shapes.
+    pub fn new(outputs: [ArrayD<f32>; 3], size: (u32, u32)) -> Result<Self, String> {
+        let [embed, high_res_0, high_res_1] = outputs;
+        for (array, spec) in [
+            (&embed, IMAGE_EMBED),
+            (&high_res_0, HIGH_RES_0),
+            (&high_res_1, HIGH_RES_1),
+        ] {
+            let want: Vec<usize> = spec.shape.iter().map(|d| d.unwrap_or(0) as usize).collect();
+            if array.shape() != want.as_slice() {
+                return Err(format!(
+                    "{} is {:?}, expected {want:?}",
+                    spec.names[0],
+                    array.shape()
+                ));
+            }
+        }
+        Ok(Self {
+            embed,
+            high_res_0,
+            high_res_1,
+            size,
+        })
+    }
 }
 
 /// The decoder's chosen mask.
@@ -155,35 +184,39 @@ impl Sam2 {
         let input = image_tensor(frame, INPUT_SIDE, INPUT_SIDE, &IMAGENET);
         let mut out = self.encoder.run(vec![input])?.into_iter();
         let mut next = || out.next().expect("one output per spec output");
-        Ok(ImageEmbedding {
-            embed: next(),
-            high_res_0: next(),
-            high_res_1: next(),
-            size: frame.dimensions(),
+        ImageEmbedding::new([next(), next(), next()], frame.dimensions()).map_err(|message| {
+            ModelError::Runtime {
+                what: "the SAM2 encoder's output".into(),
+                message,
+            }
         })
     }
 
-    /// The mask of the object at pixel `point` of the embedded frame.
+    /// The mask of the object at pixel `point` of the embedded frame (the embedding moves
+    /// into the decoder's inputs: 4 M values not copied).
     pub fn segment(
         &mut self,
-        embedding: &ImageEmbedding,
+        embedding: ImageEmbedding,
         point: (f64, f64),
     ) -> Result<Segmentation, ModelError> {
+        let size = embedding.size;
         let inputs = decoder_inputs(embedding, point, self.pad_prompt);
         let mut out = self.decoder.run(inputs)?.into_iter();
         let (masks, iou) = (out.next(), out.next());
         let (Some(masks), Some(iou)) = (masks, iou) else {
             unreachable!("one output per spec output")
         };
-        best_mask(&masks, &iou, embedding.size, point).map_err(|message| ModelError::Runtime {
+        best_mask(&masks, &iou, size, point).map_err(|message| ModelError::Runtime {
             what: "the SAM2 decoder's output".into(),
             message,
         })
     }
 }
 
-/// The decoder's inputs, in [`DECODER_SPEC`] order, for one positive point.
-fn decoder_inputs(embedding: &ImageEmbedding, point: (f64, f64), pad: bool) -> Vec<ArrayD<f32>> {
+/// The decoder's inputs, in [`DECODER_SPEC`] order, for one positive point at a pixel of the
+/// embedded frame (scaled to the 1024 frame), padded with a (0, 0) point labelled −1 when
+/// `pad`, with no mask input.
+pub fn decoder_inputs(embedding: ImageEmbedding, point: (f64, f64), pad: bool) -> Vec<ArrayD<f32>> {
     let (w, h) = embedding.size;
     let side = f64::from(INPUT_SIDE);
     let x = (point.0 + 0.5) * side / f64::from(w);
@@ -200,9 +233,9 @@ fn decoder_inputs(embedding: &ImageEmbedding, point: (f64, f64), pad: bool) -> V
     };
     let low = LOW_RES_SIDE as usize;
     vec![
-        embedding.embed.clone(),
-        embedding.high_res_0.clone(),
-        embedding.high_res_1.clone(),
+        embedding.embed,
+        embedding.high_res_0,
+        embedding.high_res_1,
         array(&[1, n, 2], coords),
         array(&[1, n], labels),
         ArrayD::zeros(IxDyn(&[1, 1, low, low])),
@@ -213,7 +246,7 @@ fn decoder_inputs(embedding: &ImageEmbedding, point: (f64, f64), pad: bool) -> V
 
 /// The mask with the highest predicted IoU among `masks` ([1, M, h, w] logits, at low
 /// resolution or the frame's), at the frame's `size`, reduced to the region under `point`.
-fn best_mask(
+pub fn best_mask(
     masks: &ArrayD<f32>,
     iou: &ArrayD<f32>,
     size: (u32, u32),
@@ -244,15 +277,20 @@ fn best_mask(
 /// `logits` ([h, w]) sampled bilinearly at the centres of a `size` frame's pixels, > 0 kept.
 fn threshold_resized(logits: &ndarray::ArrayViewD<f32>, size: (u32, u32)) -> Mask {
     let (lh, lw) = (logits.shape()[0], logits.shape()[1]);
-    let (w, h) = size;
-    let (across, down) = (taps(lw, w as usize), taps(lh, h as usize));
-    let mut mask = Mask::empty(w, h);
+    let logits = logits.as_standard_layout();
+    let values = logits.as_slice().expect("standard layout is contiguous");
+    let (w, h) = (size.0 as usize, size.1 as usize);
+    let (across, down) = (taps(lw, w), taps(lh, h));
+    let mut mask = Mask::empty(size.0, size.1);
+    let mut row = vec![0f32; lw];
     for (v, &(y0, y1, fy)) in down.iter().enumerate() {
-        for (u, &(x0, x1, fx)) in across.iter().enumerate() {
-            let at = |y: usize, x: usize| logits[[y, x]];
-            let top = at(y0, x0) + (at(y0, x1) - at(y0, x0)) * fx;
-            let bottom = at(y1, x0) + (at(y1, x1) - at(y1, x0)) * fx;
-            mask.pixels[v * w as usize + u] = top + (bottom - top) * fy > 0.0;
+        let (top, bottom) = (&values[y0 * lw..][..lw], &values[y1 * lw..][..lw]);
+        for ((r, &t), &b) in row.iter_mut().zip(top).zip(bottom) {
+            *r = t + (b - t) * fy;
+        }
+        let out = &mut mask.pixels[v * w..][..w];
+        for (o, &(x0, x1, fx)) in out.iter_mut().zip(&across) {
+            *o = row[x0] + (row[x1] - row[x0]) * fx > 0.0;
         }
     }
     mask
