@@ -108,6 +108,7 @@ fn check_accurate(f: &Fixture, stdout: &str, centre_mm: f64) -> serde_json::Valu
     let c = cube_centre();
     let dc = (d * c - f.truth * c).norm() * 1e3;
     let dr = d.rotation.angle_to(&f.truth.rotation).to_degrees();
+    println!("cube centre off by {dc:.3} mm, rotation by {dr:.3}°");
     assert!(
         dc <= centre_mm && dr <= 1.0,
         "cube centre off by {dc:.3} mm, rotation by {dr:.3}°"

@@ -219,8 +219,9 @@ impl Sam2 {
 pub fn decoder_inputs(embedding: ImageEmbedding, point: (f64, f64), pad: bool) -> Vec<ArrayD<f32>> {
     let (w, h) = embedding.size;
     let side = f64::from(INPUT_SIDE);
-    let x = (point.0 + 0.5) * side / f64::from(w);
-    let y = (point.1 + 0.5) * side / f64::from(h);
+    // As SAM2's predictor scales prompts (its prompt encoder adds the half pixel).
+    let x = point.0 * side / f64::from(w);
+    let y = point.1 * side / f64::from(h);
     let mut coords = vec![x as f32, y as f32];
     let mut labels = vec![1.0];
     if pad {
