@@ -1,9 +1,11 @@
 //! The neural localiser's own work per live frame — everything but the three model runs —
 //! at 640×480 with the real models' tensor sizes: a ViT-L/14 encoder (D = 1024, 32×24 patches
 //! of a 448×336 input, CLS + 4 registers), 100 keyframe keypoints, SAM2's 1024×1024 input and
-//! three 256×256 masks. Stages: encoder pre-processing, token grid, correspondence, prompt,
-//! SAM2 pre-processing, decoder inputs, best mask at frame size with the region under the
-//! prompt, and the check of the mask against the keyframe's object. Single-threaded code;
+//! three 256×256 masks. Stages: encoder pre-processing, token grid, correspondence, prompts
+//! (the matches' and the fallback regions), SAM2 pre-processing, decoder inputs, best mask at
+//! frame size with the region under the prompt, and the check of the mask against the
+//! keyframe's object (one prompt: a fallback adds a decoder run, a copy of the embedding, a
+//! mask and a check). Single-threaded code;
 //! pin it to one core (`taskset -c 0`). The peer in the same run is the weight-free
 //! localiser's whole localisation of the same frame. Median and p90 over many repeats.
 //!
@@ -17,7 +19,7 @@ use perception_sidecar::align::cloud::{sample_points, valid_pixels, DepthFilter}
 use perception_sidecar::align::localize::{GeometricLocalizer, LocalizeParams, TargetSignature};
 use perception_sidecar::align::synthetic::{look_at, three_object_table};
 use perception_sidecar::models::features::{
-    correspond, preprocess, prompt_point, FeatureGrid, FeatureParams, PromptRule,
+    candidate_regions, correspond, preprocess, prompt_point, FeatureGrid, FeatureParams, PromptRule,
 };
 use perception_sidecar::models::image_tensor::{image_tensor, IMAGENET};
 use perception_sidecar::models::sam2::{best_mask, decoder_inputs, ImageEmbedding, INPUT_SIDE};
@@ -31,7 +33,7 @@ const STAGES: [&str; 8] = [
     "encoder pre-processing",
     "token grid",
     "correspondence",
-    "prompt",
+    "prompts",
     "SAM2 pre-processing",
     "decoder inputs",
     "best mask + region",
@@ -120,9 +122,11 @@ fn main() {
         mark();
         let grid = FeatureGrid::from_tokens(&tokens, columns, rows, 5, frame.dimensions()).unwrap();
         mark();
-        let matches = correspond(&sources, &grid);
+        let found = correspond(&sources, &grid);
         mark();
-        let point = prompt_point(&matches, &grid, PromptRule::Median).unwrap_or((320.0, 240.0));
+        let point =
+            prompt_point(&found.matches, &grid, PromptRule::Median).unwrap_or((320.0, 240.0));
+        let others = candidate_regions(&grid, &found.patch_scores, 0.5);
         mark();
         let sam2_input = image_tensor(&frame.color, INPUT_SIDE, INPUT_SIDE, &IMAGENET);
         mark();
@@ -134,7 +138,7 @@ fn main() {
         let cloud = sample_points(frame, &camera, &pixels, 500, 1);
         let score = signature.similarity(&TargetSignature::of(&cloud.points, &cloud.colors));
         mark();
-        std::hint::black_box((input, sam2_input, decoder, score));
+        std::hint::black_box((input, sam2_input, decoder, score, others));
         for (k, pair) in marks.windows(2).enumerate() {
             stage_ms[k].push((pair[1] - pair[0]).as_secs_f64() * 1e3);
         }

@@ -44,7 +44,7 @@ fn keyframe_features_find_the_moved_object_and_prompt_on_it() {
         .map(|i| keyframe.sample(f64::from(310 + (i % 5) * 20), f64::from(130 + (i / 5) * 18)))
         .collect();
     let live = FeatureGrid::of(&mut model, &scene(420, 260), &params).unwrap();
-    let matches = correspond(&sources, &live);
+    let matches = correspond(&sources, &live).matches;
     assert_eq!(matches.len(), 20);
     assert!(matches.iter().any(|m| m.mutual));
     for rule in [PromptRule::Centroid, PromptRule::Median] {

@@ -211,16 +211,26 @@ pub struct Match {
     pub mutual: bool,
 }
 
+/// The keyframe's features against a live grid.
+#[derive(Debug, Clone, Default)]
+pub struct Correspondence {
+    /// Each keyframe feature's best patch.
+    pub matches: Vec<Match>,
+    /// Each live patch's best similarity to any keyframe feature, row-major.
+    pub patch_scores: Vec<f32>,
+}
+
 /// Each of `sources` (unit features sampled at the keyframe's keypoints) matched to its most
-/// similar patch of `live`. The similarities are one matrix product (sources × patches), so
-/// a 1024-wide encoder's 100 keypoints against a 32×24 grid cost a few milliseconds.
-pub fn correspond(sources: &[Vec<f32>], live: &FeatureGrid) -> Vec<Match> {
+/// similar patch of `live`, and each patch's best similarity. The similarities are one
+/// matrix product (sources × patches), so a 1024-wide encoder's 100 keypoints against a 32×24
+/// grid cost a few milliseconds.
+pub fn correspond(sources: &[Vec<f32>], live: &FeatureGrid) -> Correspondence {
     if sources.is_empty() || live.features.nrows() == 0 {
-        return Vec::new();
+        return Correspondence::default();
     }
     let flat: Vec<f32> = sources.iter().flatten().copied().collect();
     let Ok(keyframe) = ArrayView2::from_shape((sources.len(), live.dim), &flat) else {
-        return Vec::new(); // features of another dimension match nothing
+        return Correspondence::default(); // features of another dimension match nothing
     };
     let similarity = keyframe.dot(&live.features.t());
     let argmax = |values: ndarray::ArrayView1<f32>| {
@@ -231,12 +241,9 @@ pub fn correspond(sources: &[Vec<f32>], live: &FeatureGrid) -> Vec<Match> {
             .map(|(i, &v)| (i, v))
             .expect("a non-empty row")
     };
-    let best_source: Vec<usize> = similarity
-        .columns()
-        .into_iter()
-        .map(|c| argmax(c).0)
-        .collect();
-    similarity
+    let (best_source, patch_scores): (Vec<usize>, Vec<f32>) =
+        similarity.columns().into_iter().map(argmax).unzip();
+    let matches = similarity
         .rows()
         .into_iter()
         .enumerate()
@@ -249,6 +256,63 @@ pub fn correspond(sources: &[Vec<f32>], live: &FeatureGrid) -> Vec<Match> {
                 mutual: best_source[patch] == i,
             }
         })
+        .collect();
+    Correspondence {
+        matches,
+        patch_scores,
+    }
+}
+
+/// Other places the object may be: the 8-connected regions of patches whose best similarity
+/// is at least `min`, strongest first (by summed similarity), each as its best patch's centre
+/// (original pixels). Prompts to try when the first one's mask is not the object — another
+/// object of similar features can draw the matches.
+pub fn candidate_regions(live: &FeatureGrid, scores: &[f32], min: f32) -> Vec<(f64, f64)> {
+    let (columns, rows) = (live.columns, live.rows);
+    if scores.len() != columns * rows {
+        return Vec::new();
+    }
+    let mut seen = vec![false; scores.len()];
+    let mut regions: Vec<(f32, usize)> = Vec::new();
+    for start in 0..scores.len() {
+        if seen[start] || scores[start] < min {
+            continue;
+        }
+        seen[start] = true;
+        let (mut stack, mut total, mut best) = (vec![start], 0.0, start);
+        while let Some(i) = stack.pop() {
+            total += scores[i];
+            if scores[i] > scores[best] {
+                best = i;
+            }
+            let (c, r) = ((i % columns) as i64, (i / columns) as i64);
+            for (dc, dr) in [
+                (-1, -1),
+                (0, -1),
+                (1, -1),
+                (-1, 0),
+                (1, 0),
+                (-1, 1),
+                (0, 1),
+                (1, 1),
+            ] {
+                let (nc, nr) = (c + dc, r + dr);
+                if nc < 0 || nr < 0 || nc >= columns as i64 || nr >= rows as i64 {
+                    continue;
+                }
+                let j = nr as usize * columns + nc as usize;
+                if !seen[j] && scores[j] >= min {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            }
+        }
+        regions.push((total, best));
+    }
+    regions.sort_by(|a, b| b.0.total_cmp(&a.0));
+    regions
+        .into_iter()
+        .map(|(_, best)| live.centre(best % columns, best / columns))
         .collect()
 }
 
@@ -327,6 +391,25 @@ mod tests {
         assert!((mid[0] - mid[1]).abs() < 1e-6 && (mid[0] - 0.5f32.sqrt()).abs() < 1e-6);
         let wrong = ArrayD::<f32>::zeros(IxDyn(&[1, 4, 4]));
         assert!(FeatureGrid::from_tokens(&wrong, 2, 2, 1, (40, 40)).is_err());
+    }
+
+    #[test]
+    fn candidate_regions_are_connected_patches_strongest_first() {
+        // A 4×3 grid over 40×30 px: a strong region of two patches on the left, a weaker
+        // single patch on the right, below the threshold elsewhere.
+        let tokens = ArrayD::from_shape_fn(IxDyn(&[1, 12, 1]), |_| 1.0);
+        let g = FeatureGrid::from_tokens(&tokens, 4, 3, 0, (40, 30)).unwrap();
+        #[rustfmt::skip]
+        let scores = [
+            0.9, 0.1, 0.1, 0.1,
+            0.8, 0.1, 0.1, 0.7,
+            0.1, 0.1, 0.1, 0.1,
+        ];
+        assert_eq!(
+            candidate_regions(&g, &scores, 0.5),
+            vec![g.centre(0, 0), g.centre(3, 1)]
+        );
+        assert!(candidate_regions(&g, &scores[..5], 0.5).is_empty());
     }
 
     #[test]

@@ -13,7 +13,8 @@ use osil_shared::camera::CameraIntrinsics;
 use serde::{Deserialize, Serialize};
 
 use super::features::{
-    correspond, prompt_point, FeatureGrid, FeatureParams, PromptRule, ENCODER_SPEC,
+    candidate_regions, correspond, prompt_point, FeatureGrid, FeatureParams, PromptRule,
+    ENCODER_SPEC,
 };
 use super::runtime::{ModelError, ModelSession, RuntimeConfig};
 use super::sam2::{Sam2, Sam2Config};
@@ -43,6 +44,11 @@ pub struct NeuralConfig {
     /// Matches less similar than this (cosine) are not used.
     #[serde(default = "default_min_similarity")]
     pub min_similarity: f32,
+    /// Prompts tried per frame: the matches' prompt first, then the next strongest regions of
+    /// similar patches, until SAM2's mask passes the check against the keyframe's object
+    /// (each further try is one decoder run).
+    #[serde(default = "default_max_prompts")]
+    pub max_prompts: usize,
     /// The SAM2 exports.
     pub sam2: Sam2Config,
 }
@@ -58,6 +64,13 @@ fn default_prompt() -> PromptRule {
 fn default_min_similarity() -> f32 {
     0.5
 }
+
+fn default_max_prompts() -> usize {
+    3
+}
+
+/// Prompts nearer each other than this (pixels) give the same mask: one is tried.
+const DISTINCT_PROMPTS_PX: f64 = 30.0;
 
 /// Points of a live mask whose colour and size are compared with the keyframe's object.
 const CHECK_POINTS: usize = 500;
@@ -158,27 +171,67 @@ impl TargetLocalizer for NeuralLocalizer {
 impl PreparedTarget for FeatureTarget<'_> {
     fn localize(&self, live: &RgbdFrame, camera: &CameraIntrinsics) -> Result<Mask, AlignError> {
         let l = self.localizer;
+        let min = l.config.min_similarity;
         let grid = l.features(live)?;
-        let matches: Vec<_> = correspond(&self.sources, &grid)
+        let found = correspond(&self.sources, &grid);
+        let matches: Vec<_> = found
+            .matches
             .into_iter()
-            .filter(|m| m.similarity >= l.config.min_similarity)
+            .filter(|m| m.similarity >= min)
             .collect();
-        let point = prompt_point(&matches, &grid, l.config.prompt).ok_or_else(|| {
-            lost(format!(
-                "no keyframe feature matches the live view with similarity ≥ {}",
-                l.config.min_similarity
-            ))
-        })?;
-        let mut sam2 = lock(&l.sam2);
-        let embedding = sam2.embed(&live.color).map_err(model_error)?;
-        let segmentation = sam2.segment(embedding, point).map_err(model_error)?;
-        let mask = segmentation.mask;
-        let pixels = valid_pixels(live, camera, &l.depth, Some(&mask));
-        if pixels.is_empty() {
+        let mut prompts: Vec<(f64, f64)> = prompt_point(&matches, &grid, l.config.prompt)
+            .into_iter()
+            .collect();
+        for p in candidate_regions(&grid, &found.patch_scores, min) {
+            if prompts.len() >= l.config.max_prompts.max(1) {
+                break;
+            }
+            let distinct = |q: &(f64, f64)| (p.0 - q.0).hypot(p.1 - q.1) > DISTINCT_PROMPTS_PX;
+            if prompts.iter().all(distinct) {
+                prompts.push(p);
+            }
+        }
+        if prompts.is_empty() {
             return Err(lost(format!(
-                "SAM2's mask at the prompt ({:.0}, {:.0}) has no pixel with usable depth",
-                point.0, point.1
+                "no keyframe feature matches the live view with similarity ≥ {min}"
             )));
+        }
+        let mut sam2 = lock(&l.sam2);
+        let mut embedding = Some(sam2.embed(&live.color).map_err(model_error)?);
+        let mut rejected = Vec::new();
+        for (i, &point) in prompts.iter().enumerate() {
+            // The last try takes the embedding itself; earlier ones a copy.
+            let take = if i + 1 == prompts.len() {
+                embedding.take()
+            } else {
+                embedding.clone()
+            };
+            let embedded = take.expect("the embedding lasts until the last try");
+            let mask = sam2.segment(embedded, point).map_err(model_error)?.mask;
+            match self.check(&mask, live, camera) {
+                Ok(()) => return Ok(mask),
+                Err(why) => rejected.push(format!("({:.0}, {:.0}): {why}", point.0, point.1)),
+            }
+        }
+        Err(lost(format!(
+            "SAM2's mask at each prompt is not the keyframe's object — {}",
+            rejected.join("; ")
+        )))
+    }
+}
+
+impl FeatureTarget<'_> {
+    /// Whether `mask` looks like the keyframe's object, or why not.
+    fn check(
+        &self,
+        mask: &Mask,
+        live: &RgbdFrame,
+        camera: &CameraIntrinsics,
+    ) -> Result<(), String> {
+        let l = self.localizer;
+        let pixels = valid_pixels(live, camera, &l.depth, Some(mask));
+        if pixels.is_empty() {
+            return Err("no pixel with usable depth".into());
         }
         let cloud = sample_points(live, camera, &pixels, CHECK_POINTS, 1);
         let seen = TargetSignature::of(&cloud.points, &cloud.colors);
@@ -190,11 +243,11 @@ impl PreparedTarget for FeatureTarget<'_> {
             self.signature.similarity(&seen)
         };
         if similarity < l.min_similarity {
-            return Err(lost(format!(
-                "SAM2's mask at the prompt ({:.0}, {:.0}) has similarity {similarity:.2} to the keyframe's object (below {})",
-                point.0, point.1, l.min_similarity
-            )));
+            return Err(format!(
+                "similarity {similarity:.2} (below {})",
+                l.min_similarity
+            ));
         }
-        Ok(mask)
+        Ok(())
     }
 }
