@@ -9,11 +9,12 @@ use std::io::Cursor;
 use std::time::Instant;
 
 use image::ImageFormat;
-use nalgebra::Vector3;
 use perception_sidecar::align::frame::RgbdFrame;
 use perception_sidecar::align::localize::{GeometricLocalizer, KeyframeObject, TargetLocalizer};
 use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
-use perception_sidecar::align::synthetic::{look_at, three_object_table};
+use perception_sidecar::align::synthetic::{
+    table_keyframe_pose, table_live_pose, three_object_table,
+};
 use perception_sidecar::sim::{DepthModel, Renderer};
 
 fn png(img: image::DynamicImage) -> Vec<u8> {
@@ -37,21 +38,8 @@ fn main() {
         sigma_at_1m: 0.001,
         ..DepthModel::default()
     };
-    let kf_view = renderer.render(
-        &scene,
-        &look_at(Vector3::new(0.0, -0.25, 0.33), Vector3::new(0.0, 0.0, 0.02)),
-        &sensor,
-        1,
-    );
-    let live_view = renderer.render(
-        &scene,
-        &look_at(
-            Vector3::new(0.03, -0.23, 0.35),
-            Vector3::new(0.01, 0.01, 0.0),
-        ),
-        &sensor,
-        2,
-    );
+    let kf_view = renderer.render(&scene, &table_keyframe_pose(), &sensor, 1);
+    let live_view = renderer.render(&scene, &table_live_pose(), &sensor, 2);
     let (kf, kf_masks) = (kf_view.frame.clone(), vec![kf_view.mask(0)]);
     let (live, live_masks) = (live_view.frame.clone(), vec![live_view.mask(0)]);
     let (color_png, depth_png) = (

@@ -11,12 +11,13 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use nalgebra::Vector3;
 use osil_shared::config::load_toml;
 use perception_sidecar::align::localize::KeyframeObject;
 use perception_sidecar::align::localizer_choice::build_localizer;
 use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
-use perception_sidecar::align::synthetic::{look_at, three_object_table};
+use perception_sidecar::align::synthetic::{
+    table_keyframe_pose, table_live_pose, three_object_table,
+};
 use perception_sidecar::sim::{DepthModel, Renderer};
 
 const WARM_UP: usize = 3;
@@ -38,21 +39,8 @@ fn main() -> anyhow::Result<()> {
     let renderer = Renderer::new(&camera);
     let sensor = DepthModel::default();
     let scene = three_object_table();
-    let kf = renderer.render(
-        &scene,
-        &look_at(Vector3::new(0.0, -0.25, 0.33), Vector3::new(0.0, 0.0, 0.02)),
-        &sensor,
-        1,
-    );
-    let live = renderer.render(
-        &scene,
-        &look_at(
-            Vector3::new(0.03, -0.23, 0.35),
-            Vector3::new(0.01, 0.01, 0.0),
-        ),
-        &sensor,
-        2,
-    );
+    let kf = renderer.render(&scene, &table_keyframe_pose(), &sensor, 1);
+    let live = renderer.render(&scene, &table_live_pose(), &sensor, 2);
     let what = std::path::Path::new("live");
     let t = Instant::now();
     let localizer = build_localizer(&config)?;

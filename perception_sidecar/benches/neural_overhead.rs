@@ -13,11 +13,10 @@
 
 use std::time::Instant;
 
-use nalgebra::Vector3;
 use ndarray::{ArrayD, IxDyn};
 use perception_sidecar::align::cloud::{sample_points, valid_pixels, DepthFilter};
 use perception_sidecar::align::localize::{GeometricLocalizer, LocalizeParams, TargetSignature};
-use perception_sidecar::align::synthetic::{look_at, three_object_table};
+use perception_sidecar::align::synthetic::{table_live_pose, three_object_table};
 use perception_sidecar::models::features::{
     candidate_regions, correspond, preprocess, prompt_point, FeatureGrid, FeatureParams, PromptRule,
 };
@@ -59,10 +58,7 @@ fn main() {
     let camera = osil_shared::camera::CameraIntrinsics::d435_640x480();
     let view = Renderer::new(&camera).render(
         &three_object_table(),
-        &look_at(
-            Vector3::new(0.03, -0.23, 0.35),
-            Vector3::new(0.01, 0.01, 0.0),
-        ),
+        &table_live_pose(),
         &DepthModel::default(),
         2,
     );

@@ -4,9 +4,11 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3};
 use osil_shared::se3::isometry_from_rows;
-use perception_sidecar::align::synthetic::{look_at, three_object_table};
+use perception_sidecar::align::synthetic::{
+    table_keyframe_pose, table_live_pose, three_object_table,
+};
 use perception_sidecar::sim::{DepthModel, Renderer};
 
 /// One alignment, from a view 3 cm and ~8° away, under the D435-like sensor model (noise,
@@ -31,11 +33,8 @@ fn fixture(name: &str) -> Fixture {
         serde_json::to_string(&cam).unwrap(),
     )
     .unwrap();
-    let t_w_kf = look_at(Vector3::new(0.0, -0.25, 0.33), Vector3::new(0.0, 0.0, 0.02));
-    let t_w_live = look_at(
-        Vector3::new(0.03, -0.23, 0.35),
-        Vector3::new(0.01, 0.01, 0.0),
-    );
+    let t_w_kf = table_keyframe_pose();
+    let t_w_live = table_live_pose();
     let renderer = Renderer::new(&cam);
     let sensor = DepthModel::default();
     let kf = renderer.render(&three_object_table(), &t_w_kf, &sensor, 1);
@@ -82,8 +81,7 @@ fn align(f: &Fixture, extra: &[&str]) -> (i32, String, String) {
 
 /// Centre of the red cube in the keyframe camera frame.
 fn cube_centre() -> Point3<f64> {
-    look_at(Vector3::new(0.0, -0.25, 0.33), Vector3::new(0.0, 0.0, 0.02)).inverse()
-        * Point3::new(0.0, 0.0, 0.025)
+    table_keyframe_pose().inverse() * Point3::new(0.0, 0.0, 0.025)
 }
 
 fn check_accurate(f: &Fixture, stdout: &str, centre_mm: f64) -> serde_json::Value {

@@ -10,6 +10,7 @@ use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use super::cloud::{valid_depth, DepthFilter};
+use super::components::{grid_components, Connectivity};
 use super::frame::{Mask, RgbdFrame};
 use super::AlignError;
 
@@ -408,52 +409,23 @@ impl GeometricLocalizer {
 }
 
 /// Connected components of the occupied cells of a `gw`×`gh` grid of scan indices
-/// (`usize::MAX` = empty), 8-connected where `connected` agrees.
+/// (`usize::MAX` = empty), 8-connected where `connected` agrees; each as its scan indices.
 fn components(
     grid: &[usize],
     gw: usize,
     gh: usize,
     connected: impl Fn(usize, usize) -> bool,
 ) -> Vec<Vec<usize>> {
-    let mut label = vec![false; grid.len()];
-    let mut clusters = Vec::new();
-    let mut stack = Vec::new();
-    for start in 0..grid.len() {
-        if grid[start] == usize::MAX || label[start] {
-            continue;
-        }
-        let mut members = Vec::new();
-        label[start] = true;
-        stack.push(start);
-        while let Some(cell) = stack.pop() {
-            let i = grid[cell];
-            members.push(i);
-            let (gx, gy) = ((cell % gw) as i64, (cell / gw) as i64);
-            for (dx, dy) in [
-                (-1, -1),
-                (0, -1),
-                (1, -1),
-                (-1, 0),
-                (1, 0),
-                (-1, 1),
-                (0, 1),
-                (1, 1),
-            ] {
-                let (nx, ny) = (gx + dx, gy + dy);
-                if nx < 0 || ny < 0 || nx >= gw as i64 || ny >= gh as i64 {
-                    continue;
-                }
-                let ncell = ny as usize * gw + nx as usize;
-                let j = grid[ncell];
-                if j != usize::MAX && !label[ncell] && connected(i, j) {
-                    label[ncell] = true;
-                    stack.push(ncell);
-                }
-            }
-        }
-        clusters.push(members);
-    }
-    clusters
+    grid_components(
+        gw,
+        gh,
+        Connectivity::Eight,
+        |cell| grid[cell] != usize::MAX,
+        |a, b| connected(grid[a], grid[b]),
+    )
+    .into_iter()
+    .map(|cells| cells.into_iter().map(|cell| grid[cell]).collect())
+    .collect()
 }
 
 impl Scene {

@@ -3,6 +3,7 @@
 //! (DESIGN.md), so that `T_O_cam(keyframe) = T_O_cam(live) · ΔT_cam`.
 
 pub mod cloud;
+pub mod components;
 pub mod frame;
 pub mod gicp;
 pub mod localize;

@@ -52,6 +52,20 @@ pub fn look_at(eye: Vector3<f64>, at: Vector3<f64>) -> Isometry3<f64> {
     Isometry3::face_towards(&Point3::from(eye), &Point3::from(at), &-Vector3::z())
 }
 
+/// The keyframe camera of the [`three_object_table`] tests and benches: 0.33 m above the
+/// table, looking at the cube from the front.
+pub fn table_keyframe_pose() -> Isometry3<f64> {
+    look_at(Vector3::new(0.0, -0.25, 0.33), Vector3::new(0.0, 0.0, 0.02))
+}
+
+/// The live camera to [`table_keyframe_pose`]: moved 3 cm and turned ~8°.
+pub fn table_live_pose() -> Isometry3<f64> {
+    look_at(
+        Vector3::new(0.03, -0.23, 0.35),
+        Vector3::new(0.01, 0.01, 0.0),
+    )
+}
+
 /// A 5 cm red cube standing on the table at the origin.
 pub fn small_cube() -> Object {
     Object {

@@ -9,6 +9,8 @@ use image::RgbImage;
 use ndarray::{Array2, ArrayD, ArrayView2};
 use serde::{Deserialize, Serialize};
 
+use crate::align::components::{grid_components, Connectivity};
+
 use super::image_tensor::{image_tensor, Normalisation, IMAGENET};
 use super::runtime::{ModelError, ModelSession, ModelSpec, TensorSpec};
 
@@ -272,43 +274,20 @@ pub fn candidate_regions(live: &FeatureGrid, scores: &[f32], min: f32) -> Vec<(f
     if scores.len() != columns * rows {
         return Vec::new();
     }
-    let mut seen = vec![false; scores.len()];
-    let mut regions: Vec<(f32, usize)> = Vec::new();
-    for start in 0..scores.len() {
-        if seen[start] || scores[start] < min {
-            continue;
-        }
-        seen[start] = true;
-        let (mut stack, mut total, mut best) = (vec![start], 0.0, start);
-        while let Some(i) = stack.pop() {
-            total += scores[i];
-            if scores[i] > scores[best] {
-                best = i;
-            }
-            let (c, r) = ((i % columns) as i64, (i / columns) as i64);
-            for (dc, dr) in [
-                (-1, -1),
-                (0, -1),
-                (1, -1),
-                (-1, 0),
-                (1, 0),
-                (-1, 1),
-                (0, 1),
-                (1, 1),
-            ] {
-                let (nc, nr) = (c + dc, r + dr);
-                if nc < 0 || nr < 0 || nc >= columns as i64 || nr >= rows as i64 {
-                    continue;
-                }
-                let j = nr as usize * columns + nc as usize;
-                if !seen[j] && scores[j] >= min {
-                    seen[j] = true;
-                    stack.push(j);
-                }
-            }
-        }
-        regions.push((total, best));
-    }
+    let member = |cell: usize| scores[cell] >= min;
+    let mut regions: Vec<(f32, usize)> =
+        grid_components(columns, rows, Connectivity::Eight, member, |_, _| true)
+            .into_iter()
+            .map(|cells| {
+                let total = cells.iter().map(|&c| scores[c]).sum();
+                let best = cells
+                    .iter()
+                    .copied()
+                    .max_by(|&a, &b| scores[a].total_cmp(&scores[b]))
+                    .expect("a component has a cell");
+                (total, best)
+            })
+            .collect();
     regions.sort_by(|a, b| b.0.total_cmp(&a.0));
     regions
         .into_iter()

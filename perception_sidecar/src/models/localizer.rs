@@ -81,7 +81,8 @@ pub struct NeuralLocalizer {
     sam2: Mutex<Sam2>,
     config: NeuralConfig,
     depth: DepthFilter,
-    min_similarity: f64,
+    /// The mask check's threshold (colour overlap × size agreement).
+    min_object_similarity: f64,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -99,11 +100,11 @@ fn lost(why: String) -> AlignError {
 impl NeuralLocalizer {
     /// Loads the encoder and SAM2 and checks their I/O. Keypoints are taken where `depth`
     /// says the depth is usable; a live mask less like the keyframe's object than
-    /// `min_similarity` (colour overlap × size agreement) is not the target.
+    /// `min_object_similarity` (colour overlap × size agreement) is not the target.
     pub fn load(
         config: &NeuralConfig,
         depth: DepthFilter,
-        min_similarity: f64,
+        min_object_similarity: f64,
     ) -> Result<Self, ModelError> {
         Ok(Self {
             encoder: Mutex::new(ModelSession::load(
@@ -114,7 +115,7 @@ impl NeuralLocalizer {
             sam2: Mutex::new(Sam2::load(&config.sam2, &config.runtime)?),
             config: config.clone(),
             depth,
-            min_similarity,
+            min_object_similarity,
         })
     }
 
@@ -242,10 +243,10 @@ impl FeatureTarget<'_> {
         } else {
             self.signature.similarity(&seen)
         };
-        if similarity < l.min_similarity {
+        if similarity < l.min_object_similarity {
             return Err(format!(
                 "similarity {similarity:.2} (below {})",
-                l.min_similarity
+                l.min_object_similarity
             ));
         }
         Ok(())

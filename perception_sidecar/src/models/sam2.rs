@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use super::image_tensor::{image_tensor, taps, IMAGENET};
 use super::runtime::{ModelError, ModelSession, ModelSpec, RuntimeConfig, TensorSpec};
+use crate::align::components::{grid_components, Connectivity};
 use crate::align::frame::Mask;
 
 /// The side of SAM2's square input (the frame is resized to it, aspect not kept).
@@ -301,44 +302,18 @@ fn threshold_resized(logits: &ndarray::ArrayViewD<f32>, size: (u32, u32)) -> Mas
 /// falls outside it: one prompt means one object, so stray blobs elsewhere are dropped.
 fn region_at(mask: &Mask, point: (f64, f64)) -> Mask {
     let (w, h) = (mask.width as usize, mask.height as usize);
-    let mut label = vec![0u32; w * h];
-    let mut sizes = vec![0usize];
-    let mut stack = Vec::new();
-    for start in 0..w * h {
-        if !mask.pixels[start] || label[start] != 0 {
-            continue;
-        }
-        let id = sizes.len() as u32;
-        sizes.push(0);
-        label[start] = id;
-        stack.push(start);
-        while let Some(i) = stack.pop() {
-            sizes[id as usize] += 1;
-            let (x, y) = (i % w, i / w);
-            let neighbours = [
-                (x > 0).then(|| i - 1),
-                (x + 1 < w).then(|| i + 1),
-                (y > 0).then(|| i - w),
-                (y + 1 < h).then(|| i + w),
-            ];
-            for j in neighbours.into_iter().flatten() {
-                if mask.pixels[j] && label[j] == 0 {
-                    label[j] = id;
-                    stack.push(j);
-                }
-            }
-        }
-    }
+    let regions = grid_components(w, h, Connectivity::Four, |i| mask.pixels[i], |_, _| true);
     let (px, py) = (point.0.round(), point.1.round());
     let under = (px >= 0.0 && py >= 0.0 && (px as usize) < w && (py as usize) < h)
-        .then(|| label[py as usize * w + px as usize])
-        .filter(|&id| id != 0);
-    let keep = under.or_else(|| (1..sizes.len()).max_by_key(|&i| sizes[i]).map(|i| i as u32));
-    Mask {
-        width: mask.width,
-        height: mask.height,
-        pixels: label.iter().map(|&l| keep == Some(l) && l != 0).collect(),
+        .then(|| py as usize * w + px as usize)
+        .and_then(|at| regions.iter().find(|r| r.contains(&at)));
+    let mut kept = Mask::empty(mask.width, mask.height);
+    if let Some(region) = under.or_else(|| regions.iter().max_by_key(|r| r.len())) {
+        for &i in region {
+            kept.pixels[i] = true;
+        }
     }
+    kept
 }
 
 #[cfg(test)]
