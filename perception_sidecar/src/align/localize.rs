@@ -80,6 +80,16 @@ impl TargetSignature {
             .sum();
         colour * (-size).exp()
     }
+
+    /// [`similarity`](Self::similarity) of what a live view shows, or only the colour
+    /// overlap when the image border cuts it off (its visible size is not its size).
+    pub fn similarity_in_view(&self, seen: &TargetSignature, cut_off: bool) -> f64 {
+        if cut_off {
+            self.colour_similarity(seen)
+        } else {
+            self.similarity(seen)
+        }
+    }
 }
 
 /// The histogram bin of an RGB colour.
@@ -610,12 +620,7 @@ impl GeometricLocalizer {
                 .filter(|&k| scene.touches_border(k) == cut_off)
                 .map(|k| {
                     let sig = scene.signature(k, live);
-                    let score = if cut_off {
-                        target.colour_similarity(&sig)
-                    } else {
-                        target.similarity(&sig)
-                    };
-                    (k, score)
+                    (k, target.similarity_in_view(&sig, cut_off))
                 })
                 .max_by(|a, b| a.1.total_cmp(&b.1))
         };

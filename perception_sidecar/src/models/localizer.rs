@@ -3,8 +3,9 @@
 //! frame's feature grid, the matches' centre (or median) as the point prompt to SAM2, and
 //! SAM2's best mask as the live target, provided it looks like the keyframe's object (the
 //! weight-free localiser's colour-and-size test: better "target lost" than aligning to
-//! another object when the target is out of view). It implements the same [`TargetLocalizer`] trait as
-//! the weight-free localiser and is selected in config (`[localizer] kind = "neural"`).
+//! another object when the target is out of view). It implements the same
+//! [`TargetLocalizer`] trait as the weight-free localiser and is selected in config
+//! (`[localizer] kind = "neural"`).
 
 use std::path::PathBuf;
 use std::sync::{Mutex, MutexGuard};
@@ -236,13 +237,9 @@ impl FeatureTarget<'_> {
         }
         let cloud = sample_points(live, camera, &pixels, CHECK_POINTS, 1);
         let seen = TargetSignature::of(&cloud.points, &cloud.colors);
-        // A mask cut off by the border is judged by colour only (its visible size is not its
-        // size), as the weight-free localiser judges a cut-off cluster.
-        let similarity = if mask.touches_border(2) {
-            self.signature.colour_similarity(&seen)
-        } else {
-            self.signature.similarity(&seen)
-        };
+        let similarity = self
+            .signature
+            .similarity_in_view(&seen, mask.touches_border(2));
         if similarity < l.min_object_similarity {
             return Err(format!(
                 "similarity {similarity:.2} (below {})",

@@ -203,10 +203,8 @@ impl Sam2 {
         let size = embedding.size;
         let inputs = decoder_inputs(embedding, point, self.pad_prompt);
         let mut out = self.decoder.run(inputs)?.into_iter();
-        let (masks, iou) = (out.next(), out.next());
-        let (Some(masks), Some(iou)) = (masks, iou) else {
-            unreachable!("one output per spec output")
-        };
+        let mut next = || out.next().expect("one output per spec output");
+        let (masks, iou) = (next(), next());
         best_mask(&masks, &iou, size, point).map_err(|message| ModelError::Runtime {
             what: "the SAM2 decoder's output".into(),
             message,
