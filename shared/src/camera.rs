@@ -8,6 +8,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::file_error::FileError;
 
+/// The longest image side `camera.json` may give (pixels).
+pub const MAX_IMAGE_SIDE: u32 = 8192;
+
 /// Intrinsics of an RGB-D camera whose depth is aligned to colour (`camera.json`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -46,7 +49,8 @@ impl CameraIntrinsics {
     /// Reads and checks `camera.json`.
     pub fn load(path: &Path) -> Result<Self, FileError> {
         let err = |problem: String| FileError::new(path, problem);
-        let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+        let text = crate::bounded::read_text(path, crate::bounded::MAX_SMALL_FILE_BYTES)
+            .map_err(|e| err(format!("cannot read: {e}")))?;
         let camera: Self = serde_json::from_str(&text).map_err(|e| err(e.to_string()))?;
         camera
             .check()
@@ -54,27 +58,43 @@ impl CameraIntrinsics {
         Ok(camera)
     }
 
-    /// Checks every value is usable; returns the first bad field and why.
+    /// Checks every value is one a real camera can have (an image up to
+    /// [`MAX_IMAGE_SIDE`] pixels a side, a field of view between about 0.6° and 170°, the
+    /// principal point inside the image, a depth unit between a micrometre and a metre);
+    /// returns the first bad field and why. Values outside these ranges are typos or
+    /// corruption, and registration on them gives nonsense or fails.
     pub fn check(&self) -> Result<(), (&'static str, String)> {
-        if self.width == 0 || self.height == 0 {
+        for (name, side) in [("width", self.width), ("height", self.height)] {
+            if !(1..=MAX_IMAGE_SIDE).contains(&side) {
+                return Err((
+                    name,
+                    format!("must be 1–{MAX_IMAGE_SIDE} pixels, got {side}"),
+                ));
+            }
+        }
+        for (name, f, side) in [("fx", self.fx, self.width), ("fy", self.fy, self.height)] {
+            let (lo, hi) = (f64::from(side) / 20.0, f64::from(side) * 100.0);
+            if !(f.is_finite() && (lo..=hi).contains(&f)) {
+                return Err((
+                    name,
+                    format!("must be between {lo} and {hi} pixels for a {side}-pixel side (a field of view of 0.6°–170°), got {f}"),
+                ));
+            }
+        }
+        for (name, c, side) in [("cx", self.cx, self.width), ("cy", self.cy, self.height)] {
+            if !(c.is_finite() && (0.0..=f64::from(side)).contains(&c)) {
+                return Err((
+                    name,
+                    format!("must lie inside the image (0–{side} pixels), got {c}"),
+                ));
+            }
+        }
+        let scale = self.depth_scale;
+        if !(scale.is_finite() && (1e-6..=1.0).contains(&scale)) {
             return Err((
-                "width",
-                format!("image size {}×{} is empty", self.width, self.height),
+                "depth_scale",
+                format!("must be 1e-6–1 metres per depth unit, got {scale}"),
             ));
-        }
-        for (name, v) in [
-            ("fx", self.fx),
-            ("fy", self.fy),
-            ("depth_scale", self.depth_scale),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err((name, format!("must be positive, got {v}")));
-            }
-        }
-        for (name, v) in [("cx", self.cx), ("cy", self.cy)] {
-            if !v.is_finite() {
-                return Err((name, format!("must be finite, got {v}")));
-            }
         }
         Ok(())
     }
@@ -122,5 +142,25 @@ mod tests {
         std::fs::write(&path, r#"{"width":640,"height":480}"#).unwrap();
         let e = CameraIntrinsics::load(&path).unwrap_err().to_string();
         assert!(e.contains("missing field `fx`"), "{e}");
+    }
+
+    #[test]
+    fn intrinsics_no_camera_has_are_refused_by_field() {
+        type Spoil = fn(&mut CameraIntrinsics);
+        let bad: [(&str, Spoil); 7] = [
+            ("fx", |c| c.fx = 1e-300),
+            ("fx", |c| c.fx = 1e300),
+            ("fy", |c| c.fy = f64::NAN),
+            ("cx", |c| c.cx = -1e308),
+            ("cx", |c| c.cx = 1e9),
+            ("width", |c| c.width = 1 << 20),
+            ("depth_scale", |c| c.depth_scale = 1e-300),
+        ];
+        for (field, spoil) in bad {
+            let mut c = CameraIntrinsics::d435_640x480();
+            spoil(&mut c);
+            assert_eq!(c.check().unwrap_err().0, field, "{c:?}");
+        }
+        assert!(CameraIntrinsics::d435_640x480().check().is_ok());
     }
 }

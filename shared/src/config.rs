@@ -43,11 +43,14 @@ pub trait Validate {
 
 /// Reads and validates a TOML file; every error names the file and the field.
 pub fn load_toml<T: DeserializeOwned + Validate>(path: &Path) -> Result<T, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-        file: path.to_path_buf(),
-        field: None,
-        message: format!("cannot read: {e}"),
-    })?;
+    let text =
+        crate::bounded::read_text(path, crate::bounded::MAX_SMALL_FILE_BYTES).map_err(|e| {
+            ConfigError {
+                file: path.to_path_buf(),
+                field: None,
+                message: format!("cannot read: {e}"),
+            }
+        })?;
     parse_toml(path, &text)
 }
 
@@ -277,6 +280,9 @@ pub struct WorkspaceBox {
     pub max: [f64; 3],
 }
 
+/// How far from the base a workspace bound may lie (m): twice the Panda's 0.855 m reach.
+pub const MAX_WORKSPACE_M: f64 = 2.0;
+
 impl WorkspaceBox {
     /// Whether the point lies inside the box (boundary included).
     pub fn contains(&self, p: &[f64; 3]) -> bool {
@@ -436,12 +442,15 @@ fn require(field: &str, holds: bool, problem: impl FnOnce() -> String) -> Result
 }
 
 impl WorkspaceBox {
-    /// Each axis bounded and its minimum below its maximum.
+    /// Each axis within [`MAX_WORKSPACE_M`] of the base and its minimum below its maximum.
     fn check(&self) -> Result<(), FieldError> {
+        let reach = MAX_WORKSPACE_M;
         for i in 0..3 {
             let (lo, hi) = (self.min[i], self.max[i]);
-            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                let problem = format!("must be finite and below max[{i}] ({lo} vs {hi})");
+            crate::field::in_range(&format!("min[{i}]"), lo, -reach, reach, " m")?;
+            crate::field::in_range(&format!("max[{i}]"), hi, -reach, reach, " m")?;
+            if lo >= hi {
+                let problem = format!("must be below max[{i}] ({lo} vs {hi})");
                 return Err(FieldError::new(format!("min[{i}]"), problem));
             }
         }
@@ -456,6 +465,17 @@ impl ArmConfig {
         if self.backend == Backend::Franka && self.franka.is_none() {
             let problem = "backend is \"franka\" but [arm.franka] is missing";
             return Err(FieldError::new("franka", problem));
+        }
+        if let Some(franka) = &self.franka {
+            // libfranka accepts cutoffs from 10 Hz up to 1000 Hz (off).
+            crate::field::in_range(
+                "cutoff_frequency_hz",
+                franka.cutoff_frequency_hz,
+                10.0,
+                1000.0,
+                " Hz",
+            )
+            .map_err(|e| e.within("franka"))?;
         }
         self.sim.check(workspace).map_err(|e| e.within("sim"))
     }
@@ -480,10 +500,28 @@ impl SimArmConfig {
             let problem = format!("translation {p:?} lies outside the workspace");
             return Err(FieldError::new("initial_pose", problem));
         }
-        if !(self.gripper_max_width_m > 0.0 && self.gripper_max_speed_m_s > 0.0) {
-            let problem = "gripper width and speed limits must be positive";
-            return Err(FieldError::new("gripper_max_speed_m_s", problem));
-        }
+        use crate::field::in_range;
+        in_range(
+            "gripper_max_width_m",
+            self.gripper_max_width_m,
+            1e-3,
+            0.3,
+            " m",
+        )?;
+        in_range(
+            "gripper_max_speed_m_s",
+            self.gripper_max_speed_m_s,
+            1e-3,
+            1.0,
+            " m/s",
+        )?;
+        in_range(
+            "gripper_width_m",
+            self.gripper_width_m,
+            0.0,
+            self.gripper_max_width_m,
+            " m",
+        )?;
         let faults = &self.faults;
         for (name, probability) in [
             ("lost_cycle_probability", faults.lost_cycle_probability),
@@ -493,6 +531,13 @@ impl SimArmConfig {
                 format!("must be a probability, got {probability}")
             })
             .map_err(|e| e.within("faults"))?;
+        }
+        // A late cycle of more than a second is a hang, not a fault to simulate.
+        crate::field::count_in_range("late_cycle_us", faults.late_cycle_us as usize, 0, 1_000_000)
+            .map_err(|e| e.within("faults"))?;
+        if let Some(at) = faults.reflex_at_s {
+            crate::field::in_range("reflex_at_s", at, 0.0, 86_400.0, " s")
+                .map_err(|e| e.within("faults"))?;
         }
         Ok(())
     }
@@ -509,16 +554,14 @@ impl RtConfig {
     }
 }
 
+/// The largest profile ring (samples; 2²⁴ × 32 bytes = 512 MiB, 4.6 hours of cycles).
+pub const MAX_RING_CAPACITY: usize = 1 << 24;
+
 impl ProfileConfig {
-    /// A ring that holds at least a second of cycles.
+    /// A ring that holds at least a second of cycles and at most [`MAX_RING_CAPACITY`]
+    /// (the folder thread drains it continuously; a bigger ring is only memory locked away).
     fn check(&self) -> Result<(), FieldError> {
-        if self.ring_capacity < 1024 {
-            return Err(FieldError::new(
-                "ring_capacity",
-                "must be at least 1024 samples",
-            ));
-        }
-        Ok(())
+        crate::field::count_in_range("ring_capacity", self.ring_capacity, 1024, MAX_RING_CAPACITY)
     }
 }
 

@@ -28,3 +28,27 @@ impl FieldError {
         }
     }
 }
+/// `Ok` when `value` is a number in `lo..=hi`; else an error for `field` that names the range
+/// (and `unit`). NaN is never in range.
+pub fn in_range(field: &str, value: f64, lo: f64, hi: f64, unit: &str) -> Result<(), FieldError> {
+    if (lo..=hi).contains(&value) {
+        Ok(())
+    } else {
+        Err(FieldError::new(
+            field,
+            format!("must be {lo}–{hi}{unit}, got {value}"),
+        ))
+    }
+}
+
+/// `Ok` when `value` is a count in `lo..=hi`; else an error for `field` that names the range.
+pub fn count_in_range(field: &str, value: usize, lo: usize, hi: usize) -> Result<(), FieldError> {
+    if (lo..=hi).contains(&value) {
+        Ok(())
+    } else {
+        Err(FieldError::new(
+            field,
+            format!("must be {lo}–{hi}, got {value}"),
+        ))
+    }
+}

@@ -5,18 +5,21 @@
 //!   [`clock`] (the one clock every message is stamped with), [`limits`] and [`reflex`] (the
 //!   Panda's Cartesian limits and reflex names);
 //! - configuration: [`config`], loaded from TOML with errors naming the file and the field
-//!   ([`field`]); the error of a file at fault ([`file_error`]);
+//!   ([`field`]); the error of a file at fault ([`file_error`]); files read whole only up to
+//!   their format's size ([`bounded`]);
 //! - the link: [`ipc`] (iceoryx2 payloads, topics and the `Link` that opens them);
 //! - the camera and its data: [`camera`] (`camera.json`, back-projection), [`frame`] (RGB-D
 //!   frames and masks as PNGs), [`frame_source`] (the trait every camera implements);
 //! - the file formats: [`demo`] (the demonstration directory), [`plan`] (`plan.json`);
-//! - [`figure`]: the font the figures are drawn with.
+//! - [`figure`]: the font the figures are drawn with; [`cli`]: what both command lines share.
 //!
 //! Conventions (see ARCHITECTURE.md): a pose `T_a_b` maps points from frame `b` into frame `a`;
 //! Franka's column-major `[f64; 16]` appears only at the libfranka boundary and in IPC
 //! payloads; JSON holds 4×4 matrices row-major.
 
+pub mod bounded;
 pub mod camera;
+pub mod cli;
 pub mod clock;
 pub mod config;
 pub mod demo;

@@ -64,9 +64,14 @@ pub const PANDA_LIMITS: CartesianLimits = CartesianLimits {
     },
 };
 
+/// The smallest share of the Panda's limit a configured limit may be: below it the
+/// jerk-limited planner fails to plan (a jerk of 1e-300 m/s³, a speed of 1 µm/s).
+pub const MIN_LIMIT_FRACTION: f64 = 0.01;
+
 impl CartesianLimits {
-    /// Checks every bound is positive, finite and at most the Panda's; on failure names the
-    /// dotted field (e.g. `translation.velocity`) and the reason.
+    /// Checks every bound is finite, at least [`MIN_LIMIT_FRACTION`] of the Panda's and at
+    /// most the Panda's; on failure names the dotted field (e.g. `translation.velocity`) and
+    /// the reason.
     pub fn check_within(&self, maxima: &CartesianLimits) -> Result<(), FieldError> {
         let parts = [
             ("translation", &self.translation, &maxima.translation),
@@ -81,6 +86,13 @@ impl CartesianLimits {
                 }
                 if value > limit {
                     let problem = format!("{value} exceeds the Panda's documented limit {limit}");
+                    return Err(FieldError::new(field, problem));
+                }
+                let floor = limit * MIN_LIMIT_FRACTION;
+                if value < floor {
+                    let problem = format!(
+                        "{value} is below {floor}, 1 % of the Panda's limit {limit}: the motion planner cannot plan with it (the arm would never move)"
+                    );
                     return Err(FieldError::new(field, problem));
                 }
             }
@@ -111,6 +123,21 @@ mod tests {
             limits.check_within(&PANDA_LIMITS).unwrap_err().field,
             "translation.velocity"
         );
+    }
+
+    #[test]
+    fn limits_too_small_to_plan_with_are_rejected() {
+        for (velocity, jerk, field) in [
+            (1e-6, 250.0, "translation.velocity"),
+            (0.25, 1e-300, "translation.jerk"),
+        ] {
+            let mut limits = PANDA_LIMITS.scaled_for_test();
+            limits.translation.velocity = velocity;
+            limits.translation.jerk = jerk;
+            let e = limits.check_within(&PANDA_LIMITS).unwrap_err();
+            assert_eq!(e.field, field);
+            assert!(e.problem.contains("1 %"), "{e}");
+        }
     }
 
     impl CartesianLimits {

@@ -34,7 +34,8 @@ impl HandEyeFile {
 
     /// Reads `T_ee_cam` from `path`, rejecting other versions and non-rigid matrices.
     pub fn load(path: &Path) -> Result<Isometry3<f64>, FileError> {
-        let text = std::fs::read_to_string(path).map_err(|e| FileError::new(path, e))?;
+        let text = crate::bounded::read_text(path, crate::bounded::MAX_SMALL_FILE_BYTES)
+            .map_err(|e| FileError::new(path, e))?;
         let file: HandEyeFile = serde_json::from_str(&text).map_err(|e| FileError::new(path, e))?;
         if file.version != DEMO_VERSION {
             return Err(FileError::new(
@@ -71,7 +72,8 @@ pub struct DemoMeta {
 impl DemoMeta {
     /// Reads `meta.json`, rejecting other versions.
     pub fn load(path: &Path) -> Result<Self, FileError> {
-        let text = std::fs::read_to_string(path).map_err(|e| FileError::new(path, e))?;
+        let text = crate::bounded::read_text(path, crate::bounded::MAX_SMALL_FILE_BYTES)
+            .map_err(|e| FileError::new(path, e))?;
         // The version first: a newer file may not parse as this build's schema.
         let version = serde_json::from_str::<serde_json::Value>(&text)
             .map_err(|e| FileError::new(path, e))?

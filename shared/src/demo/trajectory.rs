@@ -121,7 +121,7 @@ pub fn read_trajectory(path: &Path) -> Result<Trajectory, TrajectoryError> {
         file: path.to_path_buf(),
         source,
     };
-    let text = std::fs::read_to_string(path).map_err(io)?;
+    let text = crate::bounded::read_text(path, crate::bounded::MAX_TRAJECTORY_BYTES).map_err(io)?;
     let truncated_tail = !text.is_empty() && !text.ends_with('\n');
     let mut lines: Vec<&str> = text.lines().collect();
     if truncated_tail {
