@@ -294,3 +294,119 @@ fn bad_inputs_are_refused_with_one_line_naming_the_file() {
         "{err}"
     );
 }
+
+/// `align` with `camera.json` replaced by `json` (the frames stay as rendered).
+fn align_with_camera(f: &Fixture, name: &str, json: &str) -> (i32, String, String) {
+    let camera = f.dir.join(name);
+    std::fs::write(&camera, json).unwrap();
+    let d = |s: &str| f.dir.join(s).display().to_string();
+    let out = Command::new(env!("CARGO_BIN_EXE_perception_sidecar"))
+        .args(["align", "--camera", &d(name), "--source", &d("kf")])
+        .args(["--target", &d("live"), "--json"])
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+#[test]
+fn intrinsics_no_camera_has_are_refused_by_field_instead_of_panicking() {
+    let f = fixture("intrinsics");
+    // Each once crashed kiddo or indexing, or gave a 26 km ΔT with exit 0 (issue 15).
+    for (i, (spoiled, field)) in [
+        (r#""fx":1e-300,"fy":1e-300"#, "fx"),
+        (r#""fx":1e300,"fy":1e300"#, "fx"),
+        (r#""fx":615,"fy":615,"cx":-1e308"#, "cx"),
+        (r#""fx":615,"fy":615,"cx":1e9"#, "cx"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut fields = format!(r#"{{"width":640,"height":480,{spoiled},"depth_scale":0.001"#);
+        for (key, value) in [("cx", "319.5"), ("cy", "239.5")] {
+            if !spoiled.contains(key) {
+                fields.push_str(&format!(r#","{key}":{value}"#));
+            }
+        }
+        fields.push('}');
+        let name = format!("camera{i}.json");
+        let (code, out, err) = align_with_camera(&f, &name, &fields);
+        assert_eq!(code, 2, "{fields}: stdout {out} stderr {err}");
+        assert!(
+            err.contains(&name) && err.contains(&format!("`{field}`")),
+            "{fields}: {err}"
+        );
+        assert!(out.is_empty() && !err.contains("panicked"), "{err}");
+    }
+}
+
+#[test]
+fn a_mask_over_the_whole_image_gives_the_true_motion_or_a_named_refusal() {
+    let f = fixture("full_mask");
+    let full = image::GrayImage::from_pixel(640, 480, image::Luma([255]));
+    full.save(f.dir.join("full.mask.png")).unwrap();
+    let (code, out, err) = align(
+        &f,
+        &[
+            "--source-mask",
+            "full.mask.png",
+            "--target-mask",
+            "full.mask.png",
+        ],
+    );
+    match code {
+        0 => {
+            let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+            let rows: [[f64; 4]; 4] = serde_json::from_value(v["delta_cam"].clone()).unwrap();
+            let d = isometry_from_rows(&rows).unwrap();
+            let (dt, dr) = (
+                osil_shared::se3::translation_distance(&d, &f.truth),
+                osil_shared::se3::rotation_distance(&d, &f.truth).to_degrees(),
+            );
+            assert!(
+                dt < 0.01 && dr < 2.0,
+                "an accepted ΔT is off by {dt} m / {dr}°: {v}"
+            );
+        }
+        2 => assert!(err.contains("registration refused"), "{err}"),
+        _ => panic!("exit {code}: {err}"),
+    }
+}
+
+#[test]
+fn a_nan_or_out_of_range_alignment_setting_is_refused_by_name() {
+    let f = fixture("nan_config");
+    for (file, text, field) in [
+        (
+            "nan_penalty.toml",
+            "[ransac]\nrotation_penalty_per_rad = nan\n",
+            "ransac.rotation_penalty_per_rad",
+        ),
+        (
+            "nan_voxel.toml",
+            "[keypoints]\nvoxel_m = nan\n",
+            "keypoints.voxel_m",
+        ),
+        (
+            "nan_eps.toml",
+            "[gicp]\ntranslation_eps_m = nan\n",
+            "gicp.translation_eps_m",
+        ),
+        (
+            "huge_jump.toml",
+            "[localize]\ncluster_jump_m = 1e300\n",
+            "localize.cluster_jump_m",
+        ),
+        (
+            "no_floor.toml",
+            "[quality]\nmin_fitness = 2.0\n",
+            "quality.min_fitness",
+        ),
+    ] {
+        std::fs::write(f.dir.join(file), text).unwrap();
+        assert_refused(&f, &["--config", file], file, field);
+    }
+}

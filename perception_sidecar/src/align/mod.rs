@@ -58,6 +58,14 @@ pub enum AlignError {
         /// How it is not rigid.
         why: String,
     },
+    /// The registration fell below the configured quality floor (`[quality]`).
+    #[error("{}: registration refused: {why}", file.display())]
+    BelowQuality {
+        /// The live input.
+        file: PathBuf,
+        /// Which floor it missed, by how much.
+        why: String,
+    },
     /// The localiser found no target in the live view.
     #[error("{}: {source}", file.display())]
     TargetNotFound {

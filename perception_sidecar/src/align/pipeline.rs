@@ -7,7 +7,7 @@ use std::time::Instant;
 use nalgebra::Isometry3;
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::config::Validate;
-use osil_shared::field::FieldError;
+use osil_shared::field::{count_in_range, in_range, FieldError};
 use osil_shared::frame::{Mask, RgbdFrame};
 use osil_shared::se3::{check_rigid, frobenius_from_identity};
 use serde::{Deserialize, Serialize};
@@ -66,6 +66,110 @@ pub struct AlignConfig {
     pub localize: LocalizeParams,
     /// In-plane refinement of flat targets.
     pub planar: PlanarParams,
+    /// The least a registration must reach to be returned as a `ΔT_cam`.
+    pub quality: QualityParams,
+}
+
+/// The quality floor of a registration: below it the alignment is refused as
+/// [`AlignError::BelowQuality`] (the ALIGN loop then treats the frame as one without the
+/// target) rather than returned as a `ΔT_cam` that would move the arm on a wrong fit.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QualityParams {
+    /// Least share of the live keypoints within `gicp.inlier_m` of the keyframe cloud.
+    pub min_fitness: f64,
+    /// Least number of such inliers.
+    pub min_inliers: usize,
+    /// Largest camera translation a `ΔT_cam` may hold (m): the arm's reach is under a metre,
+    /// so a larger one is a wrong fit, not a motion.
+    pub max_translation_m: f64,
+}
+
+impl Default for QualityParams {
+    fn default() -> Self {
+        Self {
+            // Correct registrations in the trials reach 0.316 and more (50 trials, 5 tasks);
+            // the all-255 mask that once moved the arm 12 cm gave 0.05.
+            min_fitness: 0.2,
+            min_inliers: MIN_POINTS,
+            max_translation_m: 1.0,
+        }
+    }
+}
+
+/// What a registration is judged on besides its `ΔT_cam`.
+struct Judged<'a> {
+    robust: &'a RobustResult,
+    live_points: usize,
+    cut_off: bool,
+}
+
+impl QualityParams {
+    fn check(&self) -> Result<(), FieldError> {
+        in_range("min_fitness", self.min_fitness, 0.0, 1.0, "")?;
+        count_in_range("min_inliers", self.min_inliers, 0, 1_000_000)?;
+        in_range(
+            "max_translation_m",
+            self.max_translation_m,
+            1e-3,
+            10.0,
+            " m",
+        )
+    }
+
+    /// `Ok` when `delta_cam`, registered as `judged` from the live input `what`, is a rigid
+    /// motion and reaches the floor. A cut-off target's `ΔT_cam` is not used (only its
+    /// centring step), so its quality is not judged.
+    fn judge(
+        &self,
+        judged: &Judged,
+        delta_cam: &Isometry3<f64>,
+        what: &Path,
+    ) -> Result<(), AlignError> {
+        check_rigid(&delta_cam.to_homogeneous()).map_err(|e| AlignError::NoRigidPose {
+            file: what.to_path_buf(),
+            why: e.to_string(),
+        })?;
+        if judged.cut_off {
+            return Ok(());
+        }
+        match self.shortfall(judged.robust, judged.live_points, delta_cam) {
+            None => Ok(()),
+            Some(why) => Err(AlignError::BelowQuality {
+                file: what.to_path_buf(),
+                why,
+            }),
+        }
+    }
+
+    /// Why `robust` (giving `delta_cam`) falls below the floor, if it does.
+    fn shortfall(
+        &self,
+        robust: &RobustResult,
+        live_points: usize,
+        delta_cam: &Isometry3<f64>,
+    ) -> Option<String> {
+        let inliers = (robust.fitness * live_points as f64).round() as usize;
+        let shift = delta_cam.translation.vector.norm();
+        if robust.fitness.is_nan() || robust.fitness < self.min_fitness {
+            Some(format!(
+                "fitness {:.3} is below quality.min_fitness {}",
+                robust.fitness, self.min_fitness
+            ))
+        } else if inliers < self.min_inliers {
+            Some(format!(
+                "{inliers} inliers are fewer than quality.min_inliers {}",
+                self.min_inliers
+            ))
+        } else if shift.is_nan() || shift > self.max_translation_m {
+            Some(format!(
+                "the camera would move {shift:.3} m, beyond quality.max_translation_m {} m",
+                self.max_translation_m
+            ))
+        } else {
+            None
+        }
+    }
 }
 
 impl Validate for AlignConfig {
@@ -73,7 +177,10 @@ impl Validate for AlignConfig {
         self.localizer.check().map_err(|e| e.within("localizer"))?;
         self.keypoints.check().map_err(|e| e.within("keypoints"))?;
         self.gicp.check().map_err(|e| e.within("gicp"))?;
-        self.planar.check().map_err(|e| e.within("planar"))
+        self.robust.check().map_err(|e| e.within("ransac"))?;
+        self.localize.check().map_err(|e| e.within("localize"))?;
+        self.planar.check().map_err(|e| e.within("planar"))?;
+        self.quality.check().map_err(|e| e.within("quality"))
     }
 }
 
@@ -87,13 +194,10 @@ impl AlignConfig {
 impl KeypointParams {
     /// Enough points to register, and a depth range that is one.
     fn check(&self) -> Result<(), FieldError> {
-        if self.points < MIN_POINTS {
-            return Err(FieldError::new(
-                "points",
-                format!("must be at least {MIN_POINTS}"),
-            ));
-        }
+        count_in_range("points", self.points, MIN_POINTS, 1_000_000)?;
+        in_range("voxel_m", self.voxel_m, 0.0, 0.1, " m")?;
         let d = &self.depth;
+        in_range("depth.max_m", d.max_m, 1e-3, 20.0, " m")?;
         if !(d.min_m >= 0.0 && d.min_m < d.max_m) {
             let problem = format!("must be ≥ 0 and below max_m ({} vs {})", d.min_m, d.max_m);
             return Err(FieldError::new("depth.min_m", problem));
@@ -287,10 +391,12 @@ pub fn align_live(
     let t4 = Instant::now();
     let delta_cam = live_to_keyframe.inverse();
     let shift = cloud.centroid() - keyframe.cloud.centroid();
-    check_rigid(&delta_cam.to_homogeneous()).map_err(|e| AlignError::NoRigidPose {
-        file: what.to_path_buf(),
-        why: e.to_string(),
-    })?;
+    let judged = Judged {
+        robust: &robust,
+        live_points: cloud.len(),
+        cut_off,
+    };
+    config.quality.judge(&judged, &delta_cam, what)?;
     let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
     Ok(Alignment {
         delta_cam,

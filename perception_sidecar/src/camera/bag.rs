@@ -176,8 +176,13 @@ fn stream_of<'t>(topic: &'t str, kind: &str) -> Option<&'t str> {
         .then(|| &topic[..parts[..4].iter().map(|p| p.len() + 1).sum::<usize>() - 1])
 }
 
-fn intrinsics(width: u32, height: u32, k: &[f64; 9], depth_scale: f64) -> CameraIntrinsics {
-    CameraIntrinsics {
+/// The intrinsics of `stream`'s camera_info, refused if no camera could have them.
+fn intrinsics(
+    stream: &str,
+    (width, height, k): (u32, u32, [f64; 9]),
+    depth_scale: f64,
+) -> Parsed<CameraIntrinsics> {
+    let camera = CameraIntrinsics {
         width,
         height,
         fx: k[0],
@@ -185,7 +190,11 @@ fn intrinsics(width: u32, height: u32, k: &[f64; 9], depth_scale: f64) -> Camera
         cx: k[2],
         cy: k[5],
         depth_scale,
-    }
+    };
+    camera
+        .check()
+        .map_err(|(field, why)| format!("{stream}/camera_info: {field} {why}"))?;
+    Ok(camera)
 }
 
 /// A RealSense recording's colour frames, each with the nearest depth frame aligned to it.
@@ -264,10 +273,44 @@ impl Messages {
     }
 }
 
+/// The bag header's `index_pos` (where the index section starts) must lie inside the file:
+/// a recording cut short mid-write points past its end.
+fn check_index_position(path: &Path) -> Parsed<()> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).map_err(|e| format!("cannot read: {e}"))?;
+    let len = file
+        .metadata()
+        .map_err(|e| format!("cannot read: {e}"))?
+        .len();
+    let mut head = Vec::with_capacity(4096);
+    file.take(4096)
+        .read_to_end(&mut head)
+        .map_err(|e| format!("cannot read: {e}"))?;
+    const FIELD: &[u8] = b"index_pos=";
+    let Some(at) = head.windows(FIELD.len()).position(|w| w == FIELD) else {
+        return Err("not a ROS1 bag: no index_pos in its header".into());
+    };
+    let bytes = head
+        .get(at + FIELD.len()..at + FIELD.len() + 8)
+        .ok_or("not a ROS1 bag: its header is cut off")?;
+    let index_pos = u64::from_le_bytes(bytes.try_into().expect("8 bytes"));
+    if index_pos > len {
+        return Err(format!(
+            "cut short: its index starts at byte {index_pos} but the file has {len} (was the recording interrupted?)"
+        ));
+    }
+    Ok(())
+}
+
 impl BagRecording {
     /// Reads `path`.
     pub fn open(path: &Path) -> Result<Self, FileError> {
-        Self::read(path).map_err(|problem| FileError::new(path, problem))
+        check_index_position(path).map_err(|problem| FileError::new(path, problem))?;
+        // The rosbag crate indexes its records unchecked: a corrupt record panics in it. The
+        // common corruption, a file cut short, is refused above; this catches the rest.
+        std::panic::catch_unwind(|| Self::read(path))
+            .unwrap_or_else(|_| Err("its records are corrupt (the rosbag reader gave up)".into()))
+            .map_err(|problem| FileError::new(path, problem))
     }
 
     fn read(path: &Path) -> Parsed<Self> {
@@ -296,10 +339,8 @@ impl BagRecording {
                 .ok_or_else(|| format!("no {kind} camera_info"))
         };
         let (colour_stream, depth_stream) = (stream("Color")?, stream("Depth")?);
-        let (cw, ch, ck) = infos[&colour_stream];
-        let (dw, dh, dk) = infos[&depth_stream];
-        let camera = intrinsics(cw, ch, &ck, units);
-        let depth_camera = intrinsics(dw, dh, &dk, units);
+        let camera = intrinsics(&colour_stream, infos[&colour_stream], units)?;
+        let depth_camera = intrinsics(&depth_stream, infos[&depth_stream], units)?;
         // Each stream's tf maps the reference stream into it: depth → colour is T_c · T_d⁻¹.
         let of = |s: &str| {
             extrinsics

@@ -31,6 +31,8 @@ pub struct SubtaskReport {
     pub converged: bool,
     /// `‖ΔT_cam − I‖_F` per iteration.
     pub frobenius: Vec<f64>,
+    /// The registration's inlier share per iteration.
+    pub fitness: Vec<f64>,
     /// Corrections the controller refused, by reason.
     pub refused: Vec<&'static str>,
     /// Per estimate, whether the target was cut off by the image border (a centring step).
@@ -146,6 +148,7 @@ pub fn subtask_report(
         final_error_deg: score.map(|s| s.1),
         converged: o.converged,
         frobenius: o.iterations.iter().map(|i| i.frobenius).collect(),
+        fitness: o.iterations.iter().map(|i| i.fitness).collect(),
         refused: o.iterations.iter().filter_map(|i| i.refused).collect(),
         cut_off: o.iterations.iter().map(|i| i.cut_off).collect(),
         estimate_errors: estimates.iter().map(|&(m, deg)| [m * 1e3, deg]).collect(),

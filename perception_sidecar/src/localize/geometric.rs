@@ -4,6 +4,7 @@
 
 use nalgebra::{Point3, Vector3};
 use osil_shared::camera::CameraIntrinsics;
+use osil_shared::field::{count_in_range, in_range, FieldError};
 use osil_shared::frame::{Mask, RgbdFrame};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
@@ -54,6 +55,18 @@ impl Default for LocalizeParams {
             seed: 5,
             min_similarity: 0.35,
         }
+    }
+}
+
+impl LocalizeParams {
+    /// A stride, distances and counts the scan can run with, a similarity that is a share.
+    pub(crate) fn check(&self) -> Result<(), FieldError> {
+        count_in_range("stride", self.stride as usize, 1, 16)?;
+        in_range("plane_inlier_m", self.plane_inlier_m, 1e-4, 0.1, " m")?;
+        count_in_range("plane_iterations", self.plane_iterations, 1, 100_000)?;
+        in_range("cluster_jump_m", self.cluster_jump_m, 1e-4, 0.5, " m")?;
+        count_in_range("min_cluster_pixels", self.min_cluster_pixels, 1, 10_000_000)?;
+        in_range("min_similarity", self.min_similarity, 0.0, 1.0, "")
     }
 }
 

@@ -157,9 +157,21 @@ pub fn check(dir: &Path) -> Vec<String> {
         Ok(c) => c,
         Err(e) => return vec![e.to_string()],
     };
-    let demo = Path::new(&plan.demo);
-    let trajectory = read_trajectory(&demo.join("trajectory.csv")).ok();
     let mut problems = Vec::new();
+    let demo = find_demo(dir, &plan.demo);
+    let trajectory = match &demo {
+        Some(demo) => read_trajectory(&demo.join("trajectory.csv"))
+            .map_err(|e| problems.push(format!("plan.json: demo: {e}")))
+            .ok(),
+        None => {
+            problems.push(format!(
+                "plan.json: demo {:?} not found (as given, nor beside or above {}): the keyframes cannot be checked against it",
+                plan.demo,
+                dir.display()
+            ));
+            None
+        }
+    };
     for k in 0..plan.subtasks.len() {
         let stem = dir.join("keyframes").join(k.to_string());
         let frame = RgbdFrame::load(&stem)
@@ -167,7 +179,7 @@ pub fn check(dir: &Path) -> Vec<String> {
             .ok();
         problems.extend(subtask_files(&stem, dir, &camera, k));
         problems.extend(replay_starts_at_keyframe(&plan, k));
-        if let Some(trajectory) = &trajectory {
+        if let (Some(trajectory), Some(demo)) = (&trajectory, &demo) {
             let samples = &trajectory.samples;
             problems.extend(keyframe_in_demo(
                 &stem,
@@ -180,6 +192,23 @@ pub fn check(dir: &Path) -> Vec<String> {
         }
     }
     problems
+}
+
+/// The demo directory `plan.json` names: as given (absolute, or relative to the working
+/// directory), else relative to the plan directory `dir` or its parent (a plan and its demo
+/// moved together); the first that holds a `trajectory.csv`.
+fn find_demo(dir: &Path, demo: &str) -> Option<PathBuf> {
+    let given = Path::new(demo);
+    let mut candidates = vec![given.to_path_buf(), dir.join(given)];
+    if let Some(parent) = dir.parent() {
+        candidates.push(parent.join(given));
+        if let Some(name) = given.file_name() {
+            candidates.push(parent.join(name));
+        }
+    }
+    candidates
+        .into_iter()
+        .find(|c| c.join("trajectory.csv").is_file())
 }
 
 /// Subtask `k`'s mask (beside its keyframe `stem`) and keypoints are there and readable.

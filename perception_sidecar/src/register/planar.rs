@@ -15,7 +15,7 @@ use nalgebra::{
     Isometry3, Matrix3, Point3, Rotation2, Translation3, Unit, UnitQuaternion, Vector2, Vector3,
 };
 use osil_shared::camera::CameraIntrinsics;
-use osil_shared::field::FieldError;
+use osil_shared::field::{in_range, FieldError};
 use osil_shared::frame::{Mask, RgbdFrame};
 use serde::{Deserialize, Serialize};
 
@@ -456,10 +456,7 @@ impl PlanarParams {
             let problem = format!("must be 1–72, got {}", self.hypotheses);
             return Err(FieldError::new("hypotheses", problem));
         }
-        if !(self.max_shift_m.is_finite() && self.max_shift_m > 0.0) {
-            let problem = format!("must be positive, got {}", self.max_shift_m);
-            return Err(FieldError::new("max_shift_m", problem));
-        }
+        in_range("max_shift_m", self.max_shift_m, 1e-4, 1.0, " m")?;
         for (field, v) in [
             ("equal_match", self.equal_match),
             ("min_matched", self.min_matched),

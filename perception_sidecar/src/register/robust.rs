@@ -15,6 +15,7 @@
 //! inlier distances, so outliers no longer pull on it.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use osil_shared::field::{count_in_range, in_range, FieldError};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -49,6 +50,22 @@ impl Default for RobustParams {
             rotation_penalty_per_rad: 0.1,
             seed: 11,
         }
+    }
+}
+
+impl RobustParams {
+    /// Hypothesis counts and sizes the scan can run, a penalty that is a number.
+    pub(crate) fn check(&self) -> Result<(), FieldError> {
+        count_in_range("hypotheses", self.hypotheses, 1, 72)?;
+        count_in_range("subsample", self.subsample, 30, 100_000)?;
+        count_in_range("hypothesis_iterations", self.hypothesis_iterations, 1, 1000)?;
+        in_range(
+            "rotation_penalty_per_rad",
+            self.rotation_penalty_per_rad,
+            0.0,
+            10.0,
+            "",
+        )
     }
 }
 

@@ -265,6 +265,7 @@ impl<'p> AlignLoop<'p> {
         };
         outcome.iterations.push(Iteration {
             frobenius: self.last_error,
+            fitness: alignment.fitness,
             capture_ms,
             stages: alignment.timing_ms,
             photon_to_motion_ms: applied_after(&state, seq, at.time_ns),

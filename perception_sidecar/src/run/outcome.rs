@@ -40,6 +40,8 @@ impl std::fmt::Display for Failure {
 pub struct Iteration {
     /// `‖ΔT_cam − I‖_F`.
     pub frobenius: f64,
+    /// The registration's inlier share of the live keypoints.
+    pub fitness: f64,
     /// Wall time rendering or grabbing the frame took (ms).
     pub capture_ms: f64,
     /// Wall time per perception stage (ms).

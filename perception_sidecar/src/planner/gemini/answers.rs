@@ -235,7 +235,7 @@ fn check_calls(calls: &[Call], duration_s: f64) -> Result<(), String> {
                 ));
             }
             // Timestamps are whole seconds: allow the video's last second.
-            if r[1] > duration_s.ceil() {
+            if duration_s.is_nan() || r[1] > duration_s.ceil() {
                 return Err(format!(
                     "call {call}: {name} ends at {}, after the video ({})",
                     mm(r[1]),

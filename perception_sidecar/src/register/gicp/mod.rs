@@ -15,7 +15,7 @@ mod result;
 mod termination;
 
 use nalgebra::Isometry3;
-use osil_shared::field::FieldError;
+use osil_shared::field::{count_in_range, in_range, FieldError};
 use serde::{Deserialize, Serialize};
 
 pub use cloud::{covariance, smallest_eigenvector, PreparedCloud};
@@ -60,22 +60,24 @@ impl Default for GicpParams {
 impl GicpParams {
     /// A neighbourhood covariances can be fitted on, positive distances, an iteration.
     pub(crate) fn check(&self) -> Result<(), FieldError> {
-        if !(3..=100).contains(&self.neighbours) {
-            let problem = format!("must be 3–100, got {}", self.neighbours);
-            return Err(FieldError::new("neighbours", problem));
-        }
-        for (field, v) in [
-            ("max_correspondence_m", self.max_correspondence_m),
-            ("inlier_m", self.inlier_m),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(FieldError::new(field, format!("must be positive, got {v}")));
-            }
-        }
-        if self.max_iterations == 0 {
-            return Err(FieldError::new("max_iterations", "must be at least 1"));
-        }
-        Ok(())
+        count_in_range("neighbours", self.neighbours, 3, 100)?;
+        count_in_range("max_iterations", self.max_iterations, 1, 1000)?;
+        in_range(
+            "max_correspondence_m",
+            self.max_correspondence_m,
+            1e-4,
+            1.0,
+            " m",
+        )?;
+        in_range("inlier_m", self.inlier_m, 1e-5, 0.1, " m")?;
+        in_range(
+            "translation_eps_m",
+            self.translation_eps_m,
+            1e-9,
+            0.01,
+            " m",
+        )?;
+        in_range("rotation_eps_rad", self.rotation_eps_rad, 1e-9, 0.1, " rad")
     }
 }
 
