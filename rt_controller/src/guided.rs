@@ -16,7 +16,7 @@ use osil_shared::se3::isometry_to_franka;
 
 use crate::arm::gripper::Gripper;
 use crate::arm::{ArmError, ArmState};
-use crate::ipc::PortsError;
+use crate::ipc::{InstanceLock, PortsError};
 use crate::rt::{now_ns, sleep_until, Clock};
 
 /// Period of the published state (ns): the arm's 1 kHz.
@@ -145,7 +145,7 @@ impl Beat {
             seq: self.seq,
             time_ns: now,
             pid: std::process::id(),
-            reserved: 0,
+            session: 0,
         };
         if let Err(e) = publish(&self.publisher, beat) {
             tracing::warn!("controller heartbeat not sent: {e}");
@@ -158,6 +158,7 @@ pub fn record(
     config: &ControllerConfig,
     stop: &Arc<AtomicBool>,
 ) -> Result<GuidedSummary, GuidedError> {
+    let _instance = InstanceLock::acquire(&config.link.instance).map_err(PortsError::from)?;
     let built = crate::arm::build(config, &Clock::Monotonic)?;
     let mut arm = built.arm;
     let opened = |source| PortsError::Open {

@@ -168,6 +168,20 @@ fn print_outcome(outcome: &RunOutcome) {
     }
 }
 
+/// Exits with the job's truth: prints why it failed (if the arm's error was not already
+/// printed) and returns whether it was done.
+fn judge(outcome: &RunOutcome, stop_ends_job: bool) -> bool {
+    match outcome.failure(stop_ends_job) {
+        None => true,
+        Some(why) => {
+            if outcome.error.is_none() {
+                eprintln!("error: {why}");
+            }
+            false
+        }
+    }
+}
+
 #[cfg(feature = "sim")]
 fn serve_fake(config: &ControllerConfig, bind: &str) -> anyhow::Result<()> {
     use osil_fake_robot::fci::FakeFranka;
@@ -222,6 +236,8 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
         profile_dir: cli.profile.clone(),
         ..Default::default()
     };
+    // A hold is ended early by Ctrl-C by design; every other job is then interrupted.
+    let stop_ends_job = matches!(cli.command, Command::Hold { .. });
     let job_for: JobBuilder = match cli.command {
         Command::CheckConfig => {
             println!("{}: ok\n{config:#?}", cli.config.display());
@@ -258,7 +274,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
     if let Some(dir) = &options.profile_dir {
         println!("wrote {}/latency.json and latency.png", dir.display());
     }
-    Ok(outcome.error.is_none())
+    Ok(judge(&outcome, stop_ends_job))
 }
 
 /// Ctrl-C sets `options.stop`: the run brakes and ends.
@@ -269,6 +285,7 @@ fn stop_on_ctrl_c(options: &RunOptions) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
+    osil_shared::cli::restore_sigpipe();
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .with_writer(std::io::stderr)

@@ -15,7 +15,7 @@ use crate::arm::gripper::GripperLink;
 use crate::arm::{Arm, ArmError, ArmState, BuiltArm, InProcessRobot};
 use crate::control::{Controller, ControllerStats, Job, RtBridge, ServedController};
 use crate::ipc::echo::EchoPort;
-use crate::ipc::{LinkThread, PortsError};
+use crate::ipc::{InstanceLock, LinkThread, PortsError};
 use crate::motion::replay::ReplayError;
 use crate::profile::fold::{FolderThread, IpcLatency, LatencyReport};
 use crate::profile::plot::write_latency_png;
@@ -97,6 +97,8 @@ pub struct RunOutcome {
     pub error: Option<ArmError>,
     /// Whether automatic error recovery ran after a reflex.
     pub recovered: bool,
+    /// Whether a stop (Ctrl-C, SIGTERM) braked the job before it ended on its own.
+    pub interrupted: bool,
     /// Gripper calls that failed (the gripper thread logs each).
     pub gripper_failures: u64,
     /// What real-time setup achieved.
@@ -201,6 +203,26 @@ impl Support {
     }
 }
 
+impl RunOutcome {
+    /// Why the run did not do its job, if it did not: the arm failed, a stop braked the job
+    /// before its end (unless `stop_ends_job`, as for a hold), or the trajectory generator
+    /// failed and the controller braked instead of moving.
+    pub fn failure(&self, stop_ends_job: bool) -> Option<String> {
+        if let Some(e) = &self.error {
+            return Some(e.to_string());
+        }
+        if self.stats.generator_failures > 0 {
+            return Some(format!(
+                "the trajectory generator failed in {} cycles and the arm braked instead of moving: the [limits] may be too small for the motion",
+                self.stats.generator_failures
+            ));
+        }
+        (self.interrupted && !stop_ends_job).then(|| {
+            "interrupted: a stop (Ctrl-C or SIGTERM) braked the arm to rest before the motion finished".to_string()
+        })
+    }
+}
+
 /// Runs the job that `make_job` builds from the arm's start state, on an already built arm.
 pub fn run_on(
     built: BuiltArm,
@@ -239,6 +261,7 @@ pub fn run_on(
                 RtSetup::default(),
             ),
         };
+    let interrupted = options.stop.load(Ordering::Acquire);
     let profile_dir = options.profile_dir.as_deref();
     let (report, gripper_failures) =
         support.finish(backend, robot.as_deref(), None, profile_dir)?;
@@ -250,6 +273,7 @@ pub fn run_on(
         report,
         error: result.err(),
         recovered,
+        interrupted,
         gripper_failures,
         rt,
     })
@@ -301,7 +325,9 @@ pub fn serve(
     options: &RunOptions,
     echo: bool,
 ) -> Result<RunOutcome, SessionError> {
-    // 1. The arm on its clock, the link thread and the threads around the loop.
+    // 1. The instance for this controller alone, the arm on its clock, the link thread and
+    //    the threads around the loop.
+    let _instance = InstanceLock::acquire(&config.link.instance).map_err(PortsError::from)?;
     let clock = serving_clock(config, options)?;
     let BuiltArm { mut arm, robot } = crate::arm::build(config, &clock)?;
     let backend = arm.name();
@@ -363,6 +389,8 @@ pub fn serve(
         report,
         error: result.err(),
         recovered: false,
+        // Serving ends by a stop: that is its normal end.
+        interrupted: false,
         gripper_failures,
         rt,
     })

@@ -125,3 +125,110 @@ fn serving_refuses_a_fast_paced_mock_and_a_bad_link_instance() {
         "{stderr}"
     );
 }
+
+/// Runs `args` with `config/mock.toml`, sends `signal` after `after`, and returns (exit code,
+/// stdout, stderr).
+fn signalled(args: &[&str], signal: i32, after: std::time::Duration) -> (i32, String, String) {
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let child = bin()
+        .current_dir(&repo)
+        .args(["--config", "config/mock.toml"])
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(after);
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as libc::pid_t, signal) };
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+#[test]
+fn a_replay_stopped_by_sigterm_fails_saying_it_was_interrupted() {
+    // The demo takes about 9 s at the mock's real-time pacing.
+    let (code, out, err) = signalled(
+        &["replay", "config/demo_pick_place"],
+        libc::SIGTERM,
+        std::time::Duration::from_millis(2500),
+    );
+    assert_eq!(code, 1, "stdout {out} stderr {err}");
+    assert!(err.contains("interrupted"), "{err}");
+}
+
+#[test]
+fn a_goto_stopped_by_ctrl_c_fails_but_a_hold_ended_by_it_is_done() {
+    let half_second = std::time::Duration::from_millis(500);
+    let (code, out, err) = signalled(
+        &["goto", "--relative", "0.3", "0", "0"],
+        libc::SIGINT,
+        half_second,
+    );
+    assert_eq!(code, 1, "stdout {out} stderr {err}");
+    assert!(err.contains("interrupted"), "{err}");
+    let (code, out, err) = signalled(&["hold", "--seconds", "30"], libc::SIGINT, half_second);
+    assert_eq!(code, 0, "stdout {out} stderr {err}");
+}
+
+#[test]
+fn limits_too_small_to_plan_with_are_named() {
+    let text = mock_toml().replace("velocity = 0.25", "velocity = 1e-6");
+    assert_refused("crawl.toml", &text, "limits.translation.velocity");
+    let text = mock_toml().replace("jerk = 250.0", "jerk = 1e-300");
+    assert_refused("no-jerk.toml", &text, "limits.translation.jerk");
+}
+
+#[test]
+fn a_profile_ring_beyond_memory_is_named() {
+    let text = mock_toml().replace("ring_capacity = 65536", "ring_capacity = 1000000000000");
+    assert_refused("ring.toml", &text, "profile.ring_capacity");
+}
+
+#[test]
+fn check_config_into_a_closed_pipe_ends_quietly() {
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut child = bin()
+        .current_dir(&repo)
+        .args(["--config", "config/mock.toml", "check-config"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader goes away before the config is printed (`… | head -0`).
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_ne!(out.status.code(), Some(101), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn a_huge_trajectory_is_refused_before_it_is_read() {
+    let dir = std::env::temp_dir().join(format!("osil-cli-huge-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("trajectory.csv");
+    // 5 GB, sparse: nothing on disk.
+    std::fs::File::create(&csv)
+        .unwrap()
+        .set_len(5_000_000_000)
+        .unwrap();
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let out = bin()
+        .current_dir(&repo)
+        .args(["--config", "config/mock.toml", "replay"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("trajectory.csv") && err.contains("5000000000 bytes"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

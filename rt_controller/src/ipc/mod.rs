@@ -6,12 +6,15 @@
 //! cycle through the wait-free queues of the cycle's inbox, [`crate::control::RtBridge`].
 //! [`decode`] turns payloads into
 //! checked commands (replays are assembled and planned there, off the real-time thread), and
-//! [`echo`] is the busy-polling port the transport benchmark measures.
+//! [`echo`] is the busy-polling port the transport benchmark measures. [`instance_lock`]
+//! keeps a second controller off an instance that one already serves.
 
 pub mod decode;
 pub mod echo;
+pub mod instance_lock;
 pub mod link_thread;
 
+pub use instance_lock::{InstanceLock, InstanceLockError};
 pub use link_thread::{LinkSummary, LinkThread};
 
 use osil_shared::ipc::LinkError;
@@ -27,6 +30,9 @@ pub enum PortsError {
         /// iceoryx2's refusal.
         source: LinkError,
     },
+    /// Another controller serves the instance.
+    #[error(transparent)]
+    Taken(#[from] InstanceLockError),
     /// The thread could not be started, or ended before opening its ports.
     #[error("the {thread} thread: {problem}")]
     Thread {
