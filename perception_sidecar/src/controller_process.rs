@@ -47,7 +47,7 @@ pub struct ControllerProcess {
 
 /// The controller config at `path` as a TOML tree, to edit before a child runs with it.
 pub fn read_table(path: &Path) -> Result<toml::Table, FileError> {
-    let text = std::fs::read_to_string(path)
+    let text = osil_shared::bounded::read_text(path, osil_shared::bounded::MAX_SMALL_FILE_BYTES)
         .map_err(|e| FileError::new(path, format!("cannot read: {e}")))?;
     text.parse()
         .map_err(|e| FileError::new(path, format!("not TOML: {e}")))
@@ -139,6 +139,11 @@ impl ControllerProcess {
     /// Its log so far (for failure messages).
     pub fn log_text(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Its process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
     }
 
     /// Whether it is still running.

@@ -367,7 +367,7 @@ fn scripted_sidecar(instance: &str, stop: Arc<AtomicBool>) -> (u64, u64, u64, u6
                 seq: step as u64,
                 time_ns: now,
                 pid: 0,
-                reserved: 0,
+                session: 0,
             },
         )
         .unwrap();

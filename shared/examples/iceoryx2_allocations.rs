@@ -41,7 +41,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         seq: 0,
         time_ns: 0,
         pid: 0,
-        reserved: 0,
+        session: 0,
     };
     let n = 10_000;
     for _ in 0..100 {

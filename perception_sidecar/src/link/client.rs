@@ -27,6 +27,10 @@ use super::heartbeat::HeartbeatThread;
 /// How often waiting calls look at the link.
 const POLL: Duration = Duration::from_micros(500);
 
+/// A controller silent this long (no robot state, no heartbeat: it beats at 20 Hz) is gone;
+/// a wait for it ends with [`LinkClientError::ControllerSilent`].
+pub const CONTROLLER_SILENCE: Duration = Duration::from_millis(500);
+
 /// What went wrong on the link.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkClientError {
@@ -54,6 +58,22 @@ pub enum LinkClientError {
         /// Why, in words.
         detail: String,
     },
+    /// The controller stopped publishing (killed, crashed, or its link thread starved).
+    #[error("the controller went silent: nothing from it for {silent:?} while waiting for {waiting_for}")]
+    ControllerSilent {
+        /// How long nothing came.
+        silent: Duration,
+        /// What the wait was for.
+        waiting_for: String,
+    },
+    /// The controller refused a correction.
+    #[error("the controller refused the correction for command {seq}: {reason}")]
+    CorrectionRefused {
+        /// The alignment command it belonged to.
+        seq: u64,
+        /// Why, as a code name.
+        reason: &'static str,
+    },
     /// The replay has too many or too few waypoints.
     #[error("a replay needs 2–{MAX_REPLAY_WAYPOINTS} waypoints, got {0}")]
     ReplayLength(usize),
@@ -70,6 +90,7 @@ pub struct SidecarLink {
     controller_heartbeat: Subscriber<Heartbeat>,
     heartbeat: HeartbeatThread,
     _link: Link,
+    session: u32,
     next_seq: u64,
     latest_state: Option<RobotState>,
     latest_status: Option<Status>,
@@ -81,6 +102,7 @@ impl SidecarLink {
     /// sidecar are cleaned up on the way.
     pub fn connect(instance: &str) -> Result<Self, LinkClientError> {
         let link = Link::open(instance, "osil-sidecar")?;
+        let session = session_token();
         Ok(Self {
             correction: link.publisher(&ipc::CORRECTION)?,
             command: link.publisher(&ipc::COMMAND)?,
@@ -88,8 +110,9 @@ impl SidecarLink {
             robot_state: link.subscriber(&ipc::ROBOT_STATE)?,
             status: link.subscriber(&ipc::STATUS)?,
             controller_heartbeat: link.subscriber(&ipc::CONTROLLER_HEARTBEAT)?,
-            heartbeat: HeartbeatThread::start(instance)?,
+            heartbeat: HeartbeatThread::start(instance, session)?,
             _link: link,
+            session,
             // Numbers from the clock: a restarted sidecar never reuses an old number.
             next_seq: now_ns(),
             latest_state: None,
@@ -127,6 +150,29 @@ impl SidecarLink {
         self.controller_seen.map(|t| t.elapsed())
     }
 
+    /// An error if the controller has been silent for [`CONTROLLER_SILENCE`] during a wait
+    /// that began at `since` for `what`.
+    /// Reads only the controller's heartbeat: the robot states stay for the caller.
+    fn check_alive(&mut self, since: Instant, what: &str) -> Result<(), LinkClientError> {
+        self.heartbeat.progress();
+        let beat = newest(
+            &self.controller_heartbeat,
+            ipc::CONTROLLER_HEARTBEAT.buffer + 1,
+        );
+        if beat.is_some() {
+            self.controller_seen = Some(Instant::now());
+        }
+        let last = self.controller_seen.map_or(since, |seen| seen.max(since));
+        let silent = last.elapsed();
+        if silent > CONTROLLER_SILENCE {
+            return Err(LinkClientError::ControllerSilent {
+                silent,
+                waiting_for: what.to_string(),
+            });
+        }
+        Ok(())
+    }
+
     /// Waits until the controller publishes its state; returns that state.
     pub fn wait_for_controller(
         &mut self,
@@ -154,9 +200,10 @@ impl SidecarLink {
         what: &str,
         mut pred: impl FnMut(&RobotState) -> bool,
     ) -> Result<RobotState, LinkClientError> {
-        let deadline = Instant::now() + timeout;
+        let start = Instant::now();
+        let deadline = start + timeout;
         loop {
-            self.heartbeat.progress();
+            self.check_alive(start, what)?;
             for _ in 0..=ipc::ROBOT_STATE.buffer {
                 let Ok(Some(sample)) = self.robot_state.receive() else {
                     break;
@@ -198,16 +245,49 @@ impl SidecarLink {
     }
 
     /// Waits for a status about command `seq` in one of `phases`; a fault about it (one
-    /// that is not merely a rejected correction) ends the wait with an error.
+    /// that is not merely a rejected correction) ends the wait with an error, and so does a
+    /// controller that goes silent.
     pub fn await_phase(
         &mut self,
         seq: u64,
         phases: &[Phase],
         timeout: Duration,
     ) -> Result<Status, LinkClientError> {
-        let deadline = Instant::now() + timeout;
+        self.await_answer(seq, phases, timeout, false)
+    }
+
+    /// Like [`Self::await_done`] for an alignment command `seq`, but a correction the
+    /// controller refuses ends the wait at once with [`LinkClientError::CorrectionRefused`].
+    pub fn await_aligned(
+        &mut self,
+        seq: u64,
+        timeout: Duration,
+    ) -> Result<Status, LinkClientError> {
+        self.await_answer(seq, &[Phase::Done], timeout, true)
+    }
+
+    fn await_answer(
+        &mut self,
+        seq: u64,
+        phases: &[Phase],
+        timeout: Duration,
+        refusals_fail: bool,
+    ) -> Result<Status, LinkClientError> {
+        let start = Instant::now();
+        let deadline = start + timeout;
+        let names: Vec<_> = phases.iter().map(|p| p.name()).collect();
+        let what = format!("command {seq} to reach {}", names.join(" or "));
         loop {
-            match command_answer(self.statuses(), seq, phases) {
+            let statuses = self.statuses();
+            if refusals_fail {
+                if let Some(reason) = correction_refusal(&statuses, seq) {
+                    return Err(LinkClientError::CorrectionRefused {
+                        seq,
+                        reason: reason.name(),
+                    });
+                }
+            }
+            match command_answer(statuses, seq, phases) {
                 Some(Ok(s)) => return Ok(s),
                 Some(Err(s)) => {
                     return Err(LinkClientError::Fault {
@@ -218,12 +298,9 @@ impl SidecarLink {
                 }
                 None => {}
             }
+            self.check_alive(start, &what)?;
             if Instant::now() > deadline {
-                let names: Vec<_> = phases.iter().map(|p| p.name()).collect();
-                return Err(LinkClientError::Timeout(
-                    timeout,
-                    format!("command {seq} to reach {}", names.join(" or ")),
-                ));
+                return Err(LinkClientError::Timeout(timeout, what));
             }
             std::thread::sleep(POLL);
         }
@@ -242,6 +319,7 @@ impl SidecarLink {
     fn send(&mut self, mut command: Command) -> Result<u64, LinkClientError> {
         self.heartbeat.progress();
         command.sent_ns = now_ns();
+        command.session = self.session;
         publish(&self.command, command).map_err(|detail| LinkClientError::Send {
             what: "a command",
             detail,
@@ -370,6 +448,26 @@ impl SidecarLink {
             converged,
         )
     }
+}
+
+/// The reason of the first status in `statuses` that reports a correction for alignment
+/// command `seq` refused.
+pub fn correction_refusal(statuses: &[Status], seq: u64) -> Option<Reason> {
+    statuses
+        .iter()
+        .filter(|s| s.command_seq == seq && s.phase == Phase::Aligning.code())
+        .find_map(|s| Reason::from_code(s.reason).filter(|r| *r != Reason::None))
+}
+
+/// A session token for one client: nonzero, and different for every client started on a
+/// host (the clock's nanoseconds mixed with the process id).
+fn session_token() -> u32 {
+    let mixed = now_ns() ^ (u64::from(std::process::id()) << 32);
+    // SplitMix64's finaliser spreads every input bit over the output.
+    let mut z = mixed.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    ((z ^ (z >> 31)) as u32).max(1)
 }
 
 /// The first of `statuses` that answers a wait for command `seq` to reach one of `phases`:

@@ -28,8 +28,9 @@ pub struct HeartbeatThread {
 }
 
 impl HeartbeatThread {
-    /// Starts beating on `instance`.
-    pub fn start(instance: &str) -> Result<Self, LinkError> {
+    /// Starts beating on `instance`, each beat carrying `session` (the token the client's
+    /// commands carry).
+    pub fn start(instance: &str, session: u32) -> Result<Self, LinkError> {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let progress_ns = Arc::new(AtomicU64::new(now_ns()));
@@ -60,7 +61,7 @@ impl HeartbeatThread {
                             seq,
                             time_ns: now,
                             pid: std::process::id(),
-                            reserved: 0,
+                            session,
                         };
                         let _ = publish(&publisher, beat);
                     }

@@ -147,6 +147,14 @@ impl ServedController {
         else {
             return;
         };
+        if self.activity != Activity::None {
+            // The command being carried out gets its answer before the new one is taken.
+            self.report(
+                Phase::Fault,
+                Reason::Superseded,
+                "replaced by a newer command before it finished",
+            );
+        }
         self.command_seq = seq;
         self.subtask = subtask;
         self.error_bits &= !error_bits::WATCHDOG;

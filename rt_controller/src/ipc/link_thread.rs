@@ -22,7 +22,7 @@ use super::decode::{CommandDecoder, Refusal};
 use super::PortsError;
 use crate::control::bridge::{RtBridge, STATE_CAPACITY};
 use crate::profile::fold::{IpcLatency, Percentiles};
-use crate::rt::{now_ns, sleep_until, Clock};
+use crate::rt::{now_ns, set_fifo, sleep_until, Clock};
 
 /// Controller heartbeat period (20 Hz).
 const HEARTBEAT_PERIOD_NS: u64 = 50_000_000;
@@ -136,9 +136,15 @@ impl LinkThread {
         let period_ns = config.link.poll_period_us * 1000;
         let decoder = CommandDecoder::new(config);
         let flag = stop.clone();
+        // Just below the cycle: the thread that stamps the sidecar's heartbeat must not starve
+        // behind other work while the cycle (SCHED_FIFO) runs, or the watchdog trips falsely.
+        let priority = (config.rt.priority - 1).max(1);
         let handle = std::thread::Builder::new()
             .name("ipc-link".into())
             .spawn(move || {
+                if let Err(why) = set_fifo(priority) {
+                    tracing::warn!("link thread: {why}");
+                }
                 let ports = match Ports::open(&instance) {
                     Ok(p) => {
                         let _ = ready_tx.send(Ok(()));
@@ -189,6 +195,9 @@ struct Poller {
     applied_seq: u64,
     heartbeat_seq: u64,
     last_heartbeat_ns: u64,
+    /// The session token of the last command taken: only its heartbeats keep the watchdog
+    /// quiet (None before any command, when nothing moves).
+    owner: Option<u32>,
 }
 
 impl Poller {
@@ -207,6 +216,7 @@ impl Poller {
             applied_seq: 0,
             heartbeat_seq: 0,
             last_heartbeat_ns: 0,
+            owner: None,
         }
     }
 
@@ -234,7 +244,11 @@ impl Poller {
         let grant = newest(&self.ports.clock_grant, ipc::CLOCK_GRANT.buffer + 1);
         for _ in 0..RECEIVE_BUDGET {
             match self.ports.sidecar_heartbeat.receive() {
-                Ok(Some(_)) => self.bridge.saw_sidecar(now),
+                Ok(Some(beat)) => {
+                    if self.owner.is_none_or(|owner| owner == beat.session) {
+                        self.bridge.saw_sidecar(now);
+                    }
+                }
                 _ => break,
             }
         }
@@ -267,7 +281,7 @@ impl Poller {
                 seq: self.heartbeat_seq,
                 time_ns: wall,
                 pid: std::process::id(),
-                reserved: 0,
+                session: 0,
             };
             if let Err(e) = publish(&self.ports.heartbeat, beat) {
                 tracing::warn!("controller heartbeat not sent: {e}");
@@ -288,6 +302,7 @@ impl Poller {
             self.bridge.saw_sidecar(now);
             match self.decoder.decode(&command, &self.commanded) {
                 Ok(Some(checked)) => {
+                    self.owner = Some(command.session);
                     if self.bridge.commands.push(checked).is_err() {
                         self.refuse(Refusal {
                             seq: command.seq,

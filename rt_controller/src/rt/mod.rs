@@ -52,6 +52,22 @@ pub fn has_realtime_kernel() -> bool {
         .unwrap_or(false)
 }
 
+/// Makes the calling thread SCHED_FIFO at `priority`; the error is a one-line warning.
+pub fn set_fifo(priority: i32) -> Result<(), String> {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: `param` is a valid sched_param; 0 means the calling thread.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+        Ok(())
+    } else {
+        Err(format!(
+            "SCHED_FIFO priority {priority} refused: {} (needs CAP_SYS_NICE or rtprio in limits.conf)",
+            std::io::Error::last_os_error()
+        ))
+    }
+}
+
 /// Makes the calling thread real-time as far as permitted; never fails, warns instead.
 pub fn setup_current_thread(config: &RtConfig) -> RtSetup {
     let mut setup = RtSetup::default();
@@ -71,18 +87,9 @@ pub fn setup_current_thread(config: &RtConfig) -> RtSetup {
             ));
         }
     }
-    let param = libc::sched_param {
-        sched_priority: config.priority,
-    };
-    // SAFETY: `param` is a valid sched_param; 0 means the calling thread.
-    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
-        setup.fifo = true;
-    } else {
-        setup.warnings.push(format!(
-            "SCHED_FIFO priority {} refused: {} (needs CAP_SYS_NICE or rtprio in limits.conf)",
-            config.priority,
-            std::io::Error::last_os_error()
-        ));
+    match set_fifo(config.priority) {
+        Ok(()) => setup.fifo = true,
+        Err(why) => setup.warnings.push(why),
     }
     if let Some(cpu) = config.cpu {
         if core_affinity::set_for_current(core_affinity::CoreId { id: cpu }) {

@@ -115,6 +115,8 @@ coded_enum! {
         GripperFailed = 12 => "gripper-failed",
         /// The connection to the arm failed (or the arm reported another error).
         ArmFailed = 13 => "arm-failed",
+        /// A newer command replaced this one before it finished.
+        Superseded = 14 => "superseded",
     }
 }
 
@@ -258,6 +260,11 @@ pub struct Command {
     pub waypoint_count: u32,
     /// `ReplayChunk`: the waypoints (the first `waypoint_count` are valid).
     pub waypoints: [Waypoint; REPLAY_CHUNK_LEN],
+    /// The sender's session token (its heartbeats carry the same): while its command runs,
+    /// the controller's watchdog trusts only heartbeats of this session.
+    pub session: u32,
+    /// Padding (zero).
+    pub reserved: u32,
 }
 
 impl Command {
@@ -275,6 +282,8 @@ impl Command {
             chunk_count: 0,
             waypoint_count: 0,
             waypoints: [Waypoint::ZERO; REPLAY_CHUNK_LEN],
+            session: 0,
+            reserved: 0,
         }
     }
 }
@@ -344,8 +353,8 @@ pub struct Heartbeat {
     pub time_ns: u64,
     /// Sender's process id.
     pub pid: u32,
-    /// Padding (zero).
-    pub reserved: u32,
+    /// The sender's session token, as its commands carry it (0 from the controller).
+    pub session: u32,
 }
 
 /// Virtual time (`sim/clock`, sidecar → controller): a controller on the virtual clock may

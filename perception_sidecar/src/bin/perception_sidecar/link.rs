@@ -76,6 +76,7 @@ pub fn run_link(config: &Path, action: &LinkAction) -> anyhow::Result<()> {
         .wait_for_controller(Duration::from_secs(10))
         .with_context(|| format!("no controller serving osil/{}", config.link.instance))?;
     let subtask = 1;
+    let mut aligning = false;
     let done = match action {
         LinkAction::State => None,
         LinkAction::Hold => Some(link.hold(subtask)?),
@@ -112,11 +113,14 @@ pub fn run_link(config: &Path, action: &LinkAction) -> anyhow::Result<()> {
             );
             let capture = link.wait_for_controller(Duration::from_secs(1))?.time_ns;
             link.send_correction(subtask, &delta, capture, true)?;
+            aligning = true;
             Some(align)
         }
     };
-    if let Some(seq) = done {
-        link.await_done(seq, MOTION_TIMEOUT)?;
+    match done {
+        Some(seq) if aligning => drop(link.await_aligned(seq, MOTION_TIMEOUT)?),
+        Some(seq) => drop(link.await_done(seq, MOTION_TIMEOUT)?),
+        None => {}
     }
     let end = link.wait_for_controller(Duration::from_secs(1))?;
     println!("{}", state_json(&end));

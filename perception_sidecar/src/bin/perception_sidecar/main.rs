@@ -68,6 +68,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    osil_shared::cli::restore_sigpipe();
     let cli = Cli::parse();
     exit_code(match &cli.command {
         Command::Align(args) => align::run(args).map(|()| true),
