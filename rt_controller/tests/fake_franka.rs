@@ -181,3 +181,47 @@ fn the_robot_vanishing_mid_motion_is_an_error_not_a_crash() {
         other => panic!("expected a contained failure, got {other:?}"),
     }
 }
+
+/// Writes `bytes` to the fake at `address` and leaves the connection open for `hold`.
+fn hostile_client(address: &str, bytes: &[u8], hold: std::time::Duration) -> std::net::TcpStream {
+    use std::io::Write;
+    let mut stream = std::net::TcpStream::connect((address, 1337)).unwrap();
+    let _ = stream.write_all(bytes);
+    std::thread::sleep(hold);
+    stream
+}
+
+/// A header: command, id, size (the whole message's), little-endian as libfranka-rs sends it.
+fn header(command: u32, id: u32, size: u32) -> Vec<u8> {
+    [command, id, size]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect()
+}
+
+#[test]
+fn hostile_clients_do_not_keep_a_proper_client_from_the_fake() {
+    let _serial = serial();
+    let address = "127.0.0.19";
+    let config = franka_config_for(address);
+    let fake = FakeFranka::start(address, 5, &config.arm.sim).unwrap();
+    let short = std::time::Duration::from_millis(50);
+    // An idle connection that never speaks, kept open through the proper client's motion.
+    let _idle = hostile_client(address, &[], short);
+    // A header claiming 4 GiB: refused without allocating it.
+    let _huge = hostile_client(address, &header(1, 1, u32::MAX), short);
+    // A MOVE with a junk body from a client that never connected.
+    let mut junk = header(1, 2, 12 + 56);
+    junk.extend(std::iter::repeat_n(0xAB, 56));
+    let _junk = hostile_client(address, &junk, short);
+    // Noise.
+    let noise: Vec<u8> = (0..2000u32)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+        .collect();
+    drop(hostile_client(address, &noise, short));
+    let outcome = run(&config, 0.03, 0.0).unwrap();
+    assert!(outcome.error.is_none(), "{:?}", outcome.error);
+    let stats = fake.stats();
+    assert_eq!((stats.motions, stats.reflexes), (1, 0), "{stats:?}");
+    assert_eq!(fake.robot_mode(), robot_mode::IDLE);
+}

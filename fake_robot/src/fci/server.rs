@@ -7,7 +7,7 @@ use std::net::{IpAddr, SocketAddr, TcpListener, TcpStream, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crossbeam::queue::ArrayQueue;
 use nalgebra::Isometry3;
@@ -50,7 +50,8 @@ struct Shared {
     sim: SimPanda,
     server_version: u16,
     client_udp: Option<SocketAddr>,
-    tcp: Option<TcpStream>,
+    /// The client that connected and owns the arm: its stream and its number.
+    owner: Option<(u64, TcpStream)>,
     state: RobotStateWire,
     move_command_id: Option<u32>,
     latest_command: Option<RobotCommandWire>,
@@ -59,8 +60,9 @@ struct Shared {
 }
 
 impl Shared {
+    /// Sends `response` to the owning client (whose request, or whose motion, it answers).
     fn respond<T: serde::Serialize>(&mut self, response: &T) {
-        if let Some(tcp) = self.tcp.as_mut() {
+        if let Some((_, tcp)) = self.owner.as_mut() {
             let _ = tcp.write_all(&wire::encode(response));
         }
     }
@@ -122,7 +124,7 @@ impl FakeFranka {
             sim,
             server_version,
             client_udp: None,
-            tcp: None,
+            owner: None,
             state,
             move_command_id: None,
             latest_command: None,
@@ -187,23 +189,55 @@ impl Drop for FakeFranka {
     }
 }
 
-fn serve_tcp(listener: TcpListener, shared: &Mutex<Shared>, stop: &AtomicBool) {
+/// Longest request the fake reads (bytes); libfranka's longest is a few hundred. A header
+/// claiming more is a protocol violation: the connection is closed, nothing is allocated.
+pub const MAX_REQUEST_BYTES: usize = 4096;
+/// A new connection must send its CONNECT within this time, or it is closed.
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
+/// Connections served at once; more are closed on accept.
+pub const MAX_CLIENTS: usize = 8;
+/// A client that does not take a response within this time is dropped.
+const WRITE_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// Accepts clients and serves each on its own thread, so that no client (an idle one, a
+/// slow one, a hostile one) keeps another from being served.
+fn serve_tcp(listener: TcpListener, shared: &Arc<Mutex<Shared>>, stop: &Arc<AtomicBool>) {
+    let mut clients: Vec<JoinHandle<()>> = Vec::new();
+    let mut next_id = 0u64;
     while !stop.load(Ordering::Acquire) {
+        clients.retain(|c| !c.is_finished());
         match listener.accept() {
-            Ok((stream, peer)) => serve_client(stream, peer, shared, stop),
-            Err(e) if e.kind() == ErrorKind::WouldBlock => {
-                std::thread::sleep(Duration::from_millis(5))
+            Ok((stream, peer)) if clients.len() < MAX_CLIENTS => {
+                next_id += 1;
+                let (id, shared, stop) = (next_id, shared.clone(), stop.clone());
+                let spawned = std::thread::Builder::new()
+                    .name(format!("fake-franka-client-{id}"))
+                    .spawn(move || serve_client(stream, peer, id, &shared, &stop));
+                if let Ok(handle) = spawned {
+                    clients.push(handle);
+                }
             }
+            // Full: the connection is closed as it is dropped.
+            Ok(_) => {}
             Err(_) => std::thread::sleep(Duration::from_millis(5)),
         }
     }
+    for client in clients {
+        let _ = client.join();
+    }
 }
 
-/// Reads exactly `buf.len()` bytes, giving up when the server stops or the peer leaves.
-fn read_full(stream: &mut TcpStream, buf: &mut [u8], stop: &AtomicBool) -> bool {
+/// Reads exactly `buf.len()` bytes, giving up when the server stops, the peer leaves, or
+/// `deadline` passes.
+fn read_full(
+    stream: &mut TcpStream,
+    buf: &mut [u8],
+    stop: &AtomicBool,
+    deadline: Option<Instant>,
+) -> bool {
     let mut filled = 0;
     while filled < buf.len() {
-        if stop.load(Ordering::Acquire) {
+        if stop.load(Ordering::Acquire) || deadline.is_some_and(|d| Instant::now() > d) {
             return false;
         }
         match stream.read(&mut buf[filled..]) {
@@ -220,30 +254,57 @@ fn read_full(stream: &mut TcpStream, buf: &mut [u8], stop: &AtomicBool) -> bool 
     true
 }
 
+/// Reads one request (header and body), if the peer sends a whole one of a size the
+/// protocol allows before `deadline`.
+fn read_request(
+    stream: &mut TcpStream,
+    stop: &AtomicBool,
+    deadline: Option<Instant>,
+) -> Option<(CommandHeader, Vec<u8>)> {
+    let mut header_bytes = [0u8; HEADER_SIZE];
+    if !read_full(stream, &mut header_bytes, stop, deadline) {
+        return None;
+    }
+    let header = wire::decode::<CommandHeader>(&header_bytes)?;
+    let size = header.size as usize;
+    if !(HEADER_SIZE..=MAX_REQUEST_BYTES).contains(&size) {
+        return None;
+    }
+    let mut body = vec![0u8; size - HEADER_SIZE];
+    read_full(stream, &mut body, stop, deadline).then_some((header, body))
+}
+
+/// One connection: it must begin with a CONNECT (within [`CONNECT_TIMEOUT`]) while no other
+/// client owns the arm; then its requests are served until it leaves. Anything else — another
+/// request first, a second owner, an oversized or cut-off request — closes it.
 fn serve_client(
     mut stream: TcpStream,
     peer: SocketAddr,
+    id: u64,
     shared: &Mutex<Shared>,
     stop: &AtomicBool,
 ) {
     let _ = stream.set_nonblocking(false);
     let _ = stream.set_read_timeout(Some(Duration::from_millis(50)));
+    let _ = stream.set_write_timeout(Some(WRITE_TIMEOUT));
     let _ = stream.set_nodelay(true);
-    lock(shared).tcp = stream.try_clone().ok();
-    let mut header_bytes = [0u8; HEADER_SIZE];
-    while read_full(&mut stream, &mut header_bytes, stop) {
-        let Some(header) = wire::decode::<CommandHeader>(&header_bytes) else {
-            break;
-        };
-        let mut body = vec![0u8; (header.size as usize).saturating_sub(HEADER_SIZE)];
-        if !read_full(&mut stream, &mut body, stop) {
+    let Some((header, body)) =
+        read_request(&mut stream, stop, Some(Instant::now() + CONNECT_TIMEOUT))
+    else {
+        return;
+    };
+    if header.command != command::CONNECT || !connect(&header, &body, &stream, peer, id, shared) {
+        return;
+    }
+    while let Some((header, body)) = read_request(&mut stream, stop, None) {
+        if header.command == command::CONNECT {
             break;
         }
-        handle_request(&header, &body, peer, &mut lock(shared));
+        handle_request(&header, &body, &mut lock(shared));
     }
     let mut s = lock(shared);
+    s.owner = None;
     s.client_udp = None;
-    s.tcp = None;
     if s.sim.in_motion() {
         s.sim.end_motion();
         s.move_command_id = None;
@@ -252,36 +313,70 @@ fn serve_client(
     }
 }
 
+/// Answers a CONNECT; whether the client now owns the arm (a compatible version, and no
+/// other owner: a second client's CONNECT gets no answer and its connection is closed).
+fn connect(
+    header: &CommandHeader,
+    body: &[u8],
+    stream: &TcpStream,
+    peer: SocketAddr,
+    id: u64,
+    shared: &Mutex<Shared>,
+) -> bool {
+    let Some(req) = wire::decode::<wire::ConnectRequest>(body) else {
+        return false;
+    };
+    let mut s = lock(shared);
+    if s.owner.is_some() {
+        return false;
+    }
+    let Ok(own) = stream.try_clone() else {
+        return false;
+    };
+    let compatible = req.version == s.server_version;
+    let version = s.server_version;
+    s.owner = Some((id, own));
+    s.respond(&wire::ConnectResponse {
+        header: CommandHeader {
+            command: command::CONNECT,
+            command_id: header.command_id,
+            size: (HEADER_SIZE + 3) as u32,
+        },
+        status: u8::from(!compatible),
+        version,
+    });
+    if compatible {
+        // The state goes to the connected peer's address only, at the port it asked for.
+        s.client_udp = Some(SocketAddr::new(peer.ip(), req.udp_port));
+    } else {
+        s.owner = None;
+    }
+    compatible
+}
+
 // Long because it is the protocol's dispatch: one arm per FCI request libfranka-rs sends (connect,
 // move, stop, recovery, the setters), each short, in the order libfranka's `command` module lists
 // them.
-fn handle_request(header: &CommandHeader, body: &[u8], peer: SocketAddr, s: &mut Shared) {
+fn handle_request(header: &CommandHeader, body: &[u8], s: &mut Shared) {
     let (cmd, id) = (header.command, header.command_id);
     match cmd {
-        command::CONNECT => {
-            let Some(req) = wire::decode::<wire::ConnectRequest>(body) else {
-                return;
-            };
-            let compatible = req.version == s.server_version;
-            let header = CommandHeader {
-                command: cmd,
-                command_id: id,
-                size: (HEADER_SIZE + 3) as u32,
-            };
-            let version = s.server_version;
-            s.respond(&wire::ConnectResponse {
-                header,
-                status: u8::from(!compatible),
-                version,
-            });
-            if compatible {
-                s.client_udp = Some(SocketAddr::new(peer.ip(), req.udp_port));
-            }
-        }
         command::MOVE => {
             let Some(req) = wire::decode::<wire::MoveRequest>(body) else {
+                s.status_response(cmd, id, move_status::INVALID_ARGUMENT_REJECTED);
                 return;
             };
+            // The modes libfranka-rs 0.9 can send: controller 0–2, motion generator 0–3.
+            let deviations = req
+                .maximum_path_deviation
+                .iter()
+                .chain(&req.maximum_goal_deviation);
+            if req.controller_mode > 2
+                || req.motion_generator_mode > 3
+                || !deviations.into_iter().all(|d| d.is_finite() && *d >= 0.0)
+            {
+                s.status_response(cmd, id, move_status::INVALID_ARGUMENT_REJECTED);
+                return;
+            }
             if s.sim.begin_motion().is_err() || s.move_command_id.is_some() {
                 s.status_response(cmd, id, move_status::COMMAND_NOT_POSSIBLE_REJECTED);
                 return;

@@ -40,6 +40,8 @@ pub mod move_status {
     pub const PREEMPTED: u8 = 2;
     /// Not possible in the current mode.
     pub const COMMAND_NOT_POSSIBLE_REJECTED: u8 = 3;
+    /// A field of the request is out of range.
+    pub const INVALID_ARGUMENT_REJECTED: u8 = 5;
     /// Aborted by a reflex.
     pub const REFLEX_ABORTED: u8 = 6;
 }

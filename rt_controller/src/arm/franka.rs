@@ -71,6 +71,9 @@ fn state_from(robot_state: &RobotState, fallback: &ArmState, gripper_width_m: f6
     }
 }
 
+/// How long connecting to the robot may take.
+const CONNECT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
+
 impl FrankaArm {
     /// Connects to the FCI at `config.address` (`name` tells reports which arm this is).
     pub fn connect(config: &FrankaConfig, name: &'static str) -> Result<Self, ArmError> {
@@ -79,7 +82,24 @@ impl FrankaArm {
             RealtimePolicy::Ignore => RealtimeConfig::Ignore,
         };
         let address = config.address.clone();
-        let robot = catch_unwind(|| Robot::new(&address, realtime, None))
+        // libfranka-rs waits for the robot's answer without a timeout: it connects on a
+        // thread of its own, and a robot that does not answer in time is an error (the
+        // thread is left to end with the connection).
+        let (tx, rx) = std::sync::mpsc::channel();
+        let target = address.clone();
+        std::thread::Builder::new()
+            .name("franka-connect".into())
+            .spawn(move || {
+                let _ = tx.send(catch_unwind(|| Robot::new(&target, realtime, None)));
+            })
+            .map_err(|e| ArmError::Connection(format!("{address}: starting to connect: {e}")))?;
+        let connected = rx.recv_timeout(CONNECT_TIMEOUT).map_err(|_| {
+            ArmError::Connection(format!(
+                "{address}: no answer within {} s (is FCI enabled in Desk, and no other client connected?)",
+                CONNECT_TIMEOUT.as_secs()
+            ))
+        })?;
+        let robot = connected
             .map_err(|p| ArmError::Panic(panic_message(p)))?
             .map_err(|e| match arm_error_from(e) {
                 ArmError::Connection(m) => ArmError::Connection(format!("{address}: {m}")),
