@@ -186,3 +186,47 @@ fn a_replay_ending_beyond_the_workspace_stops_on_its_boundary_within_limits() {
     );
     assert_eq!(handler.inner.stats().generator_failures, 0);
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// Braking from any motion state — a tracked replay, then a retarget, then the brake, at
+    /// any moment — stays within the limits by finite differences. (Found by the soak: a
+    /// phase- or time-synchronised brake made rsruckig exceed an axis's jerk up to 2.4× when
+    /// that axis had to overshoot; the brake now stops each axis on its own.)
+    #[test]
+    fn braking_from_any_motion_state_stays_within_the_limits(
+        tracked_ms in 20..700usize,
+        coast_ms in 1..300usize,
+        moved_ms in 1..250usize,
+        scale in -2.0..2.0f64,
+    ) {
+        use osil_fake_robot::limit_check::FiniteDifferenceMonitor;
+        use rt_controller::motion::generator::CartesianGenerator;
+        let c = common::config("mock.toml");
+        let start = common::start_pose(&c);
+        let mut generator = CartesianGenerator::new(&start, &c.limits, &c.workspace);
+        generator.reset_at(&start);
+        let mut monitor = FiniteDifferenceMonitor::new(&start, c.limits, 1e-6);
+        let path = |t: f64| {
+            Translation3::new(0.03 * scale * (2.0 * t).sin(), 0.02 * t.min(1.0), -0.01 * scale * t)
+                * start
+                * UnitQuaternion::from_euler_angles(0.02 * scale * t, 0.1 * t, 0.05 * scale * t)
+        };
+        for i in 0..tracked_ms + coast_ms + moved_ms + 600 {
+            let t = i as f64 * 1e-3;
+            if i < tracked_ms {
+                generator.track(&path(t), &path(t + 1e-3), 1e-3);
+            } else if i == tracked_ms + coast_ms {
+                let turn = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.1 * scale);
+                let target = Translation3::new(0.01 * scale, -0.02, 0.015) * generator.pose() * turn;
+                generator.set_target(&target);
+            } else if i == tracked_ms + coast_ms + moved_ms {
+                generator.brake();
+            }
+            let pose = generator.step(1).unwrap();
+            let checked = monitor.observe(&pose, 1e-3);
+            prop_assert!(checked.is_ok(), "cycle {}: {:?}", i, checked);
+        }
+    }
+}

@@ -214,7 +214,10 @@ impl CartesianGenerator {
             self.input.target_acceleration[i] = 0.0;
         }
         self.input.control_interface = ControlInterface::Velocity;
-        self.input.synchronization = Synchronization::Phase;
+        // Each axis stops on its own: with phase or time synchronisation rsruckig 3.0.1 let an
+        // axis that must overshoot zero velocity exceed its jerk limit up to 2.4× (found by
+        // the soak; `tests/limits.rs` keeps it so).
+        self.input.synchronization = Synchronization::None;
         self.mode = GeneratorMode::Braking;
         self.settled = false;
     }
