@@ -7,6 +7,7 @@
 
 use std::fs::{File, OpenOptions, TryLockError};
 use std::io::{Read, Seek, SeekFrom, Write};
+use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 use std::path::PathBuf;
 
 /// Why the instance could not be taken.
@@ -57,15 +58,29 @@ impl InstanceLock {
             problem,
         };
         if let Some(dir) = lock.parent() {
-            std::fs::create_dir_all(dir).map_err(io)?;
+            if !dir.is_dir() {
+                std::fs::create_dir_all(dir).map_err(io)?;
+                // Shared like /tmp (sticky, writable by all): another user's controller can
+                // lock its own instances beside ours. Best effort: a failure changes nothing.
+                let _ = std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o1777));
+            }
         }
-        let mut file = OpenOptions::new()
+        let writable = OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
             .truncate(false)
-            .open(&lock)
-            .map_err(io)?;
+            .mode(0o666)
+            .open(&lock);
+        // Another user's lock file opens read-only: flock needs no write access, only our pid
+        // then goes unwritten.
+        let mut file = match writable {
+            Ok(file) => file,
+            Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => {
+                File::open(&lock).map_err(io)?
+            }
+            Err(e) => return Err(io(e)),
+        };
         match file.try_lock() {
             Ok(()) => {}
             Err(TryLockError::WouldBlock) => {
@@ -80,9 +95,11 @@ impl InstanceLock {
             }
             Err(TryLockError::Error(e)) => return Err(io(e)),
         }
-        file.set_len(0).map_err(io)?;
-        file.seek(SeekFrom::Start(0)).map_err(io)?;
-        writeln!(file, "{}", std::process::id()).map_err(io)?;
+        // The pid is for the next one's message only; the lock holds without it.
+        let _ = file
+            .set_len(0)
+            .and_then(|()| file.seek(SeekFrom::Start(0)))
+            .and_then(|_| writeln!(file, "{}", std::process::id()));
         Ok(Self { _file: file })
     }
 }
