@@ -132,3 +132,67 @@ fn damaged_demos_are_refused_naming_the_file_and_the_row() {
     assert!(evidence.contains("was cut off mid-write"), "{evidence}");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn a_demo_that_grasps_below_the_workspace_floor_is_refused_at_planning() {
+    let root = std::env::temp_dir().join(format!("osil-floor-demo-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let demo = root.join("tea");
+    demonstrate(Task::Tea, &Task::Tea.scene(), &demo, 1).unwrap();
+    // The rig's floor above the teacher's fingertips (8 mm): the tea bag's grasp is below it.
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mock = std::fs::read_to_string(repo.join("config/mock.toml")).unwrap();
+    let config = root.join("high_floor.toml");
+    std::fs::write(
+        &config,
+        mock.replace("min = [0.15, -0.6, 0.005]", "min = [0.15, -0.6, 0.010]"),
+    )
+    .unwrap();
+    let out = sidecar()
+        .args(["plan", "--planner", "ground-truth", "--config"])
+        .arg(&config)
+        .arg(&demo)
+        .arg("--out")
+        .arg(root.join("plan"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    for expected in [
+        "plan refused",
+        "subtasks[2].replay[",
+        "pick tea_bag",
+        "below [workspace] min[2] = 0.01 m",
+    ] {
+        assert!(err.contains(expected), "`{expected}` in: {err}");
+    }
+    assert!(
+        !root.join("plan").join("plan.json").exists(),
+        "a refused plan is not written"
+    );
+    // With the rig's own floor (5 mm) the same demo plans, and `plan --check` agrees.
+    let out = sidecar()
+        .args(["plan", "--planner", "ground-truth", "--config"])
+        .arg(repo.join("config/mock.toml"))
+        .arg(&demo)
+        .arg("--out")
+        .arg(root.join("plan"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = sidecar()
+        .args(["plan", "--config"])
+        .arg(&config)
+        .arg("--check")
+        .arg(root.join("plan"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("below [workspace] min[2]"), "{err}");
+}

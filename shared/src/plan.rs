@@ -10,7 +10,7 @@ use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
 use crate::camera::CameraIntrinsics;
-use crate::config::ConfigError;
+use crate::config::{ConfigError, WorkspaceBox};
 use crate::demo::DemoSample;
 use crate::field::FieldError;
 use crate::frame::{Mask, RgbdFrame};
@@ -123,6 +123,60 @@ impl Plan {
         }
         Ok(())
     }
+}
+
+impl Plan {
+    /// The first replay waypoint that puts the TCP outside `workspace` when the replay runs
+    /// from the demo's keyframe pose — the demonstrator went where the controller never lets
+    /// the arm go, so the subtask cannot work — named by subtask and waypoint, with the bound
+    /// it crosses, by how much, and what would fix it. Subtasks without a keyframe pose are
+    /// not checked.
+    pub fn check_workspace(&self, workspace: &WorkspaceBox) -> Result<(), FieldError> {
+        for (k, s) in self.subtasks.iter().enumerate() {
+            let Some(key) = s
+                .keyframe_pose
+                .and_then(|rows| isometry_from_rows(&rows).ok())
+            else {
+                continue;
+            };
+            for (j, sample) in s.replay.iter().enumerate() {
+                let Ok(relative) = isometry_from_rows(&sample.relative) else {
+                    continue;
+                };
+                let p = (key * relative).translation.vector;
+                if let Some(why) = outside(workspace, &[p.x, p.y, p.z]) {
+                    return Err(FieldError::new(
+                        format!("subtasks[{k}].replay[{j}]"),
+                        format!(
+                            "({}) puts the TCP at [{:.4}, {:.4}, {:.4}] m, {why}: the demonstration left the workspace the controller keeps the arm in, so this subtask cannot run. Record it again inside the workspace, or move that bound if it is safe on this rig",
+                            s.name, p.x, p.y, p.z
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// How `p` lies outside `workspace` (which bound, by how much), if it does.
+fn outside(workspace: &WorkspaceBox, p: &[f64; 3]) -> Option<String> {
+    (0..3).find_map(|i| {
+        let (lo, hi) = (workspace.min[i], workspace.max[i]);
+        if p[i] < lo {
+            Some(format!(
+                "{:.1} mm below [workspace] min[{i}] = {lo} m",
+                (lo - p[i]) * 1e3
+            ))
+        } else if p[i] > hi {
+            Some(format!(
+                "{:.1} mm beyond [workspace] max[{i}] = {hi} m",
+                (p[i] - hi) * 1e3
+            ))
+        } else {
+            None
+        }
+    })
 }
 
 /// The replay of `samples` (from the keyframe to the subtask's end) relative to the
@@ -289,5 +343,31 @@ mod tests {
         let mut p = plan();
         p.subtasks.push(p.subtasks[0].clone());
         assert!(refused(&p).contains("subtasks[1].align_frames"));
+    }
+
+    #[test]
+    fn a_replay_that_leaves_the_workspace_is_named_with_the_bound_and_the_margin() {
+        let workspace = WorkspaceBox {
+            min: [0.15, -0.6, 0.005],
+            max: [0.85, 0.6, 0.9],
+        };
+        let mut p = plan();
+        // Keyframe 4 mm above the floor, the replay going 1 cm along x then 0.9 mm down.
+        p.subtasks[0].keyframe_pose =
+            Some(isometry_to_rows(&Isometry3::translation(0.4, 0.0, 0.0059)));
+        assert!(p.check_workspace(&workspace).is_ok());
+        p.subtasks[0].replay[1].relative =
+            isometry_to_rows(&Isometry3::translation(0.01, 0.0, -0.0011));
+        let e = p.check_workspace(&workspace).unwrap_err();
+        assert_eq!(e.field, "subtasks[0].replay[1]");
+        assert!(
+            e.problem
+                .contains("0.2 mm below [workspace] min[2] = 0.005 m")
+                && e.problem.contains("press button"),
+            "{e}"
+        );
+        // Without the keyframe pose nothing is known to check.
+        p.subtasks[0].keyframe_pose = None;
+        assert!(p.check_workspace(&workspace).is_ok());
     }
 }

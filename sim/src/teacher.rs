@@ -89,6 +89,9 @@ struct Sample {
     pose: KeyPose,
 }
 
+/// The lowest a demonstrating hand takes the fingertips above the table (m).
+pub const MIN_TIP_HEIGHT_M: f64 = 0.008;
+
 /// Performs the key poses like a person: minimum-jerk segments at a speed drawn per segment,
 /// sideways bulges on alignment moves, pauses, and tremor.
 ///
@@ -134,10 +137,15 @@ fn humanise(poses: &[KeyPose], rng: &mut SmallRng) -> Vec<Sample> {
             let s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
             let tip = a.tip + (b.tip - a.tip) * s + bulge * (std::f64::consts::PI * tau).sin();
             t += dt;
+            let mut tip = tip + shake(t);
+            // The fingers meet the table: a person's grip stops above it (a thin object is
+            // taken a little above its middle), and so never leaves a workspace whose floor
+            // lies at or below that height.
+            tip.z = tip.z.max(MIN_TIP_HEIGHT_M);
             samples.push(Sample {
                 t_s: t,
                 pose: KeyPose {
-                    tip: tip + shake(t),
+                    tip,
                     yaw: a.yaw + (b.yaw - a.yaw) * s,
                     width_m: a.width_m + (b.width_m - a.width_m) * s,
                     subtask: b.subtask,
@@ -153,7 +161,11 @@ fn humanise(poses: &[KeyPose], rng: &mut SmallRng) -> Vec<Sample> {
                 samples.push(Sample {
                     t_s: t,
                     pose: KeyPose {
-                        tip: rest.tip - shake(t - dt) + shake(t),
+                        tip: {
+                            let mut tip = rest.tip - shake(t - dt) + shake(t);
+                            tip.z = tip.z.max(MIN_TIP_HEIGHT_M);
+                            tip
+                        },
                         ..rest
                     },
                 });

@@ -44,15 +44,18 @@ pub enum ClockChoice {
 pub struct TrialsOptions {
     /// The task.
     pub task: Task,
-    /// How many trials.
+    /// How many trials (on each demonstration).
     pub trials: usize,
+    /// How many demonstrations, taught with seeds `seed … seed + demos − 1`; with one, its
+    /// demo and plan are `out/demo` and `out/plan`, with more `out/demos/<seed>/{demo,plan}`.
+    pub demos: usize,
     /// The arm.
     pub arm: ArmChoice,
     /// The planner.
     pub planner: PlannerChoice,
     /// The clock.
     pub clock: ClockChoice,
-    /// Seed of the demo, the scenes and the sensor noise.
+    /// Seed of the (first) demo, the scenes and the sensor noise.
     pub seed: u64,
     /// Output directory.
     pub out: PathBuf,

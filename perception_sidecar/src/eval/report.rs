@@ -50,8 +50,13 @@ pub struct SubtaskReport {
 /// One trial.
 #[derive(Debug, Clone, Serialize)]
 pub struct TrialReport {
-    /// Its number (0-based).
+    /// Its number (0-based) on its demonstration.
     pub index: usize,
+    /// The seed of the demonstration it ran the plan of.
+    pub demo_seed: u64,
+    /// Why it failed, by name: `<subtask>: <failure kind>`, or `task-check` when every
+    /// subtask finished but the task's check did not pass.
+    pub failure: Option<String>,
     /// The task's own check.
     pub success: bool,
     /// What the check measured.
@@ -62,6 +67,92 @@ pub struct TrialReport {
     pub time_s: f64,
     /// Wall time of the trial (s).
     pub wall_s: f64,
+}
+
+/// How the trials on one demonstration went.
+#[derive(Debug, Clone, Serialize)]
+pub struct DemoReport {
+    /// The seed the teacher demonstrated with.
+    pub seed: u64,
+    /// Trials run on its plan (0 when planning refused it).
+    pub trials: usize,
+    /// Successful trials / trials (0 when refused).
+    pub success_rate: f64,
+    /// ΔT estimates per subtask attempted.
+    pub mean_iterations: f64,
+    /// Failed trials by failure name.
+    pub failures: std::collections::BTreeMap<String, usize>,
+    /// Why the demonstration could not be planned, if it could not.
+    pub refused: Option<String>,
+}
+
+/// How far the demonstrations' success rates spread.
+#[derive(Debug, Clone, Serialize)]
+pub struct DemoSpread {
+    /// The lowest success rate of a demonstration.
+    pub min_success_rate: f64,
+    /// The highest.
+    pub max_success_rate: f64,
+    /// The seed of the worst demonstration (the first of equals).
+    pub worst_seed: u64,
+}
+
+/// A demonstration the planner refused, with why; its trials count as failed.
+#[derive(Debug, Clone)]
+pub struct RefusedDemo {
+    /// Its seed.
+    pub seed: u64,
+    /// The planner's (or the plan check's) error.
+    pub why: String,
+}
+
+/// Per-demonstration results of `trials` (planning refusals included) and their spread.
+pub fn demo_reports(
+    trials: &[TrialReport],
+    refused: &[RefusedDemo],
+    seeds: impl Iterator<Item = u64>,
+) -> (Vec<DemoReport>, DemoSpread) {
+    let demos: Vec<DemoReport> = seeds
+        .map(|seed| {
+            if let Some(r) = refused.iter().find(|r| r.seed == seed) {
+                return DemoReport {
+                    seed,
+                    trials: 0,
+                    success_rate: 0.0,
+                    mean_iterations: 0.0,
+                    failures: Default::default(),
+                    refused: Some(r.why.clone()),
+                };
+            }
+            let own: Vec<&TrialReport> = trials.iter().filter(|t| t.demo_seed == seed).collect();
+            let mut failures = std::collections::BTreeMap::new();
+            for why in own.iter().filter_map(|t| t.failure.clone()) {
+                *failures.entry(why).or_insert(0) += 1;
+            }
+            let counts: Vec<usize> = own
+                .iter()
+                .flat_map(|t| t.subtasks.iter().map(|s| s.iterations))
+                .collect();
+            DemoReport {
+                seed,
+                trials: own.len(),
+                success_rate: own.iter().filter(|t| t.success).count() as f64
+                    / own.len().max(1) as f64,
+                mean_iterations: counts.iter().sum::<usize>() as f64 / counts.len().max(1) as f64,
+                failures,
+                refused: None,
+            }
+        })
+        .collect();
+    let worst = demos
+        .iter()
+        .min_by(|a, b| a.success_rate.total_cmp(&b.success_rate));
+    let spread = DemoSpread {
+        min_success_rate: worst.map_or(0.0, |d| d.success_rate),
+        max_success_rate: demos.iter().map(|d| d.success_rate).fold(0.0, f64::max),
+        worst_seed: worst.map_or(0, |d| d.seed),
+    };
+    (demos, spread)
 }
 
 /// The loop's latencies.
@@ -132,6 +223,10 @@ pub struct Report {
     pub latency: LatencyProfile,
     /// Every trial.
     pub trials: Vec<TrialReport>,
+    /// Each demonstration's results.
+    pub demos: Vec<DemoReport>,
+    /// How far they spread.
+    pub demo_spread: DemoSpread,
 }
 
 /// Subtask `o` as the report has it, with its final alignment's error `score` and its
@@ -173,6 +268,7 @@ pub fn assemble(
     options: &TrialsOptions,
     gain: f64,
     trials: Vec<TrialReport>,
+    refused: &[RefusedDemo],
     iterations: &[Iteration],
     correction_to_command_us: Option<serde_json::Value>,
     wall_s: f64,
@@ -195,10 +291,13 @@ pub fn assemble(
         .iter()
         .filter_map(|i| i.photon_to_motion_ms)
         .collect();
+    let seeds = (0..options.demos as u64).map(|d| options.seed + d);
+    let (demos, demo_spread) = demo_reports(&trials, refused, seeds);
+    // A refused demonstration's trials count as failed: the user would have had nothing.
+    let attempted = trials.len() + refused.len() * options.trials;
     Report {
         task: options.task.name().into(),
-        success_rate: trials.iter().filter(|t| t.success).count() as f64
-            / trials.len().max(1) as f64,
+        success_rate: trials.iter().filter(|t| t.success).count() as f64 / attempted.max(1) as f64,
         mean_iterations: mean(&counts),
         mean_final_error_m: mean(&errors_m),
         mean_final_error_deg: mean(&errors_deg),
@@ -230,6 +329,8 @@ pub fn assemble(
             correction_to_command_us,
         },
         trials,
+        demos,
+        demo_spread,
     }
 }
 

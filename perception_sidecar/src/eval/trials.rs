@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Isometry3;
+use osil_shared::config::{load_toml, ControllerConfig};
 use osil_shared::demo::{read_trajectory, DemoError, DemoSample, TrajectoryError};
 use osil_shared::file_error::FileError;
 use osil_shared::ipc::{Phase, RobotState};
@@ -22,7 +23,8 @@ use rand::SeedableRng;
 
 use super::options::{ArmChoice, ClockChoice, PlannerChoice, TrialsOptions};
 use super::report::{
-    assemble, read_correction_to_command, subtask_report, write_figures, Report, TrialReport,
+    assemble, read_correction_to_command, subtask_report, write_figures, RefusedDemo, Report,
+    TrialReport,
 };
 use super::sim_rig::{SimRig, TraceSample};
 use crate::controller_process::{
@@ -70,6 +72,17 @@ pub enum TrialsError {
     /// The offline plan.
     #[error(transparent)]
     Plan(#[from] PlanError),
+    /// The plan cannot work on the controller's workspace.
+    #[error("{}: plan.json: {why}", plan.display())]
+    Unworkable {
+        /// The plan directory.
+        plan: PathBuf,
+        /// The waypoint at fault, and why.
+        why: osil_shared::field::FieldError,
+    },
+    /// The controller config the trials start from.
+    #[error(transparent)]
+    Config(#[from] osil_shared::config::ConfigError),
     /// The plan directory.
     #[error(transparent)]
     PlanDir(#[from] PlanDirError),
@@ -109,10 +122,16 @@ pub enum TrialsError {
     Sequencer(#[from] SequencerError),
 }
 
-/// Teaches the task into `out/demo` and plans it into `out/plan` (replacing what an earlier
-/// run of this command left there, but never another recording).
-fn prepare(options: &TrialsOptions) -> Result<(PathBuf, PathBuf), TrialsError> {
-    let (demo, plan) = (options.out.join("demo"), options.out.join("plan"));
+/// Teaches the task with `seed` into its demo directory and plans it into its plan directory
+/// (`out/demo`, `out/plan` for a single demonstration, else under `out/demos/<seed>/`),
+/// replacing what an earlier run of this command left there, but never another recording.
+fn prepare(options: &TrialsOptions, seed: u64) -> Result<(PathBuf, PathBuf), TrialsError> {
+    let base = if options.demos == 1 {
+        options.out.clone()
+    } else {
+        options.out.join("demos").join(seed.to_string())
+    };
+    let (demo, plan) = (base.join("demo"), base.join("plan"));
     for dir in [&demo, &plan] {
         if dir.exists() {
             let ours = dir.join("ground_truth.json").exists() || dir.join("evidence.json").exists();
@@ -122,7 +141,7 @@ fn prepare(options: &TrialsOptions) -> Result<(PathBuf, PathBuf), TrialsError> {
             std::fs::remove_dir_all(dir).map_err(|e| FileError::new(dir, e))?;
         }
     }
-    demonstrate(options.task, &options.task.scene(), &demo, options.seed).map_err(|source| {
+    demonstrate(options.task, &options.task.scene(), &demo, seed).map_err(|source| {
         TrialsError::Teach {
             task: options.task.name(),
             dir: demo.clone(),
@@ -134,6 +153,15 @@ fn prepare(options: &TrialsOptions) -> Result<(PathBuf, PathBuf), TrialsError> {
         PlannerChoice::Offline => plan_offline(&demo, &ProgressBar::hidden())?,
     };
     crate::plan_dir::write(&plan, &draft)?;
+    // A plan that leaves the workspace is refused here, not at every trial.
+    let config: ControllerConfig = load_toml(&options.controller_config)?;
+    draft
+        .plan
+        .check_workspace(&config.workspace)
+        .map_err(|why| TrialsError::Unworkable {
+            plan: plan.clone(),
+            why,
+        })?;
     Ok((demo, plan))
 }
 
@@ -212,18 +240,21 @@ impl Setup {
 /// Runs the trials and writes `report.json`, the figures and the latency profile into
 /// `options.out`.
 ///
-/// Long because it is the trials' driver in four numbered steps (prepare, start the controller, run
-/// the trials, report), each a few calls into this module.
+/// Long because it is the trials' driver in four numbered steps (check, start the controller,
+/// teach, plan and try each demonstration, report), each a few calls into this module.
 pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
-    // 1. Check the options; teach, plan, and read what the trials share.
+    // 1. Check the options.
     if options.arm == ArmChoice::FakeFranka && options.clock == ClockChoice::Virtual {
         return Err(TrialsError::Options(
             "--arm fake-franka runs on the wall clock: add --clock wall",
         ));
     }
+    if options.demos == 0 || options.trials == 0 {
+        return Err(TrialsError::Options(
+            "--demos and --trials must be at least 1",
+        ));
+    }
     std::fs::create_dir_all(&options.out).map_err(|e| FileError::new(&options.out, e))?;
-    let (demo, plan_dir) = prepare(options)?;
-    let setup = Setup::new(&demo, &plan_dir, options)?;
     // 2. Start the controller and connect.
     let (table, gain) = controller_table(options)?;
     let role = Role::Serve {
@@ -237,20 +268,31 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
             source,
             log: controller.log_text(),
         })?;
-    // 3. The trials, one after the other on the same controller.
+    // 3. Each demonstration taught, planned and tried, one after the other on the same
+    //    controller; with several, one the planner refuses is a result, not an error.
     let bar = progress_bar(options);
     let started = Instant::now();
-    let (mut trials, mut iterations, mut trace) = (Vec::new(), Vec::new(), Vec::new());
-    for index in 0..options.trials {
-        let (trial, trial_iterations, trial_trace) = run_trial(index, &setup, &mut link, options)?;
-        iterations.extend(trial_iterations);
-        if index == 0 {
-            trace = trial_trace;
+    let mut collected = Collected::default();
+    for d in 0..options.demos {
+        let seed = options.seed + d as u64;
+        let prepared =
+            prepare(options, seed).and_then(|(demo, plan)| Setup::new(&demo, &plan, options));
+        match prepared {
+            Ok(setup) => run_demo(seed, &setup, &mut link, options, &bar, &mut collected)?,
+            Err(
+                e @ (TrialsError::Plan(_)
+                | TrialsError::Unworkable { .. }
+                | TrialsError::Teach { .. }
+                | TrialsError::Truth(_)),
+            ) if options.demos > 1 => {
+                bar.inc(options.trials as u64);
+                collected.refused.push(RefusedDemo {
+                    seed,
+                    why: e.to_string(),
+                });
+            }
+            Err(e) => return Err(e),
         }
-        trials.push(trial);
-        let successes = trials.iter().filter(|t| t.success).count();
-        bar.set_message(format!("{successes}/{} succeeded", index + 1));
-        bar.inc(1);
     }
     bar.finish();
     // 4. Stop the controller; write the report and its figures.
@@ -264,22 +306,57 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
     let report = assemble(
         options,
         gain,
-        trials,
-        &iterations,
+        collected.trials,
+        &collected.refused,
+        &collected.iterations,
         correction_to_command_us,
         wall_s,
     );
     let path = options.out.join("report.json");
     let json = serde_json::to_string_pretty(&report).expect("the report always serialises");
     std::fs::write(&path, json).map_err(|e| FileError::new(&path, e))?;
-    write_figures(&options.out, &report, &trace)?;
+    write_figures(&options.out, &report, &collected.trace)?;
     Ok(report)
+}
+
+/// What the trials of every demonstration gave.
+#[derive(Default)]
+struct Collected {
+    trials: Vec<TrialReport>,
+    refused: Vec<RefusedDemo>,
+    iterations: Vec<Iteration>,
+    /// The TCP path of the first trial.
+    trace: Vec<TraceSample>,
+}
+
+/// The trials on the demonstration taught with `seed` (planned into `setup`).
+fn run_demo(
+    seed: u64,
+    setup: &Setup,
+    link: &mut SidecarLink,
+    options: &TrialsOptions,
+    bar: &ProgressBar,
+    collected: &mut Collected,
+) -> Result<(), TrialsError> {
+    for index in 0..options.trials {
+        let first = collected.trials.is_empty();
+        let (trial, iterations, trace) = run_trial(index, seed, setup, link, options, first)?;
+        collected.iterations.extend(iterations);
+        if first {
+            collected.trace = trace;
+        }
+        collected.trials.push(trial);
+        let successes = collected.trials.iter().filter(|t| t.success).count();
+        bar.set_message(format!("{successes}/{} succeeded", collected.trials.len()));
+        bar.inc(1);
+    }
+    Ok(())
 }
 
 /// The trials' progress bar (hidden unless asked for).
 fn progress_bar(options: &TrialsOptions) -> ProgressBar {
     let bar = if options.progress {
-        ProgressBar::new(options.trials as u64)
+        ProgressBar::new((options.trials * options.demos) as u64)
     } else {
         ProgressBar::hidden()
     };
@@ -292,22 +369,25 @@ fn progress_bar(options: &TrialsOptions) -> ProgressBar {
     bar
 }
 
-/// Trial `index`: the scene randomised from its own seed, the arm sent home, the plan run on
-/// the simulated rig, the world judged by the task's check and the alignments by the truth;
-/// returns the trial's report, its iterations, and the TCP path (traced in trial 0 only).
+/// Trial `index` on the demonstration taught with `demo_seed`: the scene randomised from its
+/// own seed, the arm sent home, the plan run on the simulated rig, the world judged by the
+/// task's check and the alignments by the truth; returns the trial's report, its iterations,
+/// and the TCP path (traced when `trace`).
 fn run_trial(
     index: usize,
+    demo_seed: u64,
     setup: &Setup,
     link: &mut SidecarLink,
     options: &TrialsOptions,
+    trace: bool,
 ) -> Result<(TrialReport, Vec<Iteration>, Vec<TraceSample>), TrialsError> {
-    let trial_seed = options.seed.wrapping_mul(1_000).wrapping_add(index as u64);
+    let trial_seed = demo_seed.wrapping_mul(1_000).wrapping_add(index as u64);
     let mut rng = SmallRng::seed_from_u64(trial_seed);
     let world = trial_scene(options.task, &mut rng);
     let wall = Instant::now();
     let state = link.latest_state().ok_or(RigError::NoState)?;
     let mut rig = sim_rig(SimCamera::new(world, &state, trial_seed), state, options);
-    if index == 0 {
+    if trace {
         rig.trace_into(Vec::new());
     }
     rig.judge_with(TrialScorer::new(setup.truths.clone()));
@@ -340,8 +420,18 @@ fn run_trial(
         .map(|(k, o)| subtask_report(o, scores.aligned[k], &scores.estimates[k]))
         .collect::<Vec<_>>();
     let iterations = outcomes.iter().flat_map(|o| o.iterations.clone()).collect();
+    let failure = outcomes
+        .iter()
+        .find_map(|o| {
+            o.failure
+                .as_ref()
+                .map(|f| format!("{}: {}", o.name, f.name()))
+        })
+        .or_else(|| (!verdict.success).then(|| "task-check".to_string()));
     let trial = TrialReport {
         index,
+        demo_seed,
+        failure,
         success: complete && verdict.success,
         verdict: verdict.detail,
         subtasks,

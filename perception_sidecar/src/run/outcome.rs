@@ -35,6 +35,19 @@ impl std::fmt::Display for Failure {
     }
 }
 
+impl Failure {
+    /// The failure's kind, as reports count it (`target-lost`, `no-convergence`, …).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Failure::TargetLost(_) => "target-lost",
+            Failure::NoConvergence(_) => "no-convergence",
+            Failure::Reflex(_) => "reflex",
+            Failure::GraspFailed(_) => "grasp-failed",
+            Failure::Controller(_) => "controller",
+        }
+    }
+}
+
 /// One ΔT estimate of an ALIGN loop.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Iteration {

@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use osil_shared::config::{load_toml, ControllerConfig, WorkspaceBox};
 use osil_shared::plan::{Plan, PlanDraft};
 use perception_sidecar::plan_dir;
 use perception_sidecar::planner::gemini::client::{ApiKey, ClientConfig, GeminiClient};
@@ -42,12 +43,24 @@ pub struct PlanArgs {
     /// Check this plan directory instead.
     #[arg(long, value_name = "PLAN_DIR", conflicts_with_all = ["demo", "out"])]
     check: Option<PathBuf>,
+    /// The rig's controller config: every replay must stay inside its [workspace] (from the
+    /// demo's keyframe poses), or the plan is refused naming the subtask and waypoint.
+    #[arg(long, value_name = "CONTROLLER_TOML")]
+    config: Option<PathBuf>,
+}
+
+/// The workspace of the controller config `--config` names, if any.
+fn workspace(args: &PlanArgs) -> anyhow::Result<Option<WorkspaceBox>> {
+    args.config
+        .as_deref()
+        .map(|path| Ok(load_toml::<ControllerConfig>(path)?.workspace))
+        .transpose()
 }
 
 /// Plans, or checks; false when a checked plan has problems.
 pub fn run(args: &PlanArgs) -> anyhow::Result<bool> {
     match (&args.check, &args.demo, &args.out) {
-        (Some(dir), _, _) => check(dir),
+        (Some(dir), _, _) => check(dir, workspace(args)?.as_ref()),
         (None, Some(demo), Some(out)) => make_plan(demo, out, args).map(|()| true),
         _ => unreachable!("clap requires DEMO_DIR and --out without --check"),
     }
@@ -69,6 +82,11 @@ fn make_plan(demo: &Path, out: &Path, args: &PlanArgs) -> anyhow::Result<()> {
     };
     progress.finish_and_clear();
     let draft = draft?;
+    if let Some(workspace) = workspace(args)? {
+        draft.plan.check_workspace(&workspace).map_err(|e| {
+            anyhow::anyhow!("{}: plan refused: {e}", out.join("plan.json").display())
+        })?;
+    }
     plan_dir::write(out, &draft)?;
     print_plan(&draft.plan, demo, out);
     Ok(())
@@ -108,8 +126,13 @@ fn print_plan(plan: &Plan, demo: &Path, out: &Path) {
     }
 }
 
-fn check(dir: &Path) -> anyhow::Result<bool> {
-    let problems = plan_dir::check(dir);
+fn check(dir: &Path, workspace: Option<&WorkspaceBox>) -> anyhow::Result<bool> {
+    let mut problems = plan_dir::check(dir);
+    if let (Some(workspace), Ok(plan)) = (workspace, Plan::load(&dir.join("plan.json"))) {
+        if let Err(e) = plan.check_workspace(workspace) {
+            problems.push(format!("plan.json: {e}"));
+        }
+    }
     if problems.is_empty() {
         let plan = Plan::load(&dir.join("plan.json"))?;
         println!("{}: ok, {} subtasks", dir.display(), plan.subtasks.len());

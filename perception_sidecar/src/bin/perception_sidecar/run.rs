@@ -79,16 +79,20 @@ pub struct TrialsArgs {
     /// stack_blocks, sort_fruits, tea, wipe, press_button or pick_screwdriver.
     #[arg(long)]
     task: String,
-    /// How many randomised trials.
+    /// How many randomised trials (on each demonstration).
     #[arg(long, default_value_t = 20)]
     trials: usize,
+    /// How many demonstrations, taught with seeds SEED … SEED+K−1, each planned and tried
+    /// (`report.json`'s `demos` has each one's results).
+    #[arg(long, default_value_t = 1, value_name = "K")]
+    demos: usize,
     /// The controller's arm.
     #[arg(long, value_enum, default_value_t = ArmArg::Mock)]
     arm: ArmArg,
     /// Who makes the plan from the demo (the annotation-free offline planner by default).
     #[arg(long, value_enum, default_value_t = PlannerArg::Offline)]
     planner: PlannerArg,
-    /// Seed of the demo, the scenes and the sensor noise.
+    /// Seed of the (first) demo, the scenes and the sensor noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Output directory (report.json, figures, demo, plan, controller log).
@@ -128,6 +132,7 @@ pub fn trials(args: &TrialsArgs) -> anyhow::Result<bool> {
     let options = TrialsOptions {
         task,
         trials: args.trials,
+        demos: args.demos,
         arm,
         planner: args.planner.into(),
         clock,
@@ -164,13 +169,21 @@ fn print_report(report: &Report, out: &Path) {
                 format!("{} ({} it{error}){failure}", s.name, s.iterations)
             })
             .collect();
+        let demo = if report.demos.len() > 1 {
+            format!(" (demo {})", t.demo_seed)
+        } else {
+            String::new()
+        };
         println!(
-            "trial {:2}: {} — {} [{}]",
+            "trial {:2}{demo}: {} — {} [{}]",
             t.index,
             if t.success { "success" } else { "FAILED" },
             t.verdict,
             subtasks.join("; ")
         );
+    }
+    if report.demos.len() > 1 {
+        print_demos(report);
     }
     println!(
         "{}: {:.0} % success over {} trials; {:.2} iterations per subtask; final error mean {:.2} mm / {:.2}°, max {:.2} mm / {:.2}° ({:?}, gain {}, {:.0} s); report in {}",
@@ -186,6 +199,43 @@ fn print_report(report: &Report, out: &Path) {
         report.gain,
         report.wall_s,
         out.join("report.json").display()
+    );
+}
+
+/// One line per demonstration (its success, iterations and failures, or why it was refused)
+/// and the spread.
+fn print_demos(report: &Report) {
+    for d in &report.demos {
+        match &d.refused {
+            Some(why) => println!("demo {}: refused at planning: {why}", d.seed),
+            None => {
+                let failures: Vec<String> = d
+                    .failures
+                    .iter()
+                    .map(|(f, n)| format!("{f} ×{n}"))
+                    .collect();
+                println!(
+                    "demo {}: {:.0} % over {} trials, {:.2} ΔT/subtask{}",
+                    d.seed,
+                    d.success_rate * 100.0,
+                    d.trials,
+                    d.mean_iterations,
+                    if failures.is_empty() {
+                        String::new()
+                    } else {
+                        format!("; failed: {}", failures.join(", "))
+                    }
+                );
+            }
+        }
+    }
+    let s = &report.demo_spread;
+    println!(
+        "{} demonstrations: success {:.0}–{:.0} % per demonstration, worst seed {}",
+        report.demos.len(),
+        s.min_success_rate * 100.0,
+        s.max_success_rate * 100.0,
+        s.worst_seed
     );
 }
 
