@@ -186,6 +186,83 @@ fn press_button_succeeds_and_the_virtual_clock_makes_it_repeatable() {
 }
 
 #[test]
+fn trials_over_several_demonstrations_report_each_one_and_their_spread() {
+    let _one = serial();
+    let out = scratch("demos");
+    let report = trials("press_button", "1", "3", &out, &["--demos", "2"]);
+    let demos = report["demos"].as_array().unwrap();
+    let seeds: Vec<u64> = demos.iter().map(|d| d["seed"].as_u64().unwrap()).collect();
+    assert_eq!(seeds, [3, 4], "{report}");
+    for d in demos {
+        assert_eq!(d["trials"], 1, "{d}");
+        assert!(d["refused"].is_null(), "{d}");
+        let seed = d["seed"].as_u64().unwrap();
+        assert!(out.join(format!("demos/{seed}/plan/plan.json")).is_file());
+    }
+    let trial_seeds: Vec<u64> = report["trials"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["demo_seed"].as_u64().unwrap())
+        .collect();
+    assert_eq!(trial_seeds, [3, 4]);
+    let spread = &report["demo_spread"];
+    let rates: Vec<f64> = demos
+        .iter()
+        .map(|d| d["success_rate"].as_f64().unwrap())
+        .collect();
+    assert_eq!(
+        spread["min_success_rate"].as_f64().unwrap(),
+        rates.iter().copied().fold(1.0, f64::min)
+    );
+    assert_eq!(
+        spread["max_success_rate"].as_f64().unwrap(),
+        rates.iter().copied().fold(0.0, f64::max)
+    );
+}
+
+#[test]
+fn a_demonstration_the_workspace_rules_out_is_refused_at_planning_and_counted_failed() {
+    let _one = serial();
+    let out = scratch("refused-demos");
+    std::fs::create_dir_all(&out).unwrap();
+    // A floor above the teacher's lowest fingertip (8 mm): tea's bag grasp lies below it.
+    let mock = std::fs::read_to_string(repo().join("config/mock.toml")).unwrap();
+    let config = out.join("high_floor.toml");
+    let raised = mock.replace("min = [0.15, -0.6, 0.005]", "min = [0.15, -0.6, 0.010]");
+    std::fs::write(&config, raised).unwrap();
+    let run = sidecar(&[
+        "trials",
+        "--task",
+        "tea",
+        "--demos",
+        "2",
+        "--trials",
+        "1",
+        "--planner",
+        "ground-truth",
+        "--out",
+        out.join("run").to_str().unwrap(),
+        "--config",
+        config.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", text(&run));
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run/report.json")).unwrap())
+            .unwrap();
+    assert_eq!(report["success_rate"].as_f64(), Some(0.0), "{report}");
+    assert!(report["trials"].as_array().unwrap().is_empty());
+    for d in report["demos"].as_array().unwrap() {
+        let why = d["refused"].as_str().unwrap_or_default();
+        assert!(
+            why.contains("pick tea_bag") && why.contains("below [workspace] min[2] = 0.01 m"),
+            "{d}"
+        );
+    }
+    assert!(text(&run).contains("refused at planning"), "{}", text(&run));
+}
+
+#[test]
 fn the_incremental_update_also_aligns_and_reports_which_update_ran() {
     let _one = serial();
     let report = trials(
