@@ -38,7 +38,7 @@ use crate::planner::offline::plan_offline;
 use crate::planner::PlanError;
 use crate::run::rig::{await_command, Rig, RigError};
 use crate::run::SequencerError;
-use crate::run::{run_plan, Iteration, SequencerConfig, Update};
+use crate::run::{run_plan, Iteration, SequencerConfig, SubtaskOutcome, Update};
 
 /// How long the controller may take to open the gripper or move home before a trial (ns).
 const HOME_TIMEOUT_NS: u64 = 30_000_000_000;
@@ -393,15 +393,7 @@ fn run_trial(
     rig.judge_with(TrialScorer::new(setup.truths.clone()));
     let t0 = rig.now_ns();
     go_home(&mut rig, link, &setup.home.pose, setup.home.gripper_width_m)?;
-    let sequencer = SequencerConfig {
-        save_frames: options
-            .sequencer
-            .save_frames
-            .as_ref()
-            .map(|dir| dir.join(format!("trial_{index}"))),
-        overview_pose: Some(setup.home.pose),
-        ..options.sequencer.clone()
-    };
+    let sequencer = trial_sequencer(options, index, &setup.home.pose);
     let outcomes = run_plan(
         &setup.plan,
         &mut rig,
@@ -420,18 +412,10 @@ fn run_trial(
         .map(|(k, o)| subtask_report(o, scores.aligned[k], &scores.estimates[k]))
         .collect::<Vec<_>>();
     let iterations = outcomes.iter().flat_map(|o| o.iterations.clone()).collect();
-    let failure = outcomes
-        .iter()
-        .find_map(|o| {
-            o.failure
-                .as_ref()
-                .map(|f| format!("{}: {}", o.name, f.name()))
-        })
-        .or_else(|| (!verdict.success).then(|| "task-check".to_string()));
     let trial = TrialReport {
         index,
         demo_seed,
-        failure,
+        failure: trial_failure(&outcomes, verdict.success),
         success: complete && verdict.success,
         verdict: verdict.detail,
         subtasks,
@@ -439,6 +423,37 @@ fn run_trial(
         wall_s: wall.elapsed().as_secs_f64(),
     };
     Ok((trial, iterations, rig.take_trace()))
+}
+
+/// The sequencer's settings for trial `index`: the options' own, its frames saved under
+/// `trial_<index>` if asked, the demo's start `home` as the overview pose.
+fn trial_sequencer(
+    options: &TrialsOptions,
+    index: usize,
+    home: &Isometry3<f64>,
+) -> SequencerConfig {
+    SequencerConfig {
+        save_frames: options
+            .sequencer
+            .save_frames
+            .as_ref()
+            .map(|dir| dir.join(format!("trial_{index}"))),
+        overview_pose: Some(*home),
+        ..options.sequencer.clone()
+    }
+}
+
+/// Why a trial failed, by name: its first failed subtask and the failure's kind, or
+/// `task-check` when the subtasks finished but the task's check did not pass.
+fn trial_failure(outcomes: &[SubtaskOutcome], checked: bool) -> Option<String> {
+    outcomes
+        .iter()
+        .find_map(|o| {
+            o.failure
+                .as_ref()
+                .map(|f| format!("{}: {}", o.name, f.name()))
+        })
+        .or_else(|| (!checked).then(|| "task-check".to_string()))
 }
 
 /// The simulated rig around `camera` on the options' clock.
