@@ -3,7 +3,9 @@
 //! `.bag` recordings with bytes flipped, inserted and cut. Never a panic, never a hang; a
 //! refusal says what is wrong (and, for a file, which file).
 
-use base64::Engine;
+mod common;
+
+use common::segmentation_answer;
 use perception_sidecar::camera::bag::BagRecording;
 use perception_sidecar::planner::gemini::answers::{
     parse_decomposition, parse_keyframe, parse_segmentation,
@@ -15,17 +17,6 @@ const DECOMPOSITION: &str = "**Call 1**\nvisual_target = 'green block'\n\
 - pullback: 00:05-00:06\n\n**Call 2**\nvisual_target: \"red block\"\n\
 align_gripper_to phase\n00:06 - 00:09\nexecute_stored_waypoints phase: 00:09–00:11\n\
 pullback: 00:11-00:12\n";
-
-fn segmentation() -> String {
-    let img = image::GrayImage::from_pixel(8, 8, image::Luma([255]));
-    let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .unwrap();
-    format!(
-        "```json\n[{{\"box_2d\": [250, 500, 500, 750], \"mask\": \"data:image/png;base64,{}\", \"label\": \"red block\"}}]\n```",
-        base64::engine::general_purpose::STANDARD.encode(png)
-    )
-}
 
 /// `text` with up to five characters replaced, inserted or removed, at positions and with
 /// characters from `edits`.
@@ -96,7 +87,7 @@ proptest! {
 
     #[test]
     fn segmentation_answers(edits in edits(), width in 1..2000u32, height in 1..2000u32) {
-        let text = mutate(&segmentation(), &edits);
+        let text = mutate(&segmentation_answer([250, 500, 500, 750], "red block"), &edits);
         match parse_segmentation(&text, width, height) {
             Ok(mask) => prop_assert!(mask.count() > 0),
             Err(why) => prop_assert!(!why.is_empty()),

@@ -2,12 +2,14 @@
 //! malformed, truncated, 429, 5xx, too slow, segmentation tokens — so the whole client path
 //! runs with no network; and the API key never shows in output or files.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Duration;
 
-use base64::Engine;
+use common::segmentation_answer;
 use indicatif::ProgressBar;
 use osil_shared::frame::load_mask;
 use osil_shared::plan::Plan;
@@ -126,22 +128,11 @@ The sensor readings show the gripper closed throughout.\n\
 const KEYFRAME: &str =
     "The button is whole with margin from 00:00.4 on; the best view is at\n00:01";
 
-fn segmentation() -> String {
-    let img = image::GrayImage::from_pixel(8, 8, image::Luma([255]));
-    let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .unwrap();
-    format!(
-        "```json\n[{{\"box_2d\": [400, 400, 600, 600], \"mask\": \"data:image/png;base64,{}\", \"label\": \"red button\"}}]\n```",
-        base64::engine::general_purpose::STANDARD.encode(png)
-    )
-}
-
 fn good_script() -> Vec<Reply> {
     vec![
         Reply::Answer(DECOMPOSITION.into()),
         Reply::Answer(KEYFRAME.into()),
-        Reply::Answer(segmentation()),
+        Reply::Answer(segmentation_answer([400, 400, 600, 600], "red button")),
     ]
 }
 
