@@ -1,10 +1,16 @@
-//! A `rt_controller serve` process with its own link instance and a temporary config.
+//! A `rt_controller serve` process with its own link instance and a temporary config, and a
+//! sidecar's link to it.
 
 use std::path::Path;
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::Duration;
 
+use nalgebra::Isometry3;
+use osil_shared::ipc::RobotState;
+use osil_shared::se3::isometry_from_franka;
 use perception_sidecar::controller_process::{read_table, Role};
 pub use perception_sidecar::controller_process::{set, ControllerProcess};
+use perception_sidecar::link::SidecarLink;
 
 use crate::binary;
 
@@ -39,4 +45,24 @@ pub fn start_recording_controller(edits: impl FnOnce(&mut toml::Table)) -> Contr
     let instance = table["link"]["instance"].as_str().unwrap().to_string();
     let dir = std::env::temp_dir().join(format!("osil-{instance}"));
     ControllerProcess::start(&binary("rt_controller"), &table, &dir, Role::Record).unwrap()
+}
+
+/// A sidecar's link to `controller` and the first state it publishes; panics with the
+/// controller's log if none comes within 30 s (a busy machine starts slowly).
+pub fn connect(controller: &ControllerProcess) -> (SidecarLink, RobotState) {
+    let mut link = SidecarLink::connect(&controller.instance).unwrap();
+    let state = link
+        .wait_for_controller(Duration::from_secs(30))
+        .unwrap_or_else(|e| panic!("{e}\n{}", controller.log_text()));
+    (link, state)
+}
+
+/// The pose `state` measured, `O_T_EE`.
+pub fn measured(state: &RobotState) -> Isometry3<f64> {
+    isometry_from_franka(&state.o_t_ee).unwrap()
+}
+
+/// The pose `state` commanded, `O_T_EE_c`.
+pub fn commanded(state: &RobotState) -> Isometry3<f64> {
+    isometry_from_franka(&state.o_t_ee_c).unwrap()
 }

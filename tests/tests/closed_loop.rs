@@ -363,17 +363,13 @@ fn run_executes_a_plan_directory_against_a_serving_controller() {
 #[test]
 fn a_controller_on_the_virtual_clock_waits_for_a_late_sidecar() {
     let _one = serial();
-    use perception_sidecar::link::SidecarLink;
     use std::time::Duration;
 
     let controller = start_controller(|t| set(t, &["arm", "sim"], "pacing", "virtual".into()));
     // Longer than the wall-clock stall limit, with no grant: the controller must still be
     // there, and a reader that joins now must still get its state.
     std::thread::sleep(Duration::from_secs(3));
-    let mut link = SidecarLink::connect(&controller.instance).unwrap();
-    let state = link
-        .wait_for_controller(Duration::from_secs(5))
-        .unwrap_or_else(|e| panic!("{e}\n{}", controller.log_text()));
+    let (mut link, state) = osil_tests::controller::connect(&controller);
     let until = state.time_ns + 20_000_000;
     link.grant(until).unwrap();
     let later = link

@@ -7,26 +7,14 @@ use std::time::{Duration, Instant};
 
 use nalgebra::{Isometry3, Translation3};
 use osil_shared::clock::now_ns;
-use osil_shared::ipc::{self, error_bits, publish, Heartbeat, Link, Reason, RobotState};
-use osil_shared::se3::{isometry_from_franka, isometry_to_franka};
+use osil_shared::ipc::{self, error_bits, publish, Heartbeat, Link, Reason};
+use osil_shared::se3::isometry_to_franka;
 use osil_tests::binary;
-use osil_tests::controller::{start_controller, start_recording_controller, ControllerProcess};
+use osil_tests::controller::{commanded, connect, start_controller, start_recording_controller};
 use osil_tests::recorder::StateRecorder;
-use perception_sidecar::link::{LinkClientError, SidecarLink};
+use perception_sidecar::link::LinkClientError;
 
 const SUBTASK: u32 = 1;
-
-fn connect(controller: &ControllerProcess) -> (SidecarLink, RobotState) {
-    let mut link = SidecarLink::connect(&controller.instance).unwrap();
-    let state = link
-        .wait_for_controller(Duration::from_secs(30))
-        .unwrap_or_else(|e| panic!("{e}\n{}", controller.log_text()));
-    (link, state)
-}
-
-fn commanded(s: &RobotState) -> Isometry3<f64> {
-    isometry_from_franka(&s.o_t_ee_c).unwrap()
-}
 
 /// `rt_controller --config CONFIG ARGS`, killed if it is still running after 20 s; returns
 /// (exit code, stderr).

@@ -11,11 +11,11 @@ use osil_shared::clock::now_ns;
 use osil_shared::config::{load_toml, ControllerConfig};
 use osil_shared::demo::read_trajectory;
 use osil_shared::ipc::{error_bits, ControllerMode, Phase, Reason, RobotState};
-use osil_shared::se3::{
-    isometry_from_franka, isometry_to_franka, rotation_distance, translation_distance,
-};
+use osil_shared::se3::{isometry_to_franka, rotation_distance, translation_distance};
 use osil_tests::binary;
-use osil_tests::controller::{set, start_controller, ControllerProcess};
+use osil_tests::controller::{
+    commanded, connect, measured, set, start_controller, ControllerProcess,
+};
 use osil_tests::recorder::StateRecorder;
 use perception_sidecar::link::SidecarLink;
 
@@ -23,22 +23,6 @@ const SUBTASK: u32 = 1;
 /// The accuracy a correction must reach (issue 4).
 const TOLERANCE_M: f64 = 0.5e-3;
 const TOLERANCE_DEG: f64 = 0.05;
-
-fn measured(s: &RobotState) -> Isometry3<f64> {
-    isometry_from_franka(&s.o_t_ee).unwrap()
-}
-
-fn commanded(s: &RobotState) -> Isometry3<f64> {
-    isometry_from_franka(&s.o_t_ee_c).unwrap()
-}
-
-fn connect(controller: &ControllerProcess) -> (SidecarLink, RobotState) {
-    let mut link = SidecarLink::connect(&controller.instance).unwrap();
-    let state = link
-        .wait_for_controller(Duration::from_secs(30))
-        .unwrap_or_else(|e| panic!("{e}\n{}", controller.log_text()));
-    (link, state)
-}
 
 /// Waits until the arm has rested for a while, then returns its latest state.
 fn settled(link: &mut SidecarLink) -> RobotState {

@@ -10,10 +10,8 @@ use std::time::{Duration, Instant};
 
 use osil_shared::demo::Demo;
 use osil_shared::ipc::ControllerMode;
-use osil_shared::se3::isometry_from_franka;
 use osil_tests::binary;
-use osil_tests::controller::{start_recording_controller, ControllerProcess};
-use perception_sidecar::link::SidecarLink;
+use osil_tests::controller::{connect, measured, start_recording_controller, ControllerProcess};
 
 fn scratch(name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("osil-record-{name}-{}", std::process::id()));
@@ -85,19 +83,18 @@ fn a_guided_arm_is_recorded_and_cannot_be_moved_over_the_link() {
         assert_eq!(demo.frame(k).unwrap().dimensions(), (640, 480));
     }
 
-    let mut link = SidecarLink::connect(&controller.instance).unwrap();
-    let before = link.wait_for_controller(Duration::from_secs(5)).unwrap();
+    let (mut link, before) = connect(&controller);
     assert_eq!(
         ControllerMode::from_code(before.mode),
         Some(ControllerMode::Guided)
     );
-    let start = isometry_from_franka(&before.o_t_ee).unwrap();
+    let start = measured(&before);
     let away = nalgebra::Translation3::new(0.0, 0.0, 0.05) * start;
     link.goto(0, &away).unwrap();
     std::thread::sleep(Duration::from_millis(500));
     let after = link.latest_state().unwrap();
     assert!(after.seq > before.seq, "the controller stopped publishing");
-    assert_eq!(isometry_from_franka(&after.o_t_ee).unwrap(), start);
+    assert_eq!(measured(&after), start);
     assert_eq!(controller.stop(), Some(0));
 }
 
