@@ -11,6 +11,15 @@ fn sidecar() -> Command {
     Command::new(env!("CARGO_BIN_EXE_perception_sidecar"))
 }
 
+/// Runs `command` to its end; returns (exit code, stderr).
+fn finish(command: &mut Command) -> (Option<i32>, String) {
+    let out = command.output().unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
 fn copy_dir(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
     for entry in std::fs::read_dir(from).unwrap() {
@@ -26,15 +35,14 @@ fn copy_dir(from: &Path, to: &Path) {
 
 /// `plan`'s stderr on `demo` (which must fail with exit code 2).
 fn plan_error(demo: &Path) -> String {
-    let out = sidecar()
-        .arg("plan")
-        .arg(demo)
-        .arg("--out")
-        .arg(demo.with_extension("plan"))
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let (code, stderr) = finish(
+        sidecar()
+            .arg("plan")
+            .arg(demo)
+            .arg("--out")
+            .arg(demo.with_extension("plan")),
+    );
+    assert_eq!(code, Some(2), "{stderr}");
     stderr
 }
 
@@ -116,18 +124,14 @@ fn damaged_demos_are_refused_naming_the_file_and_the_row() {
         let text = std::fs::read_to_string(&csv).unwrap();
         std::fs::write(&csv, &text[..text.len() - 40]).unwrap();
     });
-    let out = sidecar()
-        .arg("plan")
-        .arg(&crashed)
-        .arg("--out")
-        .arg(root.join("crashed.plan"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let (code, err) = finish(
+        sidecar()
+            .arg("plan")
+            .arg(&crashed)
+            .arg("--out")
+            .arg(root.join("crashed.plan")),
     );
+    assert_eq!(code, Some(0), "{err}");
     let evidence = std::fs::read_to_string(root.join("crashed.plan/evidence.json")).unwrap();
     assert!(evidence.contains("was cut off mid-write"), "{evidence}");
     let _ = std::fs::remove_dir_all(&root);
@@ -148,16 +152,15 @@ fn a_demo_that_grasps_below_the_workspace_floor_is_refused_at_planning() {
         mock.replace("min = [0.15, -0.6, 0.005]", "min = [0.15, -0.6, 0.010]"),
     )
     .unwrap();
-    let out = sidecar()
-        .args(["plan", "--planner", "ground-truth", "--config"])
-        .arg(&config)
-        .arg(&demo)
-        .arg("--out")
-        .arg(root.join("plan"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    let (code, err) = finish(
+        sidecar()
+            .args(["plan", "--planner", "ground-truth", "--config"])
+            .arg(&config)
+            .arg(&demo)
+            .arg("--out")
+            .arg(root.join("plan")),
+    );
+    assert_eq!(code, Some(2), "{err}");
     for expected in [
         "plan refused",
         "subtasks[2].replay[",
@@ -171,28 +174,22 @@ fn a_demo_that_grasps_below_the_workspace_floor_is_refused_at_planning() {
         "a refused plan is not written"
     );
     // With the rig's own floor (5 mm) the same demo plans, and `plan --check` agrees.
-    let out = sidecar()
-        .args(["plan", "--planner", "ground-truth", "--config"])
-        .arg(repo.join("config/mock.toml"))
-        .arg(&demo)
-        .arg("--out")
-        .arg(root.join("plan"))
-        .output()
-        .unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let (code, err) = finish(
+        sidecar()
+            .args(["plan", "--planner", "ground-truth", "--config"])
+            .arg(repo.join("config/mock.toml"))
+            .arg(&demo)
+            .arg("--out")
+            .arg(root.join("plan")),
     );
-    let out = sidecar()
-        .args(["plan", "--config"])
-        .arg(&config)
-        .arg("--check")
-        .arg(root.join("plan"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert_eq!(code, Some(0), "{err}");
+    let (code, err) = finish(
+        sidecar()
+            .args(["plan", "--config"])
+            .arg(&config)
+            .arg("--check")
+            .arg(root.join("plan")),
+    );
+    assert_eq!(code, Some(1), "{err}");
     assert!(err.contains("below [workspace] min[2]"), "{err}");
 }

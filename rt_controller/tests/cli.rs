@@ -8,9 +8,22 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_rt_controller"))
 }
 
+/// The repository's root (the binary's working directory where it reads `config/`).
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
 fn mock_toml() -> String {
-    std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/mock.toml"))
-        .unwrap()
+    std::fs::read_to_string(repo().join("config/mock.toml")).unwrap()
+}
+
+/// A finished run's (exit code, stdout, stderr); -1 when a signal ended it.
+fn outcome(out: std::process::Output) -> (i32, String, String) {
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
 }
 
 /// Writes `text` as a config file and runs `goto` with it; returns (exit code, stdout, stderr).
@@ -25,11 +38,7 @@ fn goto_with(name: &str, text: &str) -> (i32, String, String) {
         .args(["goto", "--relative", "0.01", "0", "0"])
         .output()
         .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
+    outcome(out)
 }
 
 fn assert_refused(name: &str, text: &str, field: &str) {
@@ -129,7 +138,7 @@ fn serving_refuses_a_fast_paced_mock_and_a_bad_link_instance() {
 /// Runs `args` with `config/mock.toml`, sends `signal` after `after`, and returns (exit code,
 /// stdout, stderr).
 fn signalled(args: &[&str], signal: i32, after: std::time::Duration) -> (i32, String, String) {
-    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let repo = repo();
     let child = bin()
         .current_dir(&repo)
         .args(["--config", "config/mock.toml"])
@@ -142,11 +151,7 @@ fn signalled(args: &[&str], signal: i32, after: std::time::Duration) -> (i32, St
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(child.id() as libc::pid_t, signal) };
     let out = child.wait_with_output().unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
+    outcome(out)
 }
 
 #[test]
@@ -191,7 +196,7 @@ fn a_profile_ring_beyond_memory_is_named() {
 
 #[test]
 fn check_config_into_a_closed_pipe_ends_quietly() {
-    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let repo = repo();
     let mut child = bin()
         .current_dir(&repo)
         .args(["--config", "config/mock.toml", "check-config"])
@@ -217,7 +222,7 @@ fn a_huge_trajectory_is_refused_before_it_is_read() {
         .unwrap()
         .set_len(5_000_000_000)
         .unwrap();
-    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let repo = repo();
     let out = bin()
         .current_dir(&repo)
         .args(["--config", "config/mock.toml", "replay"])
