@@ -43,15 +43,17 @@ pub trait Validate {
 
 /// Reads and validates a TOML file; every error names the file and the field.
 pub fn load_toml<T: DeserializeOwned + Validate>(path: &Path) -> Result<T, ConfigError> {
-    let text =
-        crate::bounded::read_text(path, crate::bounded::MAX_SMALL_FILE_BYTES).map_err(|e| {
-            ConfigError {
-                file: path.to_path_buf(),
-                field: None,
-                message: format!("cannot read: {e}"),
-            }
-        })?;
+    let text = read_text(path, crate::bounded::MAX_SMALL_FILE_BYTES)?;
     parse_toml(path, &text)
+}
+
+/// The text of the configuration file `path`, refused unread beyond `max_bytes`.
+pub(crate) fn read_text(path: &Path, max_bytes: u64) -> Result<String, ConfigError> {
+    crate::bounded::read_text(path, max_bytes).map_err(|e| ConfigError {
+        file: path.to_path_buf(),
+        field: None,
+        message: format!("cannot read: {e}"),
+    })
 }
 
 /// Parses and validates TOML text that came from `path` (used by [`load_toml`] and tests).

@@ -78,14 +78,7 @@ pub struct Plan {
 impl Plan {
     /// Reads and checks `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text =
-            crate::bounded::read_text(path, crate::bounded::MAX_PLAN_BYTES).map_err(|e| {
-                ConfigError {
-                    file: path.to_path_buf(),
-                    field: None,
-                    message: format!("cannot read: {e}"),
-                }
-            })?;
+        let text = crate::config::read_text(path, crate::bounded::MAX_PLAN_BYTES)?;
         let mut de = serde_json::Deserializer::from_str(&text);
         let plan: Plan = serde_path_to_error::deserialize(&mut de)
             .map_err(|e| ConfigError::field(path, e.path().to_string(), e.inner().to_string()))?;
