@@ -6,6 +6,7 @@ use std::path::Path;
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
+use crate::field::FieldError;
 use crate::file_error::FileError;
 
 /// The longest image side `camera.json` may give (pixels).
@@ -54,7 +55,7 @@ impl CameraIntrinsics {
         let camera: Self = serde_json::from_str(&text).map_err(|e| err(e.to_string()))?;
         camera
             .check()
-            .map_err(|(field, why)| err(format!("field `{field}`: {why}")))?;
+            .map_err(|e| err(format!("field `{}`: {}", e.field, e.problem)))?;
         Ok(camera)
     }
 
@@ -63,10 +64,10 @@ impl CameraIntrinsics {
     /// principal point inside the image, a depth unit between a micrometre and a metre);
     /// returns the first bad field and why. Values outside these ranges are typos or
     /// corruption, and registration on them gives nonsense or fails.
-    pub fn check(&self) -> Result<(), (&'static str, String)> {
+    pub fn check(&self) -> Result<(), FieldError> {
         for (name, side) in [("width", self.width), ("height", self.height)] {
             if !(1..=MAX_IMAGE_SIDE).contains(&side) {
-                return Err((
+                return Err(FieldError::new(
                     name,
                     format!("must be 1–{MAX_IMAGE_SIDE} pixels, got {side}"),
                 ));
@@ -75,7 +76,7 @@ impl CameraIntrinsics {
         for (name, f, side) in [("fx", self.fx, self.width), ("fy", self.fy, self.height)] {
             let (lo, hi) = (f64::from(side) / 20.0, f64::from(side) * 100.0);
             if !(f.is_finite() && (lo..=hi).contains(&f)) {
-                return Err((
+                return Err(FieldError::new(
                     name,
                     format!("must be between {lo} and {hi} pixels for a {side}-pixel side (a field of view of 0.6°–170°), got {f}"),
                 ));
@@ -83,7 +84,7 @@ impl CameraIntrinsics {
         }
         for (name, c, side) in [("cx", self.cx, self.width), ("cy", self.cy, self.height)] {
             if !(c.is_finite() && (0.0..=f64::from(side)).contains(&c)) {
-                return Err((
+                return Err(FieldError::new(
                     name,
                     format!("must lie inside the image (0–{side} pixels), got {c}"),
                 ));
@@ -91,7 +92,7 @@ impl CameraIntrinsics {
         }
         let scale = self.depth_scale;
         if !(scale.is_finite() && (1e-6..=1.0).contains(&scale)) {
-            return Err((
+            return Err(FieldError::new(
                 "depth_scale",
                 format!("must be 1e-6–1 metres per depth unit, got {scale}"),
             ));
@@ -159,7 +160,7 @@ mod tests {
         for (field, spoil) in bad {
             let mut c = CameraIntrinsics::d435_640x480();
             spoil(&mut c);
-            assert_eq!(c.check().unwrap_err().0, field, "{c:?}");
+            assert_eq!(c.check().unwrap_err().field, field, "{c:?}");
         }
         assert!(CameraIntrinsics::d435_640x480().check().is_ok());
     }

@@ -193,7 +193,7 @@ fn intrinsics(
     };
     camera
         .check()
-        .map_err(|(field, why)| format!("{stream}/camera_info: {field} {why}"))?;
+        .map_err(|e| format!("{stream}/camera_info: {} {}", e.field, e.problem))?;
     Ok(camera)
 }
 
