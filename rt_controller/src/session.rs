@@ -293,6 +293,9 @@ fn spawn_control<H: Send + 'static>(
         .name("rt-control".into())
         .spawn(move || {
             let setup = setup_current_thread(&rt_config);
+            // The supervisor's stall clock starts here, not while a busy core delayed the
+            // setup.
+            recorder.mark_alive(now_ns());
             let result = body(arm.as_mut(), &mut handler, &mut recorder);
             (arm, handler, result, setup)
         })

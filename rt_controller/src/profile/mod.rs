@@ -41,6 +41,12 @@ impl CycleRecorder {
         }
     }
 
+    /// Marks the loop alive at `now_ns` (monotonic) without a sample: its thread is set up and
+    /// its first cycle is due.
+    pub fn mark_alive(&self, now_ns: u64) {
+        self.last_cycle_ns.store(now_ns, Ordering::Relaxed);
+    }
+
     /// The start time (ns, monotonic) of the last recorded cycle, readable from any thread:
     /// a supervisor sees from it when the loop has stopped cycling.
     pub fn heartbeat(&self) -> Arc<AtomicU64> {

@@ -8,6 +8,7 @@ use osil_shared::config::RtConfig;
 
 pub use clock::{Clock, VirtualClock};
 pub use osil_shared::clock::now_ns;
+pub use osil_shared::sched::set_fifo;
 
 /// Sleeps until `deadline_ns` on `CLOCK_MONOTONIC` (`clock_nanosleep` with `TIMER_ABSTIME`),
 /// resuming after signals; at most a few retries, so the call is bounded.
@@ -52,25 +53,15 @@ pub fn has_realtime_kernel() -> bool {
         .unwrap_or(false)
 }
 
-/// Makes the calling thread SCHED_FIFO at `priority`; the error is a one-line warning.
-pub fn set_fifo(priority: i32) -> Result<(), String> {
-    let param = libc::sched_param {
-        sched_priority: priority,
-    };
-    // SAFETY: `param` is a valid sched_param; 0 means the calling thread.
-    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
-        Ok(())
-    } else {
-        Err(format!(
-            "SCHED_FIFO priority {priority} refused: {} (needs CAP_SYS_NICE or rtprio in limits.conf)",
-            std::io::Error::last_os_error()
-        ))
-    }
-}
-
 /// Makes the calling thread real-time as far as permitted; never fails, warns instead.
+/// SCHED_FIFO comes first: the rest (locking every page of the process) then runs at the
+/// loop's priority, not in the sliver of CPU a busy core leaves an ordinary thread.
 pub fn setup_current_thread(config: &RtConfig) -> RtSetup {
     let mut setup = RtSetup::default();
+    match set_fifo(config.priority) {
+        Ok(()) => setup.fifo = true,
+        Err(why) => setup.warnings.push(why),
+    }
     if !has_realtime_kernel() {
         setup
             .warnings
@@ -86,10 +77,6 @@ pub fn setup_current_thread(config: &RtConfig) -> RtSetup {
                 std::io::Error::last_os_error()
             ));
         }
-    }
-    match set_fifo(config.priority) {
-        Ok(()) => setup.fifo = true,
-        Err(why) => setup.warnings.push(why),
     }
     if let Some(cpu) = config.cpu {
         if core_affinity::set_for_current(core_affinity::CoreId { id: cpu }) {
