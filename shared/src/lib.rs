@@ -7,7 +7,8 @@
 //! - configuration: [`config`], loaded from TOML with errors naming the file and the field
 //!   ([`field`]); the error of a file at fault ([`file_error`]); files read whole only up to
 //!   their format's size ([`bounded`]);
-//! - the link: [`ipc`] (iceoryx2 payloads, topics and the `Link` that opens them);
+//! - the link: [`ipc`] (iceoryx2 payloads, topics and the `Link` that opens them), [`sched`]
+//!   (SCHED_FIFO for the threads that keep it alive);
 //! - the camera and its data: [`camera`] (`camera.json`, back-projection), [`frame`] (RGB-D
 //!   frames and masks as PNGs), [`frame_source`] (the trait every camera implements);
 //! - the file formats: [`demo`] (the demonstration directory), [`plan`] (`plan.json`);
@@ -32,4 +33,5 @@ pub mod ipc;
 pub mod limits;
 pub mod plan;
 pub mod reflex;
+pub mod sched;
 pub mod se3;

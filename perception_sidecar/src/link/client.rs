@@ -121,6 +121,12 @@ impl SidecarLink {
         })
     }
 
+    /// Why the heartbeat runs without real-time priority, if it does: on a busy core it may
+    /// then come late enough for the controller's watchdog to brake (a one-line warning).
+    pub fn heartbeat_warning(&self) -> Option<&str> {
+        self.heartbeat.warning()
+    }
+
     /// Takes what arrived: robot states (keeping the newest), the controller heartbeat.
     fn drain(&mut self) {
         self.heartbeat.progress();

@@ -6,6 +6,11 @@
 //! longer than the watchdog's 100 ms), but it must not hide a hung sequencer: it beats only
 //! while the client shows progress — any call on the link — within [`HANG_NS`]. A sidecar
 //! whose logic hangs therefore stops the arm, like one that crashed.
+//!
+//! The thread asks for SCHED_FIFO at a low priority ([`PRIORITY`]): beside a busy core's
+//! ordinary work it would otherwise wait longer than the watchdog allows, and the controller
+//! would brake a sidecar that is alive. Where the machine refuses, it beats as an ordinary
+//! thread and [`HeartbeatThread::warning`] says so.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc};
@@ -14,8 +19,15 @@ use std::time::Duration;
 
 use osil_shared::clock::now_ns;
 use osil_shared::ipc::{self, publish, Heartbeat, Link, LinkError};
+use osil_shared::sched::set_fifo;
 
 const PERIOD: Duration = Duration::from_millis(25);
+
+/// The heartbeat thread's SCHED_FIFO priority: above every ordinary thread, below the
+/// controller's (its cycle and link thread run at `[rt] priority` and one less, 80 and 79 by
+/// default) and the kernel's interrupt threads (50 on PREEMPT_RT). Each beat is a few
+/// microseconds of work every 25 ms.
+pub const PRIORITY: i32 = 10;
 
 /// No call on the link for this long (ns) counts as a hang: the heartbeat stops.
 pub const HANG_NS: u64 = 2_000_000_000;
@@ -25,6 +37,7 @@ pub struct HeartbeatThread {
     stop: Arc<AtomicBool>,
     progress_ns: Arc<AtomicU64>,
     handle: Option<JoinHandle<()>>,
+    warning: Option<String>,
 }
 
 impl HeartbeatThread {
@@ -40,11 +53,12 @@ impl HeartbeatThread {
         let handle = std::thread::Builder::new()
             .name("sidecar-heartbeat".into())
             .spawn(move || {
+                let warning = set_fifo(PRIORITY).err();
                 let opened = Link::open(&instance, "osil-sidecar-heartbeat")
                     .and_then(|link| Ok((link.publisher(&ipc::SIDECAR_HEARTBEAT)?, link)));
                 let (publisher, _link) = match opened {
                     Ok(p) => {
-                        let _ = ready_tx.send(Ok(()));
+                        let _ = ready_tx.send(Ok(warning));
                         p
                     }
                     Err(e) => {
@@ -69,14 +83,20 @@ impl HeartbeatThread {
                 }
             })
             .expect("spawning the heartbeat thread");
-        ready_rx
+        let warning = ready_rx
             .recv()
             .expect("the heartbeat thread reports whether it opened its port")?;
         Ok(Self {
             stop,
             progress_ns,
             handle: Some(handle),
+            warning,
         })
+    }
+
+    /// Why the thread beats without real-time priority, if it does (a one-line warning).
+    pub fn warning(&self) -> Option<&str> {
+        self.warning.as_deref()
     }
 
     /// Notes that the client is making progress (keeps the heartbeat going).

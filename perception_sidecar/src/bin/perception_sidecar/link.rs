@@ -72,6 +72,7 @@ fn pose_of(s: &RobotState) -> anyhow::Result<Isometry3<f64>> {
 pub fn run_link(config: &Path, action: &LinkAction) -> anyhow::Result<()> {
     let config: ControllerConfig = load_toml(config)?;
     let mut link = SidecarLink::connect(&config.link.instance)?;
+    crate::warn_unless_realtime(&link);
     let start = link
         .wait_for_controller(Duration::from_secs(10))
         .with_context(|| format!("no controller serving osil/{}", config.link.instance))?;

@@ -97,3 +97,11 @@ fn exit_code(result: anyhow::Result<bool>) -> ExitCode {
         }
     }
 }
+
+/// Says so on stderr when the link's heartbeat runs without real-time priority (give the
+/// sidecar CAP_SYS_NICE or an rtprio limit, as the controller has).
+fn warn_unless_realtime(link: &perception_sidecar::link::SidecarLink) {
+    if let Some(why) = link.heartbeat_warning() {
+        eprintln!("warning: sidecar heartbeat: {why}");
+    }
+}

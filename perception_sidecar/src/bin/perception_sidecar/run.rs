@@ -272,6 +272,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<bool> {
         trial_scene(task, &mut SmallRng::seed_from_u64(args.seed))
     };
     let mut link = SidecarLink::connect(&controller.link.instance)?;
+    crate::warn_unless_realtime(&link);
     let state = link.wait_for_controller(Duration::from_secs(10))?;
     let camera = SimCamera::new(world, &state, args.seed);
     let virtual_clock =
