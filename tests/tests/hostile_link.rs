@@ -187,22 +187,37 @@ fn pin_to_cpu0() {
     }
 }
 
+/// Busy-loop processes, killed when dropped (also when the test fails): left running, they
+/// would starve every test after this one.
+struct BusyLoops(Vec<std::process::Child>);
+
+impl Drop for BusyLoops {
+    fn drop(&mut self) {
+        for child in &mut self.0 {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
 #[test]
 fn on_one_busy_core_the_watchdog_holds_without_false_trips() {
     pin_to_cpu0();
     // Busy loops at the highest nice priority the machine grants (-20 as root): ordinary
     // threads then get a sliver of the core; the controller's link thread must not need one.
-    let mut busy: Vec<_> = (0..2)
-        .map(|_| {
-            Command::new("sh")
-                .args([
-                    "-c",
-                    "renice -n -20 -p $$ >/dev/null 2>&1; while :; do :; done",
-                ])
-                .spawn()
-                .unwrap()
-        })
-        .collect();
+    let busy = BusyLoops(
+        (0..2)
+            .map(|_| {
+                Command::new("sh")
+                    .args([
+                        "-c",
+                        "renice -n -20 -p $$ >/dev/null 2>&1; while :; do :; done",
+                    ])
+                    .spawn()
+                    .unwrap()
+            })
+            .collect(),
+    );
     let controller = start_controller(|_| {});
     let recorder = StateRecorder::start(&controller.instance);
     let (mut link, _) = connect(&controller);
@@ -220,10 +235,7 @@ fn on_one_busy_core_the_watchdog_holds_without_false_trips() {
             .unwrap();
         std::thread::sleep(Duration::from_millis(50));
     }
-    for b in &mut busy {
-        let _ = b.kill();
-        let _ = b.wait();
-    }
+    drop(busy);
     let states = recorder.finish();
     let trips = states
         .iter()
