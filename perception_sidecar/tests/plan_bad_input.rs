@@ -1,9 +1,13 @@
 //! A damaged demonstration gets an error naming the file and the row, never a plan made of
-//! garbage (a recording killed mid-write: `tests/tests/record.rs`).
+//! garbage (a recording killed mid-write: `tests/tests/record.rs`); a demonstration that
+//! cannot work on the rig (a grasp below the workspace floor, a keyframe that does not show the
+//! whole target, a grasp wider than the hand) is refused when it is planned or checked, naming
+//! the subtask and the rule.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use osil_shared::plan::Plan;
 use osil_sim::teacher::demonstrate;
 use osil_sim::Task;
 
@@ -192,4 +196,102 @@ fn a_demo_that_grasps_below_the_workspace_floor_is_refused_at_planning() {
     );
     assert_eq!(code, Some(1), "{err}");
     assert!(err.contains("below [workspace] min[2]"), "{err}");
+}
+
+/// `mask` with pixel (u, v) set to `value`.
+fn set_mask_pixel(mask: &Path, u: u32, v: u32, value: u8) {
+    let mut img = image::open(mask).unwrap().to_luma8();
+    img.put_pixel(u, v, image::Luma([value]));
+    img.save(mask).unwrap();
+}
+
+#[test]
+fn a_keyframe_alignment_cannot_work_on_or_a_grasp_the_hand_cannot_make_is_refused_and_named() {
+    let root = std::env::temp_dir().join(format!("osil-unrunnable-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let demo = root.join("press");
+    let (truth, _) = demonstrate(Task::PressButton, &Task::PressButton.scene(), &demo, 3).unwrap();
+    let mock = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/mock.toml");
+    let plan = |out: &Path| {
+        finish(
+            sidecar()
+                .args(["plan", "--planner", "ground-truth", "--config"])
+                .arg(&mock)
+                .arg(&demo)
+                .arg("--out")
+                .arg(out),
+        )
+    };
+    let check = |dir: &Path| {
+        finish(
+            sidecar()
+                .args(["plan", "--config"])
+                .arg(&mock)
+                .arg("--check")
+                .arg(dir),
+        )
+    };
+    let good = root.join("good.plan");
+    let (code, err) = plan(&good);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(check(&good).0, Some(0));
+
+    // A demonstration whose keyframe shows the button cut off by the image border is refused
+    // when it is planned, and nothing is written.
+    let keyframe = *truth.subtasks[0].keyframe_candidates.last().unwrap();
+    let truth_mask = demo.join(format!("truth_masks/{keyframe}.mask.png"));
+    let original = std::fs::read(&truth_mask).unwrap();
+    set_mask_pixel(&truth_mask, 0, 240, 255);
+    let cut = root.join("cut.plan");
+    let (code, err) = plan(&cut);
+    assert_eq!(code, Some(2), "{err}");
+    for expected in [
+        "plan refused: subtask 0 (press button)",
+        "the target reaches the image border",
+    ] {
+        assert!(err.contains(expected), "`{expected}` in: {err}");
+    }
+    assert!(
+        !cut.join("plan.json").exists(),
+        "a refused plan is not written"
+    );
+    std::fs::write(&truth_mask, original).unwrap();
+
+    // A hand-edited plan: a keyframe mask cut off, then one of four pixels.
+    let mask = good.join("keyframes/0.mask.png");
+    let original = std::fs::read(&mask).unwrap();
+    set_mask_pixel(&mask, 639, 100, 255);
+    let (code, err) = check(&good);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains("subtask 0 (press button)") && err.contains("reaches the image border"),
+        "{err}"
+    );
+    image::GrayImage::from_fn(640, 480, |u, v| {
+        image::Luma([if (320..322).contains(&u) && (240..242).contains(&v) {
+            255
+        } else {
+            0
+        }])
+    })
+    .save(&mask)
+    .unwrap();
+    let (code, err) = check(&good);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("too few valid points"), "{err}");
+    std::fs::write(&mask, original).unwrap();
+
+    // A grasp recorded wider than the rig's hand opens.
+    let plan_json = good.join("plan.json");
+    let mut edited = Plan::load(&plan_json).unwrap();
+    edited.subtasks[0].replay[1].gripper_width_m = 0.1;
+    edited.save(&plan_json).unwrap();
+    let (code, err) = check(&good);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains("subtasks[0].replay[1].gripper_width_m")
+            && err.contains("beyond the hand's opening of 0.08 m"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
 }

@@ -19,6 +19,9 @@ pub struct RgbdFrame {
     pub depth: DepthImage,
 }
 
+/// An object mask whose pixels come this close to the image border (pixels) is cut off by it.
+pub const CUT_OFF_MARGIN_PX: u32 = 2;
+
 /// A binary object mask.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Mask {
@@ -43,6 +46,12 @@ impl Mask {
     /// Whether pixel (u, v) is object.
     pub fn get(&self, u: u32, v: u32) -> bool {
         self.pixels[(v * self.width + u) as usize]
+    }
+
+    /// Whether the image border cuts the object off: an object pixel lies within
+    /// [`CUT_OFF_MARGIN_PX`] of it.
+    pub fn is_cut_off(&self) -> bool {
+        self.touches_border(CUT_OFF_MARGIN_PX)
     }
 
     /// Whether an object pixel lies within `margin` pixels of the image border.

@@ -10,7 +10,7 @@ use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
 use crate::camera::CameraIntrinsics;
-use crate::config::{ConfigError, WorkspaceBox};
+use crate::config::{ConfigError, ControllerConfig, WorkspaceBox};
 use crate::demo::DemoSample;
 use crate::field::FieldError;
 use crate::frame::{Mask, RgbdFrame};
@@ -119,6 +119,38 @@ impl Plan {
 }
 
 impl Plan {
+    /// Whether the plan can run on the rig `config` describes: every replay waypoint inside
+    /// its workspace ([`Plan::check_workspace`]), every gripper width one its hand opens to
+    /// ([`Plan::check_gripper`]). The controller refuses either at run time, on every trial;
+    /// this says so at planning.
+    pub fn check_rig(&self, config: &ControllerConfig) -> Result<(), FieldError> {
+        self.check_workspace(&config.workspace)?;
+        self.check_gripper(config.arm.sim.gripper_max_width_m)
+    }
+
+    /// The first replay waypoint whose gripper width is beyond the hand's `max_width_m`: the
+    /// demonstration was recorded with another hand (or its widths were edited), and the
+    /// controller refuses the replay. Named by subtask and waypoint, with what would fix it.
+    pub fn check_gripper(&self, max_width_m: f64) -> Result<(), FieldError> {
+        for (k, s) in self.subtasks.iter().enumerate() {
+            if let Some(j) = s
+                .replay
+                .iter()
+                .position(|r| r.gripper_width_m > max_width_m)
+            {
+                let width = s.replay[j].gripper_width_m;
+                return Err(FieldError::new(
+                    format!("subtasks[{k}].replay[{j}].gripper_width_m"),
+                    format!(
+                        "({}) is {width} m, beyond the hand's opening of {max_width_m} m ([arm.sim] gripper_max_width_m): the grasp was recorded with a wider hand, so this subtask cannot run. Record it again with this hand",
+                        s.name
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// The first replay waypoint that puts the TCP outside `workspace` when the replay runs
     /// from the demo's keyframe pose — the demonstrator went where the controller never lets
     /// the arm go, so the subtask cannot work — named by subtask and waypoint, with the bound
@@ -362,5 +394,24 @@ mod tests {
         // Without the keyframe pose nothing is known to check.
         p.subtasks[0].keyframe_pose = None;
         assert!(p.check_workspace(&workspace).is_ok());
+    }
+
+    #[test]
+    fn a_grasp_wider_than_the_hand_opens_is_named_with_the_width_and_the_limit() {
+        let mut p = plan();
+        let widest = p.subtasks[0]
+            .replay
+            .iter()
+            .map(|r| r.gripper_width_m)
+            .fold(0.0, f64::max);
+        assert!(p.check_gripper(widest).is_ok());
+        p.subtasks[0].replay[1].gripper_width_m = 0.1;
+        let e = p.check_gripper(0.08).unwrap_err();
+        assert_eq!(e.field, "subtasks[0].replay[1].gripper_width_m");
+        assert!(
+            e.problem
+                .contains("0.1 m, beyond the hand's opening of 0.08 m"),
+            "{e}"
+        );
     }
 }

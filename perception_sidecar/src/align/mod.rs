@@ -82,6 +82,15 @@ pub enum AlignError {
         /// Why.
         why: String,
     },
+    /// The keyframe's target reaches the image border: a live view that matches it is cut
+    /// off too, and a cut-off target is only centred, never converged on.
+    #[error("{}: the target reaches the image border (within {margin_px} px): a live view that matches this keyframe shows it cut off too, and alignment never converges on a cut-off target. Use a keyframe that shows the whole target (plan again, or record the approach with the whole target in view at its end)", file.display())]
+    KeyframeCutOff {
+        /// The keyframe.
+        file: PathBuf,
+        /// The margin it reaches into (pixels).
+        margin_px: u32,
+    },
     /// The localiser could not learn the keyframe's object.
     #[error("{}: the localiser: {source}", file.display())]
     Keyframe {

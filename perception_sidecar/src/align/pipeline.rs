@@ -8,7 +8,7 @@ use nalgebra::Isometry3;
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::config::Validate;
 use osil_shared::field::{count_in_range, in_range, FieldError};
-use osil_shared::frame::{Mask, RgbdFrame};
+use osil_shared::frame::{Mask, RgbdFrame, CUT_OFF_MARGIN_PX};
 use osil_shared::se3::{check_rigid, frobenius_from_identity};
 use serde::{Deserialize, Serialize};
 
@@ -295,6 +295,27 @@ fn keypoints(
     Ok(cloud)
 }
 
+/// Whether alignment can work on a plan's keyframe at all, by the rules it runs by: the
+/// keyframe prepares (enough of the target's pixels with usable depth, enough points after
+/// downsampling) and shows the whole target, clear of the image border. `what` names the
+/// keyframe in errors.
+pub fn check_keyframe(
+    frame: &RgbdFrame,
+    camera: &CameraIntrinsics,
+    mask: &Mask,
+    config: &AlignConfig,
+    what: &Path,
+) -> Result<(), AlignError> {
+    PreparedKeyframe::new(frame, camera, mask, config, what)?;
+    if mask.is_cut_off() {
+        return Err(AlignError::KeyframeCutOff {
+            file: what.to_path_buf(),
+            margin_px: CUT_OFF_MARGIN_PX,
+        });
+    }
+    Ok(())
+}
+
 impl PreparedKeyframe {
     /// Samples the keyframe's object and prepares it; `what` names the input in errors.
     pub fn new(
@@ -341,7 +362,7 @@ fn refine_flat(
     robust: &RobustResult,
     config: &AlignConfig,
 ) -> (Isometry3<f64>, bool) {
-    let cut_off = mask.touches_border(2);
+    let cut_off = mask.is_cut_off();
     let Some(outline) = &keyframe.outline else {
         return (robust.live_to_keyframe, cut_off);
     };

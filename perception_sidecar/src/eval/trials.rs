@@ -72,7 +72,7 @@ pub enum TrialsError {
     /// The offline plan.
     #[error(transparent)]
     Plan(#[from] PlanError),
-    /// The plan cannot work on the controller's workspace.
+    /// The plan cannot work on the controller's rig (its workspace, its hand).
     #[error("{}: plan.json: {why}", plan.display())]
     Unworkable {
         /// The plan directory.
@@ -153,11 +153,12 @@ fn prepare(options: &TrialsOptions, seed: u64) -> Result<(PathBuf, PathBuf), Tri
         PlannerChoice::Offline => plan_offline(&demo, &ProgressBar::hidden())?,
     };
     crate::plan_dir::write(&plan, &draft)?;
-    // A plan that leaves the workspace is refused here, not at every trial.
+    // A plan that leaves the workspace or the hand's opening is refused here, not at every
+    // trial.
     let config: ControllerConfig = load_toml(&options.controller_config)?;
     draft
         .plan
-        .check_workspace(&config.workspace)
+        .check_rig(&config)
         .map_err(|why| TrialsError::Unworkable {
             plan: plan.clone(),
             why,
@@ -282,6 +283,7 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
             Err(
                 e @ (TrialsError::Plan(_)
                 | TrialsError::Unworkable { .. }
+                | TrialsError::PlanDir(PlanDirError::Keyframe { .. })
                 | TrialsError::Teach { .. }
                 | TrialsError::Truth(_)),
             ) if options.demos > 1 => {

@@ -235,9 +235,7 @@ impl FeatureTarget<'_> {
         }
         let cloud = sample_points(live, camera, &pixels, CHECK_POINTS, 1);
         let seen = TargetSignature::of(&cloud.points, &cloud.colors);
-        let similarity = self
-            .signature
-            .similarity_in_view(&seen, mask.touches_border(2));
+        let similarity = self.signature.similarity_in_view(&seen, mask.is_cut_off());
         if similarity < l.min_object_similarity {
             return Err(format!(
                 "similarity {similarity:.2} (below {})",

@@ -15,18 +15,16 @@ use osil_shared::camera::CameraIntrinsics;
 use osil_shared::config::ConfigError;
 use osil_shared::demo::{read_trajectory, write_json};
 use osil_shared::file_error::FileError;
-use osil_shared::frame::{load_mask, Mask, RgbdFrame};
+use osil_shared::frame::{load_mask, RgbdFrame};
 use osil_shared::plan::{Keyframe, Plan, PlanDraft};
 
-use crate::align::pipeline::KeypointParams;
+use crate::align::pipeline::{check_keyframe, AlignConfig, KeypointParams};
+use crate::align::AlignError;
 use crate::cloud::{sample_points, valid_pixels, Cloud};
 use contact_sheet::write_contact_sheet;
 
 /// The plan at a glance, in the plan directory.
 pub const CONTACT_SHEET: &str = "contact_sheet.png";
-
-/// The least a keyframe's target may show with usable depth to be registered (pixels).
-const MIN_KEYFRAME_PIXELS: usize = 50;
 
 /// A plan directory that cannot be written or read; every variant names its file.
 #[derive(Debug, thiserror::Error)]
@@ -34,13 +32,16 @@ pub enum PlanDirError {
     /// The planner's draft does not check out (a bug in the planner).
     #[error("the planner made a bad plan: {0}")]
     BadDraft(String),
-    /// A subtask's keyframe target has too few pixels with depth.
-    #[error("subtask {subtask}: the keyframe's target has only {pixels} pixels with depth")]
-    SparseKeyframe {
+    /// A subtask's keyframe is one alignment cannot work on (too few of its target's pixels
+    /// with depth, or the target cut off by the image border): the plan is not written.
+    #[error("plan refused: subtask {subtask} ({name}): {source}")]
+    Keyframe {
         /// The subtask.
         subtask: usize,
-        /// Its target's pixels with depth.
-        pixels: usize,
+        /// Its name.
+        name: String,
+        /// What the aligner found.
+        source: Box<AlignError>,
     },
     /// `plan.json`.
     #[error(transparent)]
@@ -75,6 +76,21 @@ pub fn write(out: &Path, draft: &PlanDraft) -> Result<(), PlanDirError> {
         .plan
         .check()
         .map_err(|e| PlanDirError::BadDraft(e.to_string()))?;
+    for (k, keyframe) in draft.keyframes.iter().enumerate() {
+        let stem = out.join("keyframes").join(k.to_string());
+        check_keyframe(
+            &keyframe.frame,
+            &draft.camera,
+            &keyframe.mask,
+            &AlignConfig::default(),
+            &stem,
+        )
+        .map_err(|source| PlanDirError::Keyframe {
+            subtask: k,
+            name: draft.plan.subtasks[k].name.clone(),
+            source: Box::new(source),
+        })?;
+    }
     for dir in ["keyframes", "keypoints"] {
         std::fs::create_dir_all(out.join(dir)).map_err(|e| FileError::new(&out.join(dir), e))?;
     }
@@ -84,12 +100,6 @@ pub fn write(out: &Path, draft: &PlanDraft) -> Result<(), PlanDirError> {
         frame.save(&stem)?;
         mask.save(&stem.with_extension("mask.png"))?;
         let pixels = valid_pixels(frame, &draft.camera, &params.depth, Some(mask));
-        if pixels.len() < MIN_KEYFRAME_PIXELS {
-            return Err(PlanDirError::SparseKeyframe {
-                subtask: k,
-                pixels: pixels.len(),
-            });
-        }
         let cloud = sample_points(frame, &draft.camera, &pixels, params.points, params.seed);
         write_ply(&out.join("keypoints").join(format!("{k}.ply")), &cloud)?;
     }
@@ -146,8 +156,9 @@ impl LoadedPlan {
 }
 
 /// What is inconsistent in the plan directory `dir` (empty when nothing is): `plan.json`'s
-/// own checks, the files each subtask needs, and — where a hand edit moved a keyframe — the
-/// keyframe files and the replay against the demo the plan was made from.
+/// own checks, the files each subtask needs, each keyframe one alignment can work on, and —
+/// where a hand edit moved a keyframe — the keyframe files and the replay against the demo
+/// the plan was made from.
 pub fn check(dir: &Path) -> Vec<String> {
     let plan = match Plan::load(&dir.join("plan.json")) {
         Ok(plan) => plan,
@@ -177,7 +188,19 @@ pub fn check(dir: &Path) -> Vec<String> {
         let frame = RgbdFrame::load(&stem)
             .map_err(|e| problems.push(format!("subtask {k}: {e}")))
             .ok();
-        problems.extend(subtask_files(&stem, dir, &camera, k));
+        let mask = load_mask(
+            &stem.with_extension("mask.png"),
+            camera.width,
+            camera.height,
+        )
+        .map_err(|e| problems.push(format!("subtask {k}: {e}")))
+        .ok();
+        if let (Some(frame), Some(mask)) = (&frame, &mask) {
+            if let Err(e) = check_keyframe(frame, &camera, mask, &AlignConfig::default(), &stem) {
+                problems.push(format!("subtask {k} ({}): {e}", plan.subtasks[k].name));
+            }
+        }
+        problems.extend(keypoints_file(dir, k));
         problems.extend(replay_starts_at_keyframe(&plan, k));
         if let (Some(trajectory), Some(demo)) = (&trajectory, &demo) {
             let samples = &trajectory.samples;
@@ -211,25 +234,11 @@ fn find_demo(dir: &Path, demo: &str) -> Option<PathBuf> {
         .find(|c| c.join("trajectory.csv").is_file())
 }
 
-/// Subtask `k`'s mask (beside its keyframe `stem`) and keypoints are there and readable.
-fn subtask_files(stem: &Path, dir: &Path, camera: &CameraIntrinsics, k: usize) -> Vec<String> {
-    let mut problems = Vec::new();
-    let mask: Result<Mask, _> = load_mask(
-        &stem.with_extension("mask.png"),
-        camera.width,
-        camera.height,
-    );
-    if let Err(e) = mask {
-        problems.push(format!("subtask {k}: {e}"));
-    }
+/// Subtask `k`'s keypoints are there and a PLY.
+fn keypoints_file(dir: &Path, k: usize) -> Option<String> {
     let ply = dir.join("keypoints").join(format!("{k}.ply"));
-    if !std::fs::read_to_string(&ply).is_ok_and(|t| t.starts_with("ply\n")) {
-        problems.push(format!(
-            "subtask {k}: {} is missing or not a PLY",
-            ply.display()
-        ));
-    }
-    problems
+    (!std::fs::read_to_string(&ply).is_ok_and(|t| t.starts_with("ply\n")))
+        .then(|| format!("subtask {k}: {} is missing or not a PLY", ply.display()))
 }
 
 /// Subtask `k`'s replay starts at its keyframe's pose (a hand-moved keyframe breaks that).

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use osil_shared::config::{load_toml, ControllerConfig, WorkspaceBox};
+use osil_shared::config::{load_toml, ControllerConfig};
 use osil_shared::plan::{Plan, PlanDraft};
 use perception_sidecar::plan_dir;
 use perception_sidecar::planner::gemini::client::{ApiKey, ClientConfig, GeminiClient};
@@ -44,23 +44,24 @@ pub struct PlanArgs {
     #[arg(long, value_name = "PLAN_DIR", conflicts_with_all = ["demo", "out"])]
     check: Option<PathBuf>,
     /// The rig's controller config: every replay must stay inside its [workspace] (from the
-    /// demo's keyframe poses), or the plan is refused naming the subtask and waypoint.
+    /// demo's keyframe poses) and within its hand's opening, or the plan is refused naming
+    /// the subtask and waypoint.
     #[arg(long, value_name = "CONTROLLER_TOML")]
     config: Option<PathBuf>,
 }
 
-/// The workspace of the controller config `--config` names, if any.
-fn workspace(args: &PlanArgs) -> anyhow::Result<Option<WorkspaceBox>> {
+/// The controller config `--config` names, if any.
+fn rig(args: &PlanArgs) -> anyhow::Result<Option<ControllerConfig>> {
     args.config
         .as_deref()
-        .map(|path| Ok(load_toml::<ControllerConfig>(path)?.workspace))
+        .map(|path| Ok(load_toml::<ControllerConfig>(path)?))
         .transpose()
 }
 
 /// Plans, or checks; false when a checked plan has problems.
 pub fn run(args: &PlanArgs) -> anyhow::Result<bool> {
     match (&args.check, &args.demo, &args.out) {
-        (Some(dir), _, _) => check(dir, workspace(args)?.as_ref()),
+        (Some(dir), _, _) => check(dir, rig(args)?.as_ref()),
         (None, Some(demo), Some(out)) => make_plan(demo, out, args).map(|()| true),
         _ => unreachable!("clap requires DEMO_DIR and --out without --check"),
     }
@@ -82,8 +83,8 @@ fn make_plan(demo: &Path, out: &Path, args: &PlanArgs) -> anyhow::Result<()> {
     };
     progress.finish_and_clear();
     let draft = draft?;
-    if let Some(workspace) = workspace(args)? {
-        draft.plan.check_workspace(&workspace).map_err(|e| {
+    if let Some(rig) = rig(args)? {
+        draft.plan.check_rig(&rig).map_err(|e| {
             anyhow::anyhow!("{}: plan refused: {e}", out.join("plan.json").display())
         })?;
     }
@@ -126,10 +127,10 @@ fn print_plan(plan: &Plan, demo: &Path, out: &Path) {
     }
 }
 
-fn check(dir: &Path, workspace: Option<&WorkspaceBox>) -> anyhow::Result<bool> {
+fn check(dir: &Path, rig: Option<&ControllerConfig>) -> anyhow::Result<bool> {
     let mut problems = plan_dir::check(dir);
-    if let (Some(workspace), Ok(plan)) = (workspace, Plan::load(&dir.join("plan.json"))) {
-        if let Err(e) = plan.check_workspace(workspace) {
+    if let (Some(rig), Ok(plan)) = (rig, Plan::load(&dir.join("plan.json"))) {
+        if let Err(e) = plan.check_rig(rig) {
             problems.push(format!("plan.json: {e}"));
         }
     }
