@@ -260,6 +260,13 @@ fn a_demonstration_the_workspace_rules_out_is_refused_at_planning_and_counted_fa
         );
     }
     assert!(text(&run).contains("refused at planning"), "{}", text(&run));
+    assert!(
+        text(&run).contains(
+            "0 % success over 2 trials (2 on 2 demonstrations refused at planning, counted failed)"
+        ),
+        "{}",
+        text(&run)
+    );
 }
 
 #[test]

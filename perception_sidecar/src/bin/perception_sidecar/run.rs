@@ -144,13 +144,27 @@ pub fn trials(args: &TrialsArgs) -> anyhow::Result<bool> {
         progress: true,
     };
     let report = run_trials(&options)?;
-    print_report(&report, &args.out);
+    print_report(&report, args.trials, &args.out);
     Ok(report.success_rate >= args.min_success)
 }
 
+/// The trials the success rate is over, in words: a refused demonstration's `per_demo` trials
+/// count as failed, so they count here too.
+fn counted_trials(report: &Report, per_demo: usize) -> String {
+    let refused = report.demos.iter().filter(|d| d.refused.is_some()).count();
+    if refused == 0 {
+        return format!("{} trials", report.trials.len());
+    }
+    format!(
+        "{} trials ({} on {refused} demonstrations refused at planning, counted failed)",
+        report.trials.len() + refused * per_demo,
+        refused * per_demo
+    )
+}
+
 /// One line per trial (its check's words, each subtask's iterations, error and failure)
-/// and the summary.
-fn print_report(report: &Report, out: &Path) {
+/// and the summary; `per_demo` trials were asked for on each demonstration.
+fn print_report(report: &Report, per_demo: usize, out: &Path) {
     for t in &report.trials {
         let subtasks: Vec<String> = t
             .subtasks
@@ -185,11 +199,11 @@ fn print_report(report: &Report, out: &Path) {
     if report.demos.len() > 1 {
         print_demos(report);
     }
+    let counted = counted_trials(report, per_demo);
     println!(
-        "{}: {:.0} % success over {} trials; {:.2} iterations per subtask; final error mean {:.2} mm / {:.2}°, max {:.2} mm / {:.2}° ({:?}, gain {}, {:.0} s); report in {}",
+        "{}: {:.0} % success over {counted}; {:.2} iterations per subtask; final error mean {:.2} mm / {:.2}°, max {:.2} mm / {:.2}° ({:?}, gain {}, {:.0} s); report in {}",
         report.task,
         report.success_rate * 100.0,
-        report.trials.len(),
         report.mean_iterations,
         report.mean_final_error_m * 1e3,
         report.mean_final_error_deg,
