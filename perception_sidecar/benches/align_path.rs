@@ -12,7 +12,9 @@ use image::ImageFormat;
 use osil_shared::frame::RgbdFrame;
 use osil_sim::synthetic::{table_keyframe_pose, table_live_pose, three_object_table};
 use osil_sim::{DepthModel, Renderer};
-use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
+use perception_sidecar::align::pipeline::{
+    align_live, AlignConfig, LiveTarget, PreparedKeyframe, Prior,
+};
 use perception_sidecar::localize::geometric::GeometricLocalizer;
 use perception_sidecar::localize::{KeyframeObject, TargetLocalizer};
 
@@ -79,7 +81,16 @@ fn main() {
             } else {
                 LiveTarget::Mask(&live_masks[0])
             };
-            let a = align_live(&keyframe, &frame, &camera, target, &config, what).unwrap();
+            let a = align_live(
+                &keyframe,
+                &frame,
+                &camera,
+                target,
+                &Prior::default(),
+                &config,
+                what,
+            )
+            .unwrap();
             times.push(t.elapsed().as_secs_f64() * 1e3);
             stages.push((decode, a.timing_ms));
         }

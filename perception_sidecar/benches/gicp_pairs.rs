@@ -126,7 +126,13 @@ fn time_pairs(dir: &Path, repeats: usize) {
             for _ in 0..repeats {
                 let t = Instant::now();
                 let prepared_live = PreparedCloud::new(&live, gicp.neighbours);
-                let r = align_robust(&prepared_live, &prepared_keyframe, &gicp, &ransac);
+                let r = align_robust(
+                    &prepared_live,
+                    &prepared_keyframe,
+                    &gicp,
+                    &ransac,
+                    &Default::default(),
+                );
                 times.push(t.elapsed().as_secs_f64() * 1e3);
                 estimate = r.live_to_keyframe.inverse();
             }

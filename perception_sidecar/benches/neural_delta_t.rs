@@ -14,7 +14,9 @@ use std::time::Instant;
 use osil_shared::config::load_toml;
 use osil_sim::synthetic::{table_keyframe_pose, table_live_pose, three_object_table};
 use osil_sim::{DepthModel, Renderer};
-use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
+use perception_sidecar::align::pipeline::{
+    align_live, AlignConfig, LiveTarget, PreparedKeyframe, Prior,
+};
 use perception_sidecar::localize::KeyframeObject;
 
 const WARM_UP: usize = 3;
@@ -61,6 +63,7 @@ fn main() -> anyhow::Result<()> {
             &live.frame,
             &camera,
             LiveTarget::Localize(target.as_ref()),
+            &Prior::default(),
             &config,
             what,
         )?;

@@ -7,7 +7,9 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use osil_shared::camera::CameraIntrinsics;
 use osil_sim::synthetic::look_at;
 use osil_sim::{Body, DepthModel, Renderer, Shape, Surface, World};
-use perception_sidecar::align::pipeline::{align_live, AlignConfig, LiveTarget, PreparedKeyframe};
+use perception_sidecar::align::pipeline::{
+    align_live, AlignConfig, LiveTarget, PreparedKeyframe, Prior,
+};
 
 /// The patch's pose in the world: on the table at the origin.
 fn on_table() -> Isometry3<f64> {
@@ -70,6 +72,7 @@ fn estimate(
         &lv.frame,
         &camera,
         LiveTarget::Mask(&mask),
+        &Prior::default(),
         config,
         what,
     )

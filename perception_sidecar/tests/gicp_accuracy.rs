@@ -1,10 +1,11 @@
 //! GICP with RANSAC on synthetic clouds with known camera motions.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use osil_sim::synthetic::{cup, small_cube, surface_view, Object, SurfaceSamples};
+use osil_sim::shape::Shape;
+use osil_sim::synthetic::{cup, look_at, small_cube, surface_view, Object, SurfaceSamples};
 use perception_sidecar::cloud::Cloud;
 use perception_sidecar::register::gicp::{GicpParams, PreparedCloud};
-use perception_sidecar::register::robust::{align_robust, RobustParams};
+use perception_sidecar::register::robust::{align_robust, Prior, RobustParams};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 
@@ -29,12 +30,17 @@ fn camera_motion() -> Isometry3<f64> {
 }
 
 fn robust(live: &Cloud, keyframe: &Cloud) -> Isometry3<f64> {
+    robust_knowing(live, keyframe, &Prior::default())
+}
+
+/// The estimated `ΔT_cam` of `live` onto `keyframe`, the caller knowing `prior`.
+fn robust_knowing(live: &Cloud, keyframe: &Cloud, prior: &Prior) -> Isometry3<f64> {
     let gicp = GicpParams::default();
     let (l, k) = (
         PreparedCloud::new(&live.points, gicp.neighbours),
         PreparedCloud::new(&keyframe.points, gicp.neighbours),
     );
-    align_robust(&l, &k, &gicp, &RobustParams::default())
+    align_robust(&l, &k, &gicp, &RobustParams::default(), prior)
         .live_to_keyframe
         .inverse()
 }
@@ -158,4 +164,61 @@ fn aligning_there_and_back_composes_to_the_identity() {
     let centre = centre_in_keyframe(&object);
     let (dc, dr) = errors(&loop_, &Isometry3::identity(), &centre);
     assert!(dc < 1e-3 && dr < 0.5, "{:.3} mm, {:.3}°", dc * 1e3, dr);
+}
+
+#[test]
+fn a_lying_screwdriver_is_registered_in_full_once_the_vertical_is_known() {
+    // A capsule lying on the table along a turned horizontal axis: turned about that axis it
+    // maps onto itself, so its points cannot say how the camera stands about it; the table
+    // can (what rests on it moves in its plane), and the vertical in each camera frame says
+    // where the table is.
+    let object = Object {
+        shape: Shape::Capsule {
+            radius: 0.013,
+            half_length: 0.05,
+        },
+        pose: Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 0.013),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.4)
+                * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2),
+        ),
+        color: [230, 170, 20],
+    };
+    let key_cam = look_at(Vector3::new(0.05, -0.08, 0.3), Vector3::new(0.0, 0.0, 0.0));
+    let live_cam = look_at(
+        Vector3::new(-0.06, 0.05, 0.36),
+        Vector3::new(0.02, 0.01, 0.0),
+    );
+    let keyframe = cloud(surface_view(&object, &key_cam, 2000, 0.0005, 1));
+    let live = cloud(surface_view(&object, &live_cam, 2000, 0.0005, 2));
+    let up = |cam: &Isometry3<f64>| cam.rotation.inverse() * Vector3::z();
+    let prior = Prior {
+        live_to_keyframe: None,
+        up: Some((up(&live_cam), up(&key_cam))),
+    };
+    let estimate = robust_knowing(&live, &keyframe, &prior);
+    // A capsule is the same end for end: the keyframe camera turned half about the vertical
+    // through it is as right.
+    let half_turn = Translation3::from(object.pose.translation.vector)
+        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
+        * Translation3::from(-object.pose.translation.vector);
+    let off = |t: &Isometry3<f64>| estimate.rotation.angle_to(&t.rotation);
+    let truth = [
+        live_cam.inverse() * key_cam,
+        live_cam.inverse() * half_turn * key_cam,
+    ]
+    .into_iter()
+    .min_by(|a, b| off(a).total_cmp(&off(b)))
+    .expect("two candidates");
+    let centre = key_cam.inverse() * Point3::from(object.pose.translation.vector);
+    let (dc, dr) = errors(&estimate, &truth, &centre);
+    // The camera itself, 0.3 m away: a turn about the capsule's axis would move it most.
+    let camera_off = (estimate.translation.vector - truth.translation.vector).norm();
+    assert!(
+        dc <= 1e-3 && dr <= 1.0 && camera_off <= 5e-3,
+        "{:.3} mm at the capsule, {:.3}°, camera {:.1} mm off",
+        dc * 1e3,
+        dr,
+        camera_off * 1e3
+    );
 }

@@ -10,7 +10,7 @@ use osil_shared::camera::CameraIntrinsics;
 use osil_shared::config::load_toml;
 use osil_shared::frame::{load_mask, stem_paths, Mask, RgbdFrame};
 
-use super::pipeline::{align_live, AlignConfig, Alignment, LiveTarget, PreparedKeyframe};
+use super::pipeline::{align_live, AlignConfig, Alignment, LiveTarget, PreparedKeyframe, Prior};
 use super::AlignError;
 use crate::localize::geometric::GeometricLocalizer;
 use crate::localize::{KeyframeObject, PreparedTarget, TargetLocalizer};
@@ -46,6 +46,10 @@ pub struct FileAlignment {
 }
 
 /// Aligns the live view of `files` to its keyframe.
+///
+/// Long because it is the command's three steps in order — read and check the inputs,
+/// prepare the keyframe, align the live view — each timed; split, every step would hand the
+/// next its loaded frames, masks and config.
 pub fn align_files(files: &AlignFiles) -> Result<FileAlignment, AlignError> {
     let t0 = Instant::now();
     // 1. Read and check the inputs.
@@ -94,7 +98,15 @@ pub fn align_files(files: &AlignFiles) -> Result<FileAlignment, AlignError> {
         (None, None) => unreachable!("a localiser is built when no live mask is given"),
     };
     let live_name = files.live_mask.unwrap_or(&live_color);
-    let alignment = align_live(&prepared, &live, &camera, live_target, &config, live_name)?;
+    let alignment = align_live(
+        &prepared,
+        &live,
+        &camera,
+        live_target,
+        &Prior::default(),
+        &config,
+        live_name,
+    )?;
     let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
     Ok(FileAlignment {
         alignment,

@@ -21,6 +21,7 @@ use crate::localize::{PreparedTarget, TargetLocalizer};
 use crate::models::runtime::ModelError;
 use crate::register::gicp::{GicpParams, PreparedCloud, MIN_POINTS};
 use crate::register::planar::{PlanarOutline, PlanarParams};
+pub use crate::register::robust::Prior;
 use crate::register::robust::{align_robust, RobustParams, RobustResult};
 
 /// Keypoint extraction settings.
@@ -242,8 +243,12 @@ pub struct Alignment {
     /// same (only part of it is seen: a flat target whose outline in view pins its pose
     /// counts as registered).
     pub cut_off: bool,
-    /// The translation-only `ΔT_cam` that brings the live target's centre to where the
-    /// keyframe shows it: the safe step toward a target that is cut off.
+    /// The translation-only `ΔT_cam` that brings the live target's centre across to where
+    /// the keyframe shows it and the camera [`CUT_OFF_BACK_OFF`] of the target's depth farther
+    /// back: the safe step toward a target that is cut off, taken again while it stays cut
+    /// off. (Centring alone can stall: a long target turned across the image stays cut off at
+    /// both ends however it is centred, and its turn is never taken; from farther back it
+    /// comes whole into view, and is registered.)
     pub centring_delta_cam: Isometry3<f64>,
 }
 
@@ -253,6 +258,10 @@ impl Alignment {
         frobenius_from_identity(&self.delta_cam)
     }
 }
+
+/// How far back (a fraction of the live target's depth) each centring step toward a cut-off
+/// target takes the camera.
+pub const CUT_OFF_BACK_OFF: f64 = 0.2;
 
 /// The keyframe side, prepared once per subtask and reused for every live frame.
 pub struct PreparedKeyframe {
@@ -378,12 +387,19 @@ fn refine_flat(
     }
 }
 
-/// Aligns one live frame to a prepared keyframe; `what` names the live input in errors.
+/// Aligns one live frame to a prepared keyframe; `prior` is what the caller knows besides the
+/// two views (the ALIGN loop: its last estimate carried along the arm's motion, the vertical
+/// from the arm's poses; [`Prior::default`] for nothing); `what` names the live input in
+/// errors.
+///
+/// Long because it is the per-frame stages in order (target, keypoints, live cloud,
+/// registration, flat refinement, quality), each timed into the result.
 pub fn align_live(
     keyframe: &PreparedKeyframe,
     live: &RgbdFrame,
     camera: &CameraIntrinsics,
     target: LiveTarget,
+    prior: &Prior,
     config: &AlignConfig,
     what: &Path,
 ) -> Result<Alignment, AlignError> {
@@ -407,7 +423,13 @@ pub fn align_live(
     let t2 = Instant::now();
     let prepared = PreparedCloud::new(&cloud.points, config.gicp.neighbours);
     let t3 = Instant::now();
-    let robust = align_robust(&prepared, &keyframe.prepared, &config.gicp, &config.robust);
+    let robust = align_robust(
+        &prepared,
+        &keyframe.prepared,
+        &config.gicp,
+        &config.robust,
+        prior,
+    );
     let (live_to_keyframe, cut_off) = refine_flat(keyframe, live, camera, mask, &robust, config);
     let t4 = Instant::now();
     let delta_cam = live_to_keyframe.inverse();
@@ -434,6 +456,10 @@ pub fn align_live(
             total: ms(t0, t4),
         },
         cut_off,
-        centring_delta_cam: Isometry3::translation(shift.x, shift.y, shift.z),
+        centring_delta_cam: Isometry3::translation(
+            shift.x,
+            shift.y,
+            -CUT_OFF_BACK_OFF * cloud.centroid().z,
+        ),
     })
 }

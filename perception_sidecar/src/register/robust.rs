@@ -5,16 +5,28 @@
 //! `[ransac]`).
 //!
 //! Scheme: hypotheses start from the offset between the two clouds' robust (per-axis median)
-//! centres, turned about the camera's optical axis through the keyframe centre by
-//! `360°/hypotheses` steps (objects on a table turn about the vertical, which a wrist camera
-//! looking down sees as its optical axis). Each hypothesis is refined by GICP on a random
+//! centres, turned about the vertical (without one, the camera's optical axis, which a wrist
+//! camera looking down sees as the vertical) through the keyframe centre by
+//! `360°/hypotheses` steps (objects on a table turn about the vertical). Each hypothesis is refined by GICP on a random
 //! subsample of the live points and scored on others by inlier fraction, less a penalty per
 //! radian of rotation (symmetric objects fit several turns about equally well, and the arm
 //! approaches the keyframe in small steps, so the smaller turn is the likelier); the winner
 //! is refined on all points and finally re-fitted with correspondences limited to a few
 //! inlier distances, so outliers no longer pull on it.
+//!
+//! A caller that knows more passes a [`Prior`]:
+//! - a guess of the answer (the ALIGN loop's last estimate carried along the arm's motion
+//!   since): one more hypothesis, refined and scored like the turns. A target seen partly
+//!   hidden (a held object in front of it) has clouds whose centres differ, and a
+//!   centre-offset start can then settle in a wrong basin that still fits a quarter of the
+//!   points; the guess starts in the right one;
+//! - the vertical in both camera frames (from the arm's poses): a target resting on the table
+//!   moved only in the table's plane, so the starts are tilted to bring the live vertical
+//!   onto the keyframe's and turned about the vertical rather than the optical axis. Where
+//!   the target's shape cannot show a direction (a lying cylinder's roll), GICP keeps the
+//!   start's (`gicp::degeneracy`), and this makes that the table's.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use osil_shared::field::{count_in_range, in_range, FieldError};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
@@ -69,6 +81,15 @@ impl RobustParams {
     }
 }
 
+/// What the caller knows about the answer before registering (nothing, by default).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Prior {
+    /// A guess of the live → keyframe transform.
+    pub live_to_keyframe: Option<Isometry3<f64>>,
+    /// The vertical (unit, up) in the live and in the keyframe camera frame.
+    pub up: Option<(Vector3<f64>, Vector3<f64>)>,
+}
+
 /// A robust alignment of the live cloud onto the keyframe cloud.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RobustResult {
@@ -120,26 +141,68 @@ fn median_centre(cloud: &PreparedCloud) -> Vector3<f64> {
     })
 }
 
-/// Aligns `live` onto `keyframe` robustly: the best turned start (when the stage is on),
-/// then GICP on all points, then a refit with correspondences held to a few inlier distances.
+/// The starts' geometry: the two clouds' robust centres and how a start tilts and turns.
+struct Starts {
+    c_live: Vector3<f64>,
+    c_key: Vector3<f64>,
+    /// Brings the live vertical onto the keyframe's (identity without one).
+    tilt: UnitQuaternion<f64>,
+    /// What the starts turn about: the vertical in the keyframe frame, else the optical axis.
+    axis: Unit<Vector3<f64>>,
+    /// The vertical in the live frame, when known.
+    up_live: Option<Vector3<f64>>,
+}
+
+impl Starts {
+    fn new(live: &PreparedCloud, keyframe: &PreparedCloud, prior: &Prior) -> Self {
+        let (tilt, axis) = match prior.up {
+            Some((up_live, up_key)) => (
+                UnitQuaternion::rotation_between(&up_live, &up_key)
+                    .unwrap_or_else(UnitQuaternion::identity),
+                Unit::new_normalize(up_key),
+            ),
+            None => (UnitQuaternion::identity(), Vector3::z_axis()),
+        };
+        Self {
+            c_live: median_centre(live),
+            c_key: median_centre(keyframe),
+            tilt,
+            axis,
+            up_live: prior.up.map(|(live, _)| live),
+        }
+    }
+
+    /// The start turned by `angle`: the live centre onto the keyframe's, tilted, turned about
+    /// the axis through the keyframe centre.
+    fn turned(&self, angle: f64) -> Isometry3<f64> {
+        Translation3::from(self.c_key)
+            * UnitQuaternion::from_axis_angle(&self.axis, angle)
+            * self.tilt
+            * Translation3::from(-self.c_live)
+    }
+}
+
+/// Aligns `live` onto `keyframe` robustly: the best of the turned starts and the prior's
+/// guess when the stage is on, else the guess or the unturned start; then GICP on all points,
+/// then a refit with correspondences held to a few inlier distances.
 pub fn align_robust(
     live: &PreparedCloud,
     keyframe: &PreparedCloud,
     gicp: &GicpParams,
     params: &RobustParams,
+    prior: &Prior,
 ) -> RobustResult {
-    let (c_live, c_key) = (median_centre(live), median_centre(keyframe));
+    let starts = Starts::new(live, keyframe, prior);
     let mut iterations = 0;
-    let mut best = Isometry3::from_parts(
-        Translation3::from(c_key - c_live),
-        UnitQuaternion::identity(),
-    );
-    if params.enabled && params.hypotheses > 1 {
-        let (start, spent) = best_start(live, keyframe, (&c_live, &c_key), gicp, params);
+    let guess = prior.live_to_keyframe.as_ref();
+    let mut best = guess.copied().unwrap_or_else(|| starts.turned(0.0));
+    if params.enabled && (params.hypotheses > 1 || guess.is_some()) {
+        let (start, spent) = best_start(live, keyframe, &starts, guess, gicp, params);
         best = start.unwrap_or(best);
         iterations += spent;
     }
-    let full = align(live, keyframe, &best, gicp, None, None);
+    let up_live = prior.up.map(|(live, _)| live);
+    let full = align(live, keyframe, &best, gicp, None, None, up_live.as_ref());
     iterations += full.iterations;
     let tight = GicpParams {
         max_correspondence_m: (3.0 * gicp.inlier_m).min(gicp.max_correspondence_m),
@@ -152,6 +215,7 @@ pub fn align_robust(
         &tight,
         None,
         Some(&full.matches),
+        up_live.as_ref(),
     );
     iterations += refit.iterations;
     let (fitness, rmse_m) = score_near(
@@ -170,22 +234,17 @@ pub fn align_robust(
     }
 }
 
-/// The hypotheses: the centre offset turned about the optical axis through the keyframe
-/// centre by `360°/hypotheses` steps, each refined by a short GICP on a random subsample and
-/// scored on other points; returns the best (its inlier share less the rotation penalty) and
-/// the GICP iterations spent.
+/// The hypotheses: the start turned by `360°/hypotheses` steps, and `guess`; each refined by
+/// a short GICP on a random subsample and scored on other points; returns the best (its
+/// inlier share less the rotation penalty) and the GICP iterations spent.
 fn best_start(
     live: &PreparedCloud,
     keyframe: &PreparedCloud,
-    (c_live, c_key): (&Vector3<f64>, &Vector3<f64>),
+    starts: &Starts,
+    guess: Option<&Isometry3<f64>>,
     gicp: &GicpParams,
     params: &RobustParams,
 ) -> (Option<Isometry3<f64>>, usize) {
-    let start = |angle: f64| {
-        Translation3::from(*c_key)
-            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle)
-            * Translation3::from(-c_live)
-    };
     let mut rng = SmallRng::seed_from_u64(params.seed);
     let mut draw = |n: usize| -> Vec<usize> {
         (0..n.min(live.len()))
@@ -200,10 +259,19 @@ fn best_start(
         ..*gicp
     };
     let mut iterations = 0;
-    let mut scored = Vec::with_capacity(params.hypotheses);
-    for h in 0..params.hypotheses {
-        let angle = std::f64::consts::TAU * h as f64 / params.hypotheses as f64;
-        let r = align(live, keyframe, &start(angle), &quick, Some(&subset), None);
+    let turns = (0..params.hypotheses)
+        .map(|h| starts.turned(std::f64::consts::TAU * h as f64 / params.hypotheses as f64));
+    let mut scored = Vec::with_capacity(params.hypotheses + 1);
+    for init in turns.chain(guess.copied()) {
+        let r = align(
+            live,
+            keyframe,
+            &init,
+            &quick,
+            Some(&subset),
+            None,
+            starts.up_live.as_ref(),
+        );
         iterations += r.iterations;
         scored.push((
             score_subset(live, keyframe, &r.t_target_source, gicp.inlier_m, &check),

@@ -19,13 +19,13 @@ use osil_shared::camera::CameraIntrinsics;
 use osil_shared::frame::RgbdFrame;
 use osil_shared::ipc::{Phase, Reason, RobotState};
 use osil_shared::plan::PlanSubtask;
-use osil_shared::se3::{delta_ee_from_delta_cam, isometry_from_rows};
+use osil_shared::se3::{delta_ee_from_delta_cam, isometry_from_franka, isometry_from_rows};
 
 use super::config::{SequencerConfig, Update};
 use super::outcome::{controller_failure, Failure, Iteration, SubtaskOutcome};
 use super::rig::{await_command, await_rest, Rig, RigError, STEP_NS};
 use super::SequencerError;
-use crate::align::pipeline::{align_live, Alignment, LiveTarget, PreparedKeyframe};
+use crate::align::pipeline::{align_live, Alignment, LiveTarget, PreparedKeyframe, Prior};
 use crate::align::AlignError;
 use crate::cloud::{valid_depth, DepthFilter};
 use crate::link::SidecarLink;
@@ -80,6 +80,13 @@ pub struct AlignLoop<'p> {
     searched: usize,
     /// The last estimate's `‖ΔT_cam − I‖_F`.
     last_error: f64,
+    /// Where the last registered estimate puts the keyframe's camera in the base frame
+    /// (`T_O_cam(live)·ΔT_cam`): the target stands still while the arm aligns, so with the
+    /// arm's pose at the next exposure it gives that frame's expected `ΔT_cam`, a guess the
+    /// registration tries beside its own starts.
+    t_o_cam_keyframe: Option<Isometry3<f64>>,
+    /// The vertical (up) in the keyframe's camera frame, from the demonstration's pose there.
+    up_keyframe: Option<Vector3<f64>>,
 }
 
 impl<'p> AlignLoop<'p> {
@@ -134,6 +141,11 @@ impl<'p> AlignLoop<'p> {
             frames: 0,
             searched: 0,
             last_error: f64::INFINITY,
+            t_o_cam_keyframe: None,
+            up_keyframe: subtask
+                .keyframe_pose
+                .and_then(|rows| isometry_from_rows(&rows).ok())
+                .map(|t_o_ee| up_in(&(t_o_ee * rig.camera().hand_eye()))),
         })
     }
 
@@ -211,11 +223,21 @@ impl<'p> AlignLoop<'p> {
         if let Some(dir) = &self.config.save_frames {
             live.save(&dir.join(format!("{}_{}", self.k, self.frames)))?;
         }
+        let t_o_cam = isometry_from_franka(&at.o_t_ee)
+            .ok()
+            .map(|t_o_ee| t_o_ee * self.hand_eye);
+        let prior = Prior {
+            live_to_keyframe: t_o_cam
+                .zip(self.t_o_cam_keyframe)
+                .map(|(live, keyframe)| keyframe.inverse() * live),
+            up: t_o_cam.map(|t| up_in(&t)).zip(self.up_keyframe),
+        };
         let found = align_live(
             &self.keyframe,
             &live,
             &self.camera,
             LiveTarget::Localize(self.target.as_ref()),
+            &prior,
             &self.config.align,
             &self.live_path,
         );
@@ -227,6 +249,10 @@ impl<'p> AlignLoop<'p> {
             }
         };
         self.lost = 0;
+        if !alignment.cut_off {
+            // A cut-off target's registration is not trusted (only its centring is used).
+            self.t_o_cam_keyframe = t_o_cam.map(|t| t * alignment.delta_cam);
+        }
         rig.estimated(self.k, &at, &alignment.delta_cam);
         self.last_error = alignment.frobenius();
         let converged = self.correct(rig, link, &alignment, &at, capture_ms, outcome)?;
@@ -387,6 +413,11 @@ fn occluded_side(
         }
     }
     (hidden * 10 > all && sum.norm() > 0.0).then(|| sum.normalize())
+}
+
+/// The base frame's vertical (up) in the frame of the camera at `t_o_cam`.
+fn up_in(t_o_cam: &Isometry3<f64>) -> Vector3<f64> {
+    t_o_cam.rotation.inverse() * Vector3::z()
 }
 
 /// `delta` shortened along its geodesic to at most `max_m` of translation and `max_rad` of

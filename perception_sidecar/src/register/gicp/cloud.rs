@@ -61,6 +61,12 @@ impl PreparedCloud {
         Vector3::from(self.points[i])
     }
 
+    /// Point `i`'s surface normal (unit; the direction its plane-regularised covariance is
+    /// thinnest in, up to sign).
+    pub fn normal(&self, i: usize) -> Vector3<f64> {
+        smallest_eigenvector(&self.covariances[i])
+    }
+
     /// Nearest point to `q` found by walking the neighbour graph downhill from point `start`:
     /// exact when `q` moved little since `start` was its nearest point, at a fraction of a
     /// tree query's cost. (index, squared distance).

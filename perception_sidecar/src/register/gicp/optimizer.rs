@@ -1,7 +1,7 @@
 //! GICP's optimiser: Levenberg–Marquardt on the normal equations, the damping adapted per
 //! step (÷10 after a step that lowers the cost, ×10 after one that does not).
 
-use nalgebra::{Isometry3, Matrix6, UnitQuaternion};
+use nalgebra::{DMatrix, Isometry3, Matrix6, Matrix6xX, UnitQuaternion, Vector6};
 
 use super::factor::Linearisation;
 
@@ -32,11 +32,17 @@ impl LevenbergMarquardt {
     }
 
     /// The step from `t` that lowers `lin`'s cost, if a damping within [`ATTEMPTS`] finds
-    /// one (none: `t` is a minimum for these correspondences).
-    pub fn step(&mut self, lin: &Linearisation, t: &Isometry3<f64>) -> Option<Step> {
+    /// one (none: `t` is a minimum for these correspondences); solved within the span of
+    /// `allowed`'s columns when given (the directions the target can show, see
+    /// `degeneracy.rs`).
+    pub fn step(
+        &mut self,
+        lin: &Linearisation,
+        t: &Isometry3<f64>,
+        allowed: Option<&Matrix6xX<f64>>,
+    ) -> Option<Step> {
         for _ in 0..ATTEMPTS {
-            let damped = lin.h + Matrix6::identity() * (self.lambda * lin.h.diagonal().max());
-            let Some(delta) = damped.cholesky().map(|c| c.solve(&(-lin.b))) else {
+            let Some(delta) = self.solve(lin, allowed) else {
                 self.lambda *= 10.0;
                 continue;
             };
@@ -59,5 +65,22 @@ impl LevenbergMarquardt {
             self.lambda *= 10.0;
         }
         None
+    }
+
+    /// The damped Gauss–Newton update, within the span of `allowed` when given.
+    fn solve(&self, lin: &Linearisation, allowed: Option<&Matrix6xX<f64>>) -> Option<Vector6<f64>> {
+        match allowed {
+            None => {
+                let damped = lin.h + Matrix6::identity() * (self.lambda * lin.h.diagonal().max());
+                damped.cholesky().map(|c| c.solve(&(-lin.b)))
+            }
+            Some(basis) => {
+                let h = basis.transpose() * lin.h * basis;
+                let scale = self.lambda * h.diagonal().max();
+                let damped = &h + DMatrix::identity(h.nrows(), h.ncols()) * scale;
+                let y = damped.cholesky()?.solve(&(-(basis.transpose() * lin.b)));
+                Some(basis * y)
+            }
+        }
     }
 }
