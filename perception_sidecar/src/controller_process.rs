@@ -2,6 +2,7 @@
 //! instance and log: how the trials, the link benchmark and the end-to-end tests run the real
 //! controller beside the sidecar.
 
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -122,6 +123,19 @@ impl ControllerProcess {
             Role::Record => {
                 command.arg("record");
             }
+        }
+        // The child is this process's: it gets SIGTERM (a smooth stop) when this process dies
+        // however it dies, rather than being left serving — and, on the virtual clock,
+        // waiting for grants — with no sidecar. (Linux ties it to the thread that starts the
+        // child: callers start it on the thread that owns it.)
+        // SAFETY: between fork and exec only prctl, which is async-signal-safe, runs.
+        unsafe {
+            command.pre_exec(|| {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) == -1 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
         }
         let child = command
             .stdout(Stdio::from(out))

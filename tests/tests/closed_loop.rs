@@ -416,3 +416,64 @@ fn trials_refuse_what_cannot_run_with_a_clear_message() {
         text(&virtual_franka)
     );
 }
+
+/// The pids of `pid`'s children (Linux `/proc`).
+fn children(pid: u32) -> Vec<u32> {
+    let tasks = std::fs::read_dir(format!("/proc/{pid}/task"))
+        .into_iter()
+        .flatten();
+    tasks
+        .flatten()
+        .filter_map(|t| std::fs::read_to_string(t.path().join("children")).ok())
+        .flat_map(|c| {
+            c.split_whitespace()
+                .filter_map(|p| p.parse().ok())
+                .collect::<Vec<u32>>()
+        })
+        .collect()
+}
+
+/// Whether `pid` is gone (or a zombie no one has reaped yet).
+fn is_gone(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|stat| {
+            let state = stat.rsplit(") ").next().and_then(|s| s.chars().next());
+            state == Some('Z')
+        })
+        .unwrap_or(true)
+}
+
+#[test]
+fn a_trials_process_killed_outright_leaves_no_controller_serving_behind() {
+    use std::time::{Duration, Instant};
+    let _one = serial();
+    let out = scratch("killed");
+    let mut trials = Command::new(binary("perception_sidecar"))
+        .args(["trials", "--task", "press_button", "--trials", "20"])
+        .args(["--out", out.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let controller = loop {
+        if let Some(&c) = children(trials.id()).first() {
+            break c;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "trials never started its controller"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    trials.kill().unwrap(); // SIGKILL: no handler of ours runs.
+    trials.wait().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !is_gone(controller) {
+        assert!(
+            Instant::now() < deadline,
+            "controller {controller} still runs 10 s after its trials process was killed"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
