@@ -243,12 +243,8 @@ pub struct Alignment {
     /// same (only part of it is seen: a flat target whose outline in view pins its pose
     /// counts as registered).
     pub cut_off: bool,
-    /// The translation-only `ΔT_cam` that brings the live target's centre across to where
-    /// the keyframe shows it and the camera [`CUT_OFF_BACK_OFF`] of the target's depth farther
-    /// back: the safe step toward a target that is cut off, taken again while it stays cut
-    /// off. (Centring alone can stall: a long target turned across the image stays cut off at
-    /// both ends however it is centred, and its turn is never taken; from farther back it
-    /// comes whole into view, and is registered.)
+    /// The translation-only `ΔT_cam` that brings the live target's centre to where the
+    /// keyframe shows it: the safe step toward a target that is cut off.
     pub centring_delta_cam: Isometry3<f64>,
 }
 
@@ -258,10 +254,6 @@ impl Alignment {
         frobenius_from_identity(&self.delta_cam)
     }
 }
-
-/// How far back (a fraction of the live target's depth) each centring step toward a cut-off
-/// target takes the camera.
-pub const CUT_OFF_BACK_OFF: f64 = 0.2;
 
 /// The keyframe side, prepared once per subtask and reused for every live frame.
 pub struct PreparedKeyframe {
@@ -326,6 +318,12 @@ pub fn check_keyframe(
 }
 
 impl PreparedKeyframe {
+    /// How far in front of the keyframe's camera its target stands (m, the keypoints' mean
+    /// depth).
+    pub fn depth_m(&self) -> f64 {
+        self.cloud.centroid().z
+    }
+
     /// Samples the keyframe's object and prepares it; `what` names the input in errors.
     pub fn new(
         frame: &RgbdFrame,
@@ -456,10 +454,6 @@ pub fn align_live(
             total: ms(t0, t4),
         },
         cut_off,
-        centring_delta_cam: Isometry3::translation(
-            shift.x,
-            shift.y,
-            -CUT_OFF_BACK_OFF * cloud.centroid().z,
-        ),
+        centring_delta_cam: Isometry3::translation(shift.x, shift.y, shift.z),
     })
 }

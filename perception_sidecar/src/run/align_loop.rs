@@ -32,6 +32,12 @@ use crate::link::SidecarLink;
 use crate::localize::{KeyframeObject, PreparedTarget, TargetLocalizer};
 use crate::plan_dir::LoadedPlan;
 
+/// How far farther back than centring alone (a fraction of the keyframe target's depth) each
+/// further look in a row at a cut-off target takes the camera. Centring alone can stall: a
+/// long target turned across the image stays cut off at both ends however it is centred, and
+/// its turn is never taken; from farther back it comes whole into view, and is registered.
+const CUT_OFF_BACK_OFF: f64 = 0.2;
+
 /// How long the controller may take to open an alignment (ns).
 const OPEN_TIMEOUT_NS: u64 = 1_000_000_000;
 /// How long the arm may take to come to rest after a full step (ns).
@@ -74,6 +80,8 @@ pub struct AlignLoop<'p> {
     align_seq: u64,
     /// Frames in a row in which the target was not found.
     lost: usize,
+    /// Looks in a row at a target the image border cut off.
+    cut_off: usize,
     /// Frames captured.
     frames: usize,
     /// Search poses used.
@@ -138,6 +146,7 @@ impl<'p> AlignLoop<'p> {
             live_path: PathBuf::from(format!("live view (subtask {k})")),
             align_seq: 0,
             lost: 0,
+            cut_off: 0,
             frames: 0,
             searched: 0,
             last_error: f64::INFINITY,
@@ -260,7 +269,7 @@ impl<'p> AlignLoop<'p> {
     }
 
     /// Sends the correction `alignment` asks for (only a centring step when the border cuts
-    /// the target off), lets the arm follow it, and records the estimate; returns whether it
+    /// the target off, from farther back at each further cut-off look), lets the arm follow it, and records the estimate; returns whether it
     /// was the converged one.
     fn correct(
         &mut self,
@@ -272,8 +281,14 @@ impl<'p> AlignLoop<'p> {
         outcome: &mut SubtaskOutcome,
     ) -> Result<bool, SequencerError> {
         let converged = !alignment.cut_off && self.last_error < self.subtask.convergence_threshold;
+        self.cut_off = if alignment.cut_off {
+            self.cut_off + 1
+        } else {
+            0
+        };
         let delta_cam = if alignment.cut_off {
-            alignment.centring_delta_cam
+            let back = CUT_OFF_BACK_OFF * (self.cut_off - 1) as f64 * self.keyframe.depth_m();
+            alignment.centring_delta_cam * Translation3::new(0.0, 0.0, -back)
         } else {
             alignment.delta_cam
         };
