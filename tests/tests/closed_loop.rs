@@ -448,17 +448,24 @@ fn a_trials_process_killed_outright_leaves_no_controller_serving_behind() {
     use std::time::{Duration, Instant};
     let _one = serial();
     let out = scratch("killed");
+    let config = repo().join("config/mock.toml");
     let mut trials = Command::new(binary("perception_sidecar"))
         .args(["trials", "--task", "press_button", "--trials", "20"])
         .args(["--out", out.to_str().unwrap()])
+        .args(["--config", config.to_str().unwrap()])
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let deadline = Instant::now() + Duration::from_secs(60);
     let controller = loop {
         if let Some(&c) = children(trials.id()).first() {
             break c;
+        }
+        if let Some(status) = trials.try_wait().unwrap() {
+            let mut why = String::new();
+            std::io::Read::read_to_string(&mut trials.stderr.take().unwrap(), &mut why).unwrap();
+            panic!("trials ended ({status}) before it started its controller: {why}");
         }
         assert!(
             Instant::now() < deadline,
