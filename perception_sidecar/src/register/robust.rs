@@ -7,8 +7,8 @@
 //! Scheme: hypotheses start from the offset between the two clouds' robust (per-axis median)
 //! centres, turned about the vertical (without one, the camera's optical axis, which a wrist
 //! camera looking down sees as the vertical) through the keyframe centre by
-//! `360°/hypotheses` steps (objects on a table turn about the vertical). Each hypothesis is refined by GICP on a random
-//! subsample of the live points and scored on others by inlier fraction, less a penalty per
+//! `360°/hypotheses` steps (objects on a table turn about the vertical). Each hypothesis is
+//! refined by GICP on a random subsample of the live points and scored on others by inlier fraction, less a penalty per
 //! radian of rotation (symmetric objects fit several turns about equally well, and the arm
 //! approaches the keyframe in small steps, so the smaller turn is the likelier); the winner
 //! is refined on all points and finally re-fitted with correspondences limited to a few
@@ -201,8 +201,8 @@ pub fn align_robust(
         best = start.unwrap_or(best);
         iterations += spent;
     }
-    let up_live = prior.up.map(|(live, _)| live);
-    let full = align(live, keyframe, &best, gicp, None, None, up_live.as_ref());
+    let up_live = starts.up_live.as_ref();
+    let full = align(live, keyframe, &best, gicp, None, None, up_live);
     iterations += full.iterations;
     let tight = GicpParams {
         max_correspondence_m: (3.0 * gicp.inlier_m).min(gicp.max_correspondence_m),
@@ -215,7 +215,7 @@ pub fn align_robust(
         &tight,
         None,
         Some(&full.matches),
-        up_live.as_ref(),
+        up_live,
     );
     iterations += refit.iterations;
     let (fitness, rmse_m) = score_near(

@@ -269,8 +269,8 @@ impl<'p> AlignLoop<'p> {
     }
 
     /// Sends the correction `alignment` asks for (only a centring step when the border cuts
-    /// the target off, from farther back at each further cut-off look), lets the arm follow it, and records the estimate; returns whether it
-    /// was the converged one.
+    /// the target off, from farther back at each further cut-off look), lets the arm follow
+    /// it, and records the estimate; returns whether it was the converged one.
     fn correct(
         &mut self,
         rig: &mut dyn Rig,
