@@ -59,3 +59,68 @@ fn replay_from_a_moved_and_turned_start_ends_on_the_relative_end() {
     let start = common::start_pose(&common::fast_mock());
     replay_from(shift * turn_about_start(start));
 }
+
+/// A person's quick tap, as the teacher records one at 30 Hz: `depth_m` down and back up in
+/// minimum-jerk strokes of `stroke_s` each.
+fn tap(start: &Isometry3<f64>, depth_m: f64, stroke_s: f64) -> Vec<osil_shared::demo::DemoSample> {
+    const DT: f64 = 1.0 / 30.0;
+    let steps = (stroke_s / DT).round() as usize;
+    let depth = |tau: f64| depth_m * tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
+    let down = (0..=steps).map(|i| depth(i as f64 / steps as f64));
+    let up = (1..=steps).map(|i| depth_m - depth(i as f64 / steps as f64));
+    down.chain(up)
+        .enumerate()
+        .map(|(k, dz)| osil_shared::demo::DemoSample {
+            index: k as u64,
+            t_s: k as f64 * DT,
+            pose: Isometry3::translation(0.0, 0.0, -dz) * start,
+            gripper_width_m: 0.0,
+        })
+        .collect()
+}
+
+/// The lowest the arm goes replaying `samples` from `start` (base frame z, m).
+fn lowest_point_replayed(
+    config: &osil_shared::config::ControllerConfig,
+    start: &Isometry3<f64>,
+    samples: &[osil_shared::demo::DemoSample],
+) -> f64 {
+    use rt_controller::motion::generator::CartesianGenerator;
+    use rt_controller::motion::replay::ReplayCursor;
+
+    let plan = ReplayPlan::from_samples(samples, &config.limits).unwrap();
+    let mut generator = CartesianGenerator::new(start, &config.limits, &config.workspace);
+    let mut cursor = ReplayCursor::new(*start);
+    let mut lowest = f64::INFINITY;
+    for _ in 0..20_000 {
+        let sample = cursor.advance(&plan, 1e-3);
+        if sample.finished {
+            break;
+        }
+        generator.track(&sample.now, &sample.ahead, 1e-3);
+        lowest = lowest.min(generator.step(1).unwrap().translation.z);
+    }
+    lowest
+}
+
+#[test]
+fn a_tap_faster_than_the_arm_may_move_is_slowed_until_the_arm_turns_at_its_bottom() {
+    let config = common::fast_mock();
+    let start = common::start_pose(&config);
+    // 12 cm in 0.4 s peaks at 0.56 m/s, beyond the mock's 0.25 m/s (and what the generator
+    // allows along one axis, 0.25/√3): a reference that fast left the arm 6.4 mm short.
+    // 2 cm in 0.15 s stays within the velocity bound but peaks at 5.1 m/s²: followed at its
+    // own pace, the arm overshot the bottom by 2.4 mm.
+    for (depth_m, stroke_s) in [(0.12, 0.4), (0.02, 0.15)] {
+        let bottom = start.translation.z - depth_m;
+        let short =
+            lowest_point_replayed(&config, &start, &tap(&start, depth_m, stroke_s)) - bottom;
+        assert!(
+            short.abs() < 1e-3,
+            "a {:.0} mm tap in {stroke_s} s strokes: the arm turned {:.1} mm from its bottom \
+             (negative: beyond it)",
+            depth_m * 1e3,
+            short * 1e3
+        );
+    }
+}

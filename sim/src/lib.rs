@@ -2,8 +2,9 @@
 //!
 //! The world: primitive solids ([`shape`]), bodies made of them on a table under a light
 //! ([`world`]), just enough physics to grasp, place, press and wipe ([`physics`]), the six
-//! tasks with their scenes and their own success checks ([`tasks`], solved by [`script`]), and
-//! the wrist camera's renderer ([`render`]: colour, D435-like depth and per-body labels).
+//! tasks with their scenes and their own success checks ([`tasks`], solved by [`script`] in a
+//! [`manner`]), and the wrist camera's renderer ([`render`]: colour, D435-like depth and
+//! per-body labels).
 //!
 //! What looks at it: the simulated wrist camera ([`camera`], a
 //! [`FrameSource`](osil_shared::frame_source::FrameSource) like any camera) and the teacher
@@ -19,6 +20,7 @@
 
 pub mod camera;
 pub mod ground_truth;
+pub mod manner;
 pub mod physics;
 pub mod render;
 pub mod score;

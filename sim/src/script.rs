@@ -3,23 +3,28 @@
 //! task's scene, physics and check fit together.
 //!
 //! Grasps come from above with the fingers closing across the body's own y axis; places
-//! release 1 cm above the support; a press goes a little past the button's travel; a wipe
-//! sweeps the held eraser over the smudge in overlapping strokes.
+//! release the held body 1 cm above the support, its centre over the target's; a press goes a
+//! little past the button's travel; a wipe sweeps the held eraser over the smudge in
+//! overlapping strokes. Where the hand hovers, where it takes an object and how it turns on the
+//! way are the [`Manner`]'s choices: nominal for the skeleton, a person's for the teacher.
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Rotation2, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3,
+};
 
+use crate::manner::Manner;
 use crate::physics::{bounds, grasp_width, Hand};
 use crate::tasks::Task;
 use crate::world::{BodyKind, World};
 
 /// The Franka hand's full opening (m).
 pub const OPEN_WIDTH_M: f64 = 0.08;
-/// Height above an object at which approaches start and retreats end (m).
-const CLEARANCE_M: f64 = 0.12;
 /// How much tighter than the object the fingers are commanded (m): the grasp squeezes.
 const SQUEEZE_M: f64 = 0.004;
 /// Drop height above the support at release (m).
 const DROP_M: f64 = 0.01;
+/// A side approach comes in this much lower than the hover (m).
+const SIDE_APPROACH_DROP_M: f64 = 0.02;
 
 /// One key pose of the hand.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,6 +40,8 @@ pub struct KeyPose {
     /// Whether it belongs to the subtask's execution phase (the final approach to the
     /// interaction and what follows), not its alignment phase.
     pub execute: bool,
+    /// How long the hand stays here before it moves on (s).
+    pub hold_s: f64,
 }
 
 /// A task's solution: key poses, and each subtask's target body.
@@ -67,13 +74,15 @@ pub fn tcp_pose(tip: &Vector3<f64>, yaw: f64) -> Isometry3<f64> {
     )
 }
 
-/// Key poses that solve `task` in `world` (ground truth), starting from `start`.
-pub fn solution(task: Task, world: &World, start: &KeyPose) -> Solution {
+/// Key poses that solve `task` in `world` (ground truth), starting from `start`, performed in
+/// `manner`.
+pub fn solution(task: Task, world: &World, start: &KeyPose, manner: &mut Manner) -> Solution {
     let mut plan = Planner {
         world,
+        manner,
         poses: vec![*start],
         targets: Vec::new(),
-        held_drop: 0.0,
+        held: Grip::default(),
     };
     let idx = |name: &str| {
         world
@@ -114,20 +123,39 @@ pub fn solution(task: Task, world: &World, start: &KeyPose) -> Solution {
     }
 }
 
-struct Planner<'w> {
+struct Planner<'w, 'm> {
     world: &'w World,
+    manner: &'m mut Manner,
     poses: Vec<KeyPose>,
     targets: Vec<String>,
-    /// Fingertip height above the held body's bottom.
-    held_drop: f64,
+    held: Grip,
 }
 
-impl Planner<'_> {
+/// Where the held body sits in the hand.
+#[derive(Debug, Clone, Copy, Default)]
+struct Grip {
+    /// Its centre from the fingertips, horizontally, in the hand's yaw frame (m).
+    center_in_hand: Vector2<f64>,
+    /// The fingertips' height above its bottom (m).
+    drop_m: f64,
+    /// Its half-sides along its own x and y axes (m).
+    half_xy: Vector2<f64>,
+}
+
+impl Grip {
+    /// The fingertips' horizontal position that puts the held body's centre at `center`, the
+    /// hand at `yaw`.
+    fn tip_for(&self, center: Vector2<f64>, yaw: f64) -> Vector2<f64> {
+        center - Rotation2::new(yaw) * self.center_in_hand
+    }
+}
+
+impl Planner<'_, '_> {
     fn last(&self) -> KeyPose {
         *self.poses.last().expect("the plan starts from a pose")
     }
 
-    /// Adds a key pose; the first key pose of a subtask also records its target body.
+    /// Adds a key pose.
     fn go(&mut self, subtask: usize, tip: Vector3<f64>, yaw: f64, width_m: f64, execute: bool) {
         self.poses.push(KeyPose {
             tip,
@@ -135,7 +163,30 @@ impl Planner<'_> {
             width_m,
             subtask,
             execute,
+            hold_s: 0.0,
         });
+    }
+
+    /// Ends an alignment phase over `hover` (the manner's hover offset added), turned to `yaw`:
+    /// from the side (the manner's choice) or straight in, then held for the manner's dwell.
+    fn hover(&mut self, subtask: usize, hover: Vector3<f64>, yaw: f64, width_m: f64) {
+        let offset = self.manner.hover_offset();
+        let hover = hover + Vector3::new(offset.x, offset.y, 0.0);
+        let side = self.manner.side_approach();
+        if side != Vector2::zeros() {
+            let from = self.last();
+            let side = Vector3::new(
+                hover.x + side.x,
+                hover.y + side.y,
+                hover.z - SIDE_APPROACH_DROP_M,
+            );
+            self.go(subtask, side, (from.yaw + yaw) / 2.0, width_m, false);
+        }
+        self.go(subtask, hover, yaw, width_m, false);
+        let dwell = self.manner.dwell_s();
+        if let Some(last) = self.poses.last_mut() {
+            last.hold_s = dwell;
+        }
     }
 
     fn target(&mut self, body: usize) {
@@ -157,22 +208,43 @@ impl Planner<'_> {
         angle * axis.z.signum()
     }
 
+    /// Body `body`'s half-extents along its own x and y axes, about its origin.
+    fn half_xy(&self, body: usize) -> Vector2<f64> {
+        let rotation = self.world.bodies[body].pose.rotation;
+        let half = |axis: Vector3<f64>| grasp_width(self.world, body, &(rotation * axis)) / 2.0;
+        Vector2::new(half(Vector3::x()), half(Vector3::y()))
+    }
+
     fn pick(&mut self, subtask: usize, body: usize) {
         let (center, half) = bounds(self.world, body);
-        let yaw = self.body_yaw(body);
+        let body_yaw = self.body_yaw(body);
+        let from = self.last();
+        let yaw = self.manner.grasp_yaw(body_yaw, from.yaw);
         let finger_axis = tcp_pose(&center, yaw).rotation * Vector3::y();
         let width = grasp_width(self.world, body, &finger_axis);
-        let above = Vector3::new(center.x, center.y, center.z + half.z + CLEARANCE_M);
-        let from = self.last();
+        let half_xy = self.half_xy(body);
+        let contact = self
+            .manner
+            .contact_offset(&Vector3::new(half_xy.x, half_xy.y, half.z));
+        let along = Rotation2::new(body_yaw) * Vector2::x();
+        let offset = along * contact.x + finger_axis.xy() * contact.y;
+        let grasp = center + Vector3::new(offset.x, offset.y, contact.z);
+        let clearance = self.manner.clearance(half.xy().norm());
+        let above = Vector3::new(grasp.x, grasp.y, center.z + half.z + clearance);
         self.target(body);
         let up = Vector3::new(from.tip.x, from.tip.y, above.z.max(from.tip.z));
         let closed = (width - SQUEEZE_M).max(0.0);
         self.go(subtask, up, from.yaw, OPEN_WIDTH_M, false);
-        self.go(subtask, above, yaw, OPEN_WIDTH_M, false);
-        self.go(subtask, center, yaw, OPEN_WIDTH_M, true);
-        self.go(subtask, center, yaw, closed, true);
+        let late = self.manner.turn();
+        self.hover(subtask, above, yaw + late, OPEN_WIDTH_M);
+        self.go(subtask, grasp, yaw, OPEN_WIDTH_M, true);
+        self.go(subtask, grasp, yaw, closed, true);
         self.go(subtask, above, yaw, closed, true);
-        self.held_drop = half.z;
+        self.held = Grip {
+            center_in_hand: Rotation2::new(-yaw) * (center - grasp).xy(),
+            drop_m: grasp.z - (center.z - half.z),
+            half_xy,
+        };
     }
 
     /// Releases the held body over `target`'s centre, on its top (plus `extra_m` for what
@@ -180,33 +252,53 @@ impl Planner<'_> {
     fn place_on(&mut self, subtask: usize, target: usize, extra_m: f64) {
         self.target(target);
         let (center, half) = bounds(self.world, target);
-        self.release_at(subtask, center.x, center.y, center.z + half.z + extra_m);
+        let top = center.z + half.z + extra_m;
+        self.release_at(subtask, center.xy(), top, (top, half.xy().norm()));
     }
 
     /// Releases the held body into an open container (above its floor).
     fn place_into(&mut self, subtask: usize, container: usize) {
         self.target(container);
-        let (center, _) = bounds(self.world, container);
+        let (center, half) = bounds(self.world, container);
         let floor = floor_top(self.world, container);
-        self.release_at(subtask, center.x, center.y, floor);
+        let rim = (center.z + half.z, half.xy().norm());
+        self.release_at(subtask, center.xy(), floor, rim);
     }
 
     /// Releases into `container`, which was placed on `support` earlier in the plan.
     fn place_into_moved(&mut self, subtask: usize, container: usize, support: usize) {
         self.target(container);
-        let (on, half) = bounds(self.world, support);
-        let floor = on.z + half.z + floor_top(self.world, container);
-        self.release_at(subtask, on.x, on.y, floor);
+        let (on, on_half) = bounds(self.world, support);
+        let (_, half) = bounds(self.world, container);
+        let base = on.z + on_half.z;
+        let rim = (base + 2.0 * half.z, half.xy().norm());
+        self.release_at(
+            subtask,
+            on.xy(),
+            base + floor_top(self.world, container),
+            rim,
+        );
     }
 
-    fn release_at(&mut self, subtask: usize, x: f64, y: f64, support_top: f64) {
+    /// Releases the held body with its centre over `center`, its bottom a drop above
+    /// `support_top`, hovering first over the target whose top and reach are `target`.
+    fn release_at(
+        &mut self,
+        subtask: usize,
+        center: Vector2<f64>,
+        support_top: f64,
+        (top, radius): (f64, f64),
+    ) {
         let from = self.last();
-        let release = Vector3::new(x, y, support_top + DROP_M + self.held_drop);
-        let above = Vector3::new(x, y, from.tip.z.max(release.z + CLEARANCE_M));
-        self.go(subtask, above, from.yaw, from.width_m, false);
-        self.go(subtask, release, from.yaw, from.width_m, true);
-        self.go(subtask, release, from.yaw, OPEN_WIDTH_M, true);
-        self.go(subtask, above, from.yaw, OPEN_WIDTH_M, true);
+        let yaw = from.yaw + self.manner.turn();
+        let tip = self.held.tip_for(center, yaw);
+        let release = Vector3::new(tip.x, tip.y, support_top + DROP_M + self.held.drop_m);
+        let hover = release.z.max(top + self.held.drop_m) + self.manner.clearance(radius);
+        let above = Vector3::new(tip.x, tip.y, hover);
+        self.hover(subtask, above, yaw, from.width_m);
+        self.go(subtask, release, yaw, from.width_m, true);
+        self.go(subtask, release, yaw, OPEN_WIDTH_M, true);
+        self.go(subtask, above, yaw, OPEN_WIDTH_M, true);
     }
 
     fn press(&mut self, subtask: usize, button: usize) {
@@ -215,46 +307,49 @@ impl Planner<'_> {
         };
         self.target(button);
         let (center, half) = bounds(self.world, button);
+        let contact = self.manner.contact_offset(&half);
         let top = center.z + half.z;
         let from = self.last();
-        let above = Vector3::new(center.x, center.y, top + CLEARANCE_M);
-        let pushed = Vector3::new(center.x, center.y, top - travel_m - 0.003);
-        self.go(subtask, above, from.yaw, 0.0, false);
-        self.go(subtask, pushed, from.yaw, 0.0, true);
-        self.go(subtask, above, from.yaw, 0.0, true);
+        let yaw = from.yaw + self.manner.turn();
+        let at = Vector2::new(center.x + contact.x, center.y + contact.y);
+        let above = Vector3::new(at.x, at.y, top + self.manner.clearance(half.xy().norm()));
+        let pushed = Vector3::new(at.x, at.y, top - travel_m - 0.003);
+        self.hover(subtask, above, yaw, 0.0);
+        self.go(subtask, pushed, yaw, 0.0, true);
+        self.go(subtask, above, yaw, 0.0, true);
     }
 
-    /// Sweeps the held body over the smudge in strokes along x, 60 % of the tool's footprint apart.
+    /// Sweeps the held body over the smudge in strokes along x, 60 % of the tool's narrower
+    /// footprint apart.
     fn wipe(&mut self, subtask: usize, smudge: usize) {
         self.target(smudge);
         let (center, half) = bounds(self.world, smudge);
         let from = self.last();
-        let tool = self
-            .world
-            .bodies
-            .iter()
-            .position(|b| b.kind == BodyKind::Movable && b.name.contains("eraser"))
-            .expect("a wiping task has an eraser");
-        let (_, tool_half) = bounds(self.world, tool);
-        let contact = center.z + half.z + self.held_drop;
+        let contact = center.z + half.z + self.held.drop_m;
+        let tool_half = self.held.half_xy.min();
         let (x0, x1) = (center.x - half.x, center.x + half.x);
-        let step = 1.2 * tool_half.y;
+        let step = 1.2 * tool_half;
         let strokes = ((2.0 * half.y) / step).ceil() as usize + 1;
-        let y0 = center.y - half.y + tool_half.y * 0.5;
-        let (yaw, w) = (from.yaw, from.width_m);
+        let y0 = center.y - half.y + tool_half * 0.5;
+        let yaw = from.yaw + self.manner.turn();
+        let w = from.width_m;
+        let clearance = self.manner.clearance(half.xy().norm());
+        let grip = self.held;
+        let at = |x: f64, y: f64, z: f64| {
+            let tip = grip.tip_for(Vector2::new(x, y), yaw);
+            Vector3::new(tip.x, tip.y, z)
+        };
         // Align above the smudge's centre (the whole smudge in view), then start at a corner.
-        let over = Vector3::new(center.x, center.y, contact + CLEARANCE_M);
-        self.go(subtask, over, yaw, w, false);
-        let corner = Vector3::new(x0, y0, contact + CLEARANCE_M);
-        self.go(subtask, corner, yaw, w, true);
+        self.hover(subtask, at(center.x, center.y, contact + clearance), yaw, w);
+        self.go(subtask, at(x0, y0, contact + clearance), yaw, w, true);
         for k in 0..strokes {
             let y = y0 + k as f64 * step;
             let (a, b) = if k % 2 == 0 { (x0, x1) } else { (x1, x0) };
-            self.go(subtask, Vector3::new(a, y, contact), yaw, w, true);
-            self.go(subtask, Vector3::new(b, y, contact), yaw, w, true);
+            self.go(subtask, at(a, y, contact), yaw, w, true);
+            self.go(subtask, at(b, y, contact), yaw, w, true);
         }
         let end = self.last().tip;
-        let up = Vector3::new(end.x, end.y, contact + CLEARANCE_M);
+        let up = Vector3::new(end.x, end.y, contact + clearance);
         self.go(subtask, up, yaw, w, true);
     }
 }
@@ -293,6 +388,7 @@ pub fn interpolate(poses: &[KeyPose], step_m: f64) -> Vec<KeyPose> {
                 width_m: a.width_m + (b.width_m - a.width_m) * s,
                 subtask: b.subtask,
                 execute: b.execute,
+                hold_s: 0.0,
             });
         }
     }

@@ -1,8 +1,9 @@
-//! The teacher: performs a task's solution like a person guiding the arm — curved approaches,
-//! pauses, changing speed, a little hand tremor — records it at camera rate in the demo format
-//! through the simulated wrist camera, and writes the ground truth beside it
-//! (`ground_truth.json`: subtask boundaries, keyframe candidates, target bodies) for judging
-//! planners.
+//! The teacher: performs a task's solution like a person guiding the arm — in a manner of its
+//! own each time ([`Manner::person`]: hover heights and offsets, wrist turns, grasp points,
+//! side approaches, pace), with curved approaches, pauses, changing speed and a little hand
+//! tremor — records it at camera rate in the demo format through the simulated wrist camera,
+//! and writes the ground truth beside it (`ground_truth.json`: subtask boundaries, keyframe
+//! candidates, target bodies) for judging planners.
 
 use std::path::{Path, PathBuf};
 
@@ -17,6 +18,7 @@ use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::{robot_base, wrist_camera};
+use crate::manner::Manner;
 use crate::physics::Physics;
 use crate::render::{DepthModel, Renderer, View};
 use crate::script::{solution, tcp_pose, KeyPose, OPEN_WIDTH_M};
@@ -92,13 +94,14 @@ struct Sample {
 /// The lowest a demonstrating hand takes the fingertips above the table (m).
 pub const MIN_TIP_HEIGHT_M: f64 = 0.008;
 
-/// Performs the key poses like a person: minimum-jerk segments at a speed drawn per segment,
-/// sideways bulges on alignment moves, pauses, and tremor.
+/// Performs the key poses like a person: minimum-jerk segments at a speed drawn per segment
+/// (at the person's `tempo`), sideways bulges on alignment moves, the key poses' holds and
+/// pauses of its own, and tremor.
 ///
 /// Long because it is one pass over the key poses that adds every imperfection of a person's motion
 /// in turn (pauses, speed per segment, bulges, tremor); split up, the shared sample state would
 /// have to be threaded through each piece.
-fn humanise(poses: &[KeyPose], rng: &mut SmallRng) -> Vec<Sample> {
+fn humanise(poses: &[KeyPose], tempo: f64, rng: &mut SmallRng) -> Vec<Sample> {
     let dt = 1.0 / FRAME_RATE_HZ;
     let tremor: Vec<(f64, f64, usize)> = (0..9)
         .map(|k| {
@@ -121,7 +124,7 @@ fn humanise(poses: &[KeyPose], rng: &mut SmallRng) -> Vec<Sample> {
     for pair in poses.windows(2) {
         let (a, b) = (pair[0], pair[1]);
         let distance = (b.tip - a.tip).norm();
-        let speed = rng.random_range(0.10..0.22);
+        let speed = rng.random_range(0.10..0.22) * tempo;
         let duration = (distance / speed)
             .max((b.width_m - a.width_m).abs() / 0.1 * 1.5)
             .max(0.25);
@@ -150,11 +153,16 @@ fn humanise(poses: &[KeyPose], rng: &mut SmallRng) -> Vec<Sample> {
                     width_m: a.width_m + (b.width_m - a.width_m) * s,
                     subtask: b.subtask,
                     execute: b.execute,
+                    hold_s: 0.0,
                 },
             });
         }
-        if rng.random::<f64>() < 0.25 {
-            let pause = rng.random_range(0.2..0.7);
+        let pause = if rng.random::<f64>() < 0.25 {
+            rng.random_range(0.2..0.7)
+        } else {
+            0.0
+        } + b.hold_s;
+        if pause > 0.0 {
             let rest = *samples.last().map(|s| &s.pose).unwrap_or(&b);
             for _ in 0..(pause / dt) as usize {
                 t += dt;
@@ -260,10 +268,12 @@ pub fn perform(
         width_m: OPEN_WIDTH_M,
         subtask: 0,
         execute: false,
+        hold_s: 0.0,
     };
-    let plan = solution(task, world, &start);
+    let mut manner = Manner::person(seed);
+    let plan = solution(task, world, &start, &mut manner);
     let mut rng = SmallRng::seed_from_u64(seed);
-    let samples = humanise(&plan.poses, &mut rng);
+    let samples = humanise(&plan.poses, manner.tempo(), &mut rng);
     let mut truth = subtask_boundaries(task, &plan.targets, &samples);
     let mut world = world.clone();
     let mut physics = Physics::new(&world, &start.hand());

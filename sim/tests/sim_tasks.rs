@@ -2,6 +2,7 @@
 //! the demonstrated scene and on randomised ones (±10 cm, ±30°), and the untouched scene fails.
 
 use nalgebra::Vector3;
+use osil_sim::manner::Manner;
 use osil_sim::script::{interpolate, solution, KeyPose, OPEN_WIDTH_M};
 use osil_sim::{randomise, Physics, Task, World};
 use rand::rngs::SmallRng;
@@ -14,12 +15,13 @@ fn start() -> KeyPose {
         width_m: OPEN_WIDTH_M,
         subtask: 0,
         execute: false,
+        hold_s: 0.0,
     }
 }
 
-/// Plays the solution through the physics; returns the verdict and the world afterwards.
-fn solve(task: Task, mut world: World) -> (bool, String) {
-    let plan = solution(task, &world, &start());
+/// Plays the solution in `manner` through the physics; returns the verdict.
+fn solve_in(task: Task, mut world: World, manner: &mut Manner) -> (bool, String) {
+    let plan = solution(task, &world, &start(), manner);
     assert_eq!(
         plan.targets.len(),
         task.subtasks(),
@@ -33,6 +35,11 @@ fn solve(task: Task, mut world: World) -> (bool, String) {
     }
     let v = task.check(&world, &physics);
     (v.success, v.detail)
+}
+
+/// Plays the skeleton's own solution (every choice nominal) through the physics.
+fn solve(task: Task, world: World) -> (bool, String) {
+    solve_in(task, world, &mut Manner::exact())
 }
 
 #[test]
@@ -88,4 +95,86 @@ fn randomised_scenes_move_every_body_within_bounds_without_overlap() {
         );
         assert!(shift.norm() > 0.0, "{} did not move", a.name);
     }
+}
+
+#[test]
+fn every_task_is_solved_in_the_manner_of_any_person() {
+    let mut rng = SmallRng::seed_from_u64(22);
+    for task in Task::ALL {
+        for seed in 1..=40 {
+            let (ok, detail) = solve_in(task, task.scene(), &mut Manner::person(seed));
+            assert!(
+                ok,
+                "{} in manner {seed} on the demo scene: {detail}",
+                task.name()
+            );
+            let scene = randomise(&task.scene(), 0.1, 30f64.to_radians(), &mut rng);
+            let (ok, detail) = solve_in(task, scene, &mut Manner::person(seed));
+            assert!(
+                ok,
+                "{} in manner {seed} on a random scene: {detail}",
+                task.name()
+            );
+        }
+    }
+}
+
+/// The last alignment pose of each subtask (where the keyframe is taken).
+fn hovers(task: Task, manner: &mut Manner) -> Vec<KeyPose> {
+    let plan = solution(task, &task.scene(), &start(), manner);
+    plan.poses
+        .windows(2)
+        .filter(|w| !w[0].execute && w[1].execute)
+        .map(|w| w[0])
+        .collect()
+}
+
+#[test]
+fn ten_people_demonstrate_a_task_as_differently_as_people_do() {
+    let exact = hovers(Task::StackBlocks, &mut Manner::exact());
+    let people: Vec<Vec<KeyPose>> = (1..=10)
+        .map(|seed| hovers(Task::StackBlocks, &mut Manner::person(seed)))
+        .collect();
+    let heights: Vec<f64> = people.iter().map(|h| h[0].tip.z).collect();
+    let spread = heights.iter().cloned().fold(f64::MIN, f64::max)
+        - heights.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(
+        spread > 0.03,
+        "hover heights over 10 people span {spread:.3} m"
+    );
+    let off_centre = people
+        .iter()
+        .filter(|h| (h[0].tip.xy() - exact[0].tip.xy()).norm() > 0.005)
+        .count();
+    assert!(
+        off_centre >= 7,
+        "{off_centre} of 10 people hover off the grasp's centre"
+    );
+    let turned_round = people
+        .iter()
+        .flatten()
+        .zip(exact.iter().cycle())
+        .filter(|(p, e)| (p.yaw - e.yaw).abs() > 2.0)
+        .count();
+    assert!(
+        turned_round > 0,
+        "nobody took an object with the wrist half a turn round"
+    );
+    let poses = |manner: &mut Manner| {
+        let scene = Task::StackBlocks.scene();
+        solution(Task::StackBlocks, &scene, &start(), manner)
+            .poses
+            .len()
+    };
+    let nominal = poses(&mut Manner::exact());
+    // A side approach adds a key pose on the way in.
+    let side_approaches = (1..=10)
+        .filter(|&seed| poses(&mut Manner::person(seed)) > nominal)
+        .count();
+    assert!(side_approaches > 0, "no approach came in from the side");
+    let dwells = people.iter().flatten().filter(|p| p.hold_s > 0.0).count();
+    assert!(
+        dwells > 20,
+        "{dwells} of 40 hovers held still before committing"
+    );
 }

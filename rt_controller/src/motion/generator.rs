@@ -27,6 +27,16 @@ pub const MAX_CATCH_UP_CYCLES: u32 = 20;
 /// Below this every velocity and acceleration component counts as zero.
 const REST_EPSILON: f64 = 1e-9;
 
+/// The bounds the generator plans each axis with (see the module's documentation): what a
+/// reference must keep to, along any one axis, for the generator to follow it.
+pub fn per_axis(limits: &CartesianLimits) -> CartesianLimits {
+    let axis = 1.0 / 3f64.sqrt();
+    CartesianLimits {
+        translation: limits.translation.scaled(axis),
+        rotation: limits.rotation.scaled(ROTATION_MARGIN * axis),
+    }
+}
+
 /// What the generator is doing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum GeneratorMode {
@@ -61,15 +71,14 @@ impl CartesianGenerator {
     pub fn new(start: &Isometry3<f64>, limits: &CartesianLimits, workspace: &WorkspaceBox) -> Self {
         let mut input = InputParameter::new(None);
         input.synchronization = Synchronization::Phase;
-        let axis = 1.0 / 3f64.sqrt();
+        let axis = per_axis(limits);
         for i in 0..3 {
-            input.max_velocity[i] = limits.translation.velocity * axis;
-            input.max_acceleration[i] = limits.translation.acceleration * axis;
-            input.max_jerk[i] = limits.translation.jerk * axis;
-            let rot = limits.rotation.scaled(ROTATION_MARGIN * axis);
-            input.max_velocity[3 + i] = rot.velocity;
-            input.max_acceleration[3 + i] = rot.acceleration;
-            input.max_jerk[3 + i] = rot.jerk;
+            input.max_velocity[i] = axis.translation.velocity;
+            input.max_acceleration[i] = axis.translation.acceleration;
+            input.max_jerk[i] = axis.translation.jerk;
+            input.max_velocity[3 + i] = axis.rotation.velocity;
+            input.max_acceleration[3 + i] = axis.rotation.acceleration;
+            input.max_jerk[3 + i] = axis.rotation.jerk;
         }
         let (w_min, w_max) = (workspace.min, workspace.max);
         input.min_position = Some(DataArrayOrVec::Stack([
@@ -273,6 +282,16 @@ impl CartesianGenerator {
         let p = self.vec3(&self.input.current_position, 0);
         let r = self.vec3(&self.input.current_position, 3);
         Isometry3::from_parts(Translation3::from(p), self.reference * exp(&r))
+    }
+
+    /// The bounds the generator plans each axis with (see the module's documentation): what a
+    /// reference must keep to, along any one axis, for the generator to follow it.
+    pub fn per_axis(limits: &CartesianLimits) -> CartesianLimits {
+        let axis = 1.0 / 3f64.sqrt();
+        CartesianLimits {
+            translation: limits.translation.scaled(axis),
+            rotation: limits.rotation.scaled(ROTATION_MARGIN * axis),
+        }
     }
 
     /// What the generator is doing.

@@ -3,17 +3,31 @@
 //!
 //! A [`ReplayPlan`] is built off the real-time thread (it allocates): it composes the relative
 //! motions, stretches every segment the demo moved faster than [`REPLAY_SPEED_FRACTION`] of the
-//! limits allow, and turns the width signal into gripper events (a change from one plateau to
-//! the next). A [`ReplayCursor`] then samples it once per cycle without allocating.
+//! velocity limits allow, then every stretch of it that turned or reversed harder than
+//! [`REPLAY_ACCELERATION_FRACTION`] of the acceleration limits allow (a person's quick tap on
+//! a button: a tracker that cannot follow such a reversal cuts it short, and the press never
+//! reaches the bottom), and turns the width signal into gripper events (a change from one
+//! plateau to the next). A [`ReplayCursor`] then samples it once per cycle without allocating.
 
 use nalgebra::{Isometry3, Translation3};
 use osil_shared::config::WorkspaceBox;
 use osil_shared::demo::DemoSample;
 use osil_shared::limits::CartesianLimits;
 
-/// Fraction of the velocity limits the replay's reference may use; the rest is headroom for the
-/// tracker to absorb the demo's speed changes.
+use super::generator::per_axis;
+
+/// Fraction of the generator's per-axis velocity bounds ([`per_axis`]) the replay's reference
+/// may use; the rest is headroom for the tracker to absorb the demo's speed changes.
 pub const REPLAY_SPEED_FRACTION: f64 = 0.8;
+/// Fraction of the generator's per-axis acceleration bounds the replay's reference may use, as
+/// measured over [`ACCELERATION_WINDOW_S`]: the rest is headroom for the peaks within the window
+/// and for the tracker's own catching up.
+pub const REPLAY_ACCELERATION_FRACTION: f64 = 0.5;
+/// The span of demo time an acceleration is measured over (s): long enough that a hand's
+/// tremor (5–10 Hz, a fraction of a millimetre) averages out, short enough to see a tap.
+pub const ACCELERATION_WINDOW_S: f64 = 0.1;
+/// Most passes of the acceleration stretch (each stretch changes its neighbours' timing).
+const ACCELERATION_PASSES: usize = 8;
 /// Shortest segment duration after scaling (s).
 const MIN_SEGMENT_S: f64 = 1e-4;
 /// Width change per sample that counts as the gripper moving (m).
@@ -83,13 +97,15 @@ impl ReplayPlan {
         if steps.is_empty() {
             return Err(ReplayError::Empty);
         }
+        // The generator follows each axis within its per-axis bound; a step's motion along
+        // whatever axis the start pose turns it onto is at most its norm.
+        let limits = &per_axis(limits);
         let v_max = limits.translation.velocity * REPLAY_SPEED_FRACTION;
         let w_max = limits.rotation.velocity * REPLAY_SPEED_FRACTION;
         let mut relative = Vec::with_capacity(steps.len() + 1);
-        let mut times = Vec::with_capacity(steps.len() + 1);
+        let mut durations = Vec::with_capacity(steps.len());
         let mut widths = Vec::with_capacity(steps.len() + 1);
         relative.push(Isometry3::identity());
-        times.push(0.0);
         widths.push(initial_width_m);
         let mut demo_duration_s = 0.0;
         for (i, step) in steps.iter().enumerate() {
@@ -99,11 +115,16 @@ impl ReplayPlan {
             demo_duration_s += step.dt_s;
             let needed = (step.delta.translation.vector.norm() / v_max)
                 .max(step.delta.rotation.angle() / w_max);
-            let dt = step.dt_s.max(needed).max(MIN_SEGMENT_S);
+            durations.push(step.dt_s.max(needed).max(MIN_SEGMENT_S));
             let last = relative[relative.len() - 1];
             relative.push(last * step.delta);
-            times.push(times[times.len() - 1] + dt);
             widths.push(step.gripper_width_m);
+        }
+        ease_accelerations(&relative, &mut durations, limits);
+        let mut times = Vec::with_capacity(relative.len());
+        times.push(0.0);
+        for dt in &durations {
+            times.push(times[times.len() - 1] + dt);
         }
         let events = gripper_events(&widths);
         Ok(Self {
@@ -233,6 +254,66 @@ impl ReplayPlan {
     }
 }
 
+/// Stretches `durations` (segment j runs from waypoint j to j + 1 of `relative`) wherever the
+/// reference's acceleration, measured over [`ACCELERATION_WINDOW_S`] on either side of a
+/// waypoint, exceeds [`REPLAY_ACCELERATION_FRACTION`] of the limits: every segment within the
+/// window is slowed by the square root of the excess (an acceleration scales with the square of
+/// the time taken). Stretching only ever slows the reference, so the velocity bound holds.
+fn ease_accelerations(
+    relative: &[Isometry3<f64>],
+    durations: &mut [f64],
+    limits: &CartesianLimits,
+) {
+    let a_max = limits.translation.acceleration * REPLAY_ACCELERATION_FRACTION;
+    let alpha_max = limits.rotation.acceleration * REPLAY_ACCELERATION_FRACTION;
+    let n = durations.len();
+    let mut scale = vec![1.0f64; n];
+    for _ in 0..ACCELERATION_PASSES {
+        let mut times = Vec::with_capacity(n + 1);
+        times.push(0.0);
+        for dt in durations.iter() {
+            times.push(times[times.len() - 1] + dt);
+        }
+        scale.fill(1.0);
+        let mut stretched = false;
+        // The waypoints a window's reach away on either side, moved along with `j`; the arm
+        // is at rest before the first waypoint (the replay starts from a settled pose).
+        let (mut lo, mut hi) = (0usize, 0usize);
+        for j in 0..n {
+            while times[j] - times[lo] > ACCELERATION_WINDOW_S && lo + 1 < j {
+                lo += 1;
+            }
+            hi = hi.max(j + 1);
+            while hi < n && times[hi] - times[j] < ACCELERATION_WINDOW_S {
+                hi += 1;
+            }
+            let (h_before, h_after) = (times[j] - times[lo], times[hi] - times[j]);
+            let (a, b, c) = (&relative[lo], &relative[j], &relative[hi]);
+            let mut velocity_change = (c.translation.vector - b.translation.vector) / h_after;
+            let mut turn_change = (b.rotation.inverse() * c.rotation).scaled_axis() / h_after;
+            if j > 0 {
+                velocity_change -= (b.translation.vector - a.translation.vector) / h_before;
+                turn_change -= (a.rotation.inverse() * b.rotation).scaled_axis() / h_before;
+            }
+            let mean_h = (h_before + h_after) / 2.0;
+            let excess = (velocity_change.norm() / mean_h / a_max)
+                .max(turn_change.norm() / mean_h / alpha_max);
+            if excess > 1.0 + 1e-9 {
+                stretched = true;
+                for s in &mut scale[lo..hi] {
+                    *s = s.max(excess.sqrt());
+                }
+            }
+        }
+        if !stretched {
+            break;
+        }
+        for (dt, s) in durations.iter_mut().zip(&scale) {
+            *dt *= s;
+        }
+    }
+}
+
 /// Splits the width signal into plateau-to-plateau changes.
 fn gripper_events(widths: &[f64]) -> Vec<GripperEvent> {
     let mut events = Vec::new();
@@ -346,18 +427,39 @@ mod tests {
         }
     }
 
+    /// Each segment's speed in the plan (m/s).
+    fn speeds(plan: &ReplayPlan) -> Vec<f64> {
+        (0..plan.len() - 1)
+            .map(|j| {
+                let d = plan.relative[j].inverse() * plan.relative[j + 1];
+                d.translation.vector.norm() / (plan.times[j + 1] - plan.times[j])
+            })
+            .collect()
+    }
+
     #[test]
-    fn fast_segments_are_stretched_slow_ones_kept() {
-        // 1 cm in 10 ms is 1 m/s: needs 0.01 / (0.8·0.25) = 50 ms. 1 mm in 100 ms is slow.
-        let plan = ReplayPlan::new(
-            &[step(0.01, 0.01, 0.08), step(0.001, 0.1, 0.08)],
-            0.08,
-            &test_limits(),
-        )
-        .unwrap();
-        assert!((plan.duration_s() - 0.15).abs() < 1e-12);
+    fn fast_segments_are_stretched_to_what_the_generator_follows_along_any_axis() {
+        // 1 cm in 10 ms is 1 m/s; the generator follows 0.25/√3 m/s along one axis.
+        let steps = [step(0.01, 0.01, 0.08), step(0.001, 0.1, 0.08)];
+        let plan = ReplayPlan::new(&steps, 0.08, &test_limits()).unwrap();
+        let bound = test_limits().translation.velocity / 3f64.sqrt() * REPLAY_SPEED_FRACTION;
+        for (j, v) in speeds(&plan).into_iter().enumerate() {
+            assert!(v <= bound + 1e-12, "segment {j} at {v:.4} m/s");
+        }
         assert!((plan.demo_duration_s() - 0.11).abs() < 1e-12);
         assert!((plan.relative_end().translation.x - 0.011).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_demo_within_every_bound_keeps_its_own_timing() {
+        // 1 mm per 100 ms from rest: 1 cm/s, reached at 0.2 m/s².
+        let steps = vec![step(0.001, 0.1, 0.08); 10];
+        let plan = ReplayPlan::new(&steps, 0.08, &test_limits()).unwrap();
+        assert!(
+            (plan.duration_s() - 1.0).abs() < 1e-12,
+            "{}",
+            plan.duration_s()
+        );
     }
 
     #[test]
@@ -383,10 +485,14 @@ mod tests {
         let plan = ReplayPlan::new(&steps, 0.08, &test_limits()).unwrap();
         let mut cursor = ReplayCursor::new(start);
         let mut last = cursor.advance(&plan, 0.0);
-        for _ in 0..600 {
+        for _ in 0..5_000 {
             last = cursor.advance(&plan, 0.001);
         }
-        assert!(last.finished);
+        assert!(
+            last.finished,
+            "not done in 5 s: {} s planned",
+            plan.duration_s()
+        );
         let expected = start * plan.relative_end();
         assert!((last.now.translation.vector - expected.translation.vector).norm() < 1e-12);
     }
