@@ -23,8 +23,8 @@ pub const OPEN_WIDTH_M: f64 = 0.08;
 const SQUEEZE_M: f64 = 0.004;
 /// Drop height above the support at release (m).
 const DROP_M: f64 = 0.01;
-/// A side approach comes in this much lower than the hover (m).
-const SIDE_APPROACH_DROP_M: f64 = 0.02;
+/// A side approach comes in this much higher than the hover and settles onto it (m).
+const SIDE_APPROACH_RISE_M: f64 = 0.01;
 
 /// One key pose of the hand.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -178,7 +178,7 @@ impl Planner<'_, '_> {
             let side = Vector3::new(
                 hover.x + side.x,
                 hover.y + side.y,
-                hover.z - SIDE_APPROACH_DROP_M,
+                hover.z + SIDE_APPROACH_RISE_M,
             );
             self.go(subtask, side, (from.yaw + yaw) / 2.0, width_m, false);
         }

@@ -26,7 +26,9 @@ pub struct MotionParams {
     pub width_event_m: f64,
     /// A gripper that closes to less than this holds nothing (m).
     pub empty_width_m: f64,
-    /// A contact made without the gripper is a dip at least this deep on both sides (m).
+    /// A contact made without the gripper is a dip at least this deep on both sides (m): a
+    /// hover lowered and raised again by a few centimetres, as a hand settles over its target,
+    /// is not one.
     pub contact_rise_m: f64,
     /// The contact lasts while the hand stays within this of its lowest point (m).
     pub contact_band_m: f64,
@@ -45,7 +47,7 @@ impl Default for MotionParams {
             turn_m_per_rad: 0.05,
             width_event_m: 0.005,
             empty_width_m: 0.003,
-            contact_rise_m: 0.02,
+            contact_rise_m: 0.04,
             contact_band_m: 0.005,
             press_slide_m: 0.02,
             footprint_margin_m: 0.02,
@@ -437,5 +439,22 @@ mod tests {
             (s.len() - 10..s.len()).contains(&phases[0].end),
             "{phases:?}"
         );
+    }
+
+    #[test]
+    fn a_hover_lowered_and_raised_again_is_not_a_press() {
+        // Over the button from the side, 3 cm low, a rest, up onto the hover, then the press.
+        let s = demo(&[
+            ([0.0, 0.0, 0.4], 0.0, 0.5),
+            ([0.18, 0.0, 0.12], 0.0, 2.0),
+            ([0.18, 0.0, 0.12], 0.0, 0.4),
+            ([0.1, 0.0, 0.15], 0.0, 1.0),
+            ([0.1, 0.0, 0.05], 0.0, 1.0),
+            ([0.1, 0.0, 0.15], 0.0, 1.0),
+        ]);
+        let found = MotionReading::new(&s, MotionParams::default()).interactions();
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert_eq!(found[0].kind, InteractionKind::Press);
+        assert!((found[0].point[2] - 0.05).abs() < 0.005, "{found:?}");
     }
 }
