@@ -61,7 +61,11 @@ fn a_recorded_button_press_is_a_readable_demo_with_its_ground_truth() {
     let world_pose = robot_base() * trajectory.samples[s.execute_frame as usize].pose;
     let button = Task::PressButton.scene().bodies[0].pose.translation.vector;
     let off = (world_pose.translation.vector.xy() - button.xy()).norm();
-    assert!(off < 0.04, "the hover is {:.1} mm off the button's centre", off * 1e3);
+    assert!(
+        off < 0.04,
+        "the hover is {:.1} mm off the button's centre",
+        off * 1e3
+    );
     assert!(world_pose.translation.z > 0.1);
     let ground_truth: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("ground_truth.json")).unwrap())

@@ -36,6 +36,10 @@ pub struct MotionParams {
     pub press_slide_m: f64,
     /// The final approach stays within the interaction's footprint widened by this (m).
     pub footprint_margin_m: f64,
+    /// A hover over the target is at least this far above where the interaction happens (m).
+    pub hover_above_m: f64,
+    /// A rest broken for no longer than this (a hand's jitter) is one rest (s).
+    pub rest_gap_s: f64,
 }
 
 impl Default for MotionParams {
@@ -51,6 +55,8 @@ impl Default for MotionParams {
             contact_band_m: 0.005,
             press_slide_m: 0.02,
             footprint_margin_m: 0.02,
+            hover_above_m: 0.03,
+            rest_gap_s: 0.2,
         }
     }
 }
@@ -310,23 +316,42 @@ impl<'a> MotionReading<'a> {
         phases
     }
 
-    /// Where the final approach to `it` begins: after the first rest inside the interaction's
-    /// `footprint` (the hand hovering over its target) on the path that stays in the footprint
-    /// up to the interaction; where the hand never rests there, where the path entered it.
+    /// Where the final approach to `it` begins: after the longest rest inside the
+    /// interaction's `footprint`, at least [`MotionParams::hover_above_m`] above it (the hand
+    /// holding still over its target before it commits; a side approach or a wipe's move to
+    /// its first stroke may pause there too, but briefly), on the path that stays in the
+    /// footprint up to the interaction; where the hand never rests there, after the moment it
+    /// moved slowest over the target; where it was never above it either, where the path
+    /// entered the footprint.
     fn final_approach(&self, it: &Interaction, footprint: &Footprint, start: usize) -> usize {
         let c0 = it.frames[0];
         let mut enter = c0;
         while enter > start && footprint.holds(&self.position(enter - 1)) {
             enter -= 1;
         }
-        let Some(rest) = (enter..c0).find(|&i| self.rests(i)) else {
-            return enter;
-        };
-        let mut last_rest = rest;
-        while last_rest + 1 < c0 && self.rests(last_rest + 1) {
-            last_rest += 1;
+        // The rest at the interaction itself (the hand still while the fingers start to close)
+        // is part of the execution, not a hover.
+        let hovering = |i: usize| self.position(i).z >= it.point[2] + self.params.hover_above_m;
+        let resting = |i: usize| self.rests(i) && hovering(i);
+        let t = |i: usize| self.samples[i].t_s;
+        // The rests as [first, last] frames, across the moments a hand's jitter broke one for.
+        let mut rests: Vec<[usize; 2]> = Vec::new();
+        for i in (enter..c0).filter(|&i| resting(i)) {
+            match rests.last_mut() {
+                Some(rest) if t(i) - t(rest[1]) <= self.params.rest_gap_s => rest[1] = i,
+                _ => rests.push([i, i]),
+            }
         }
-        last_rest + 1
+        if let Some([_, last]) = rests
+            .iter()
+            .max_by(|a, b| (t(a[1]) - t(a[0])).total_cmp(&(t(b[1]) - t(b[0]))))
+        {
+            return last + 1;
+        }
+        (enter..c0)
+            .filter(|&i| hovering(i))
+            .min_by(|&i, &j| self.speed[i].total_cmp(&self.speed[j]))
+            .map_or(enter, |i| i + 1)
     }
 }
 
@@ -456,5 +481,52 @@ mod tests {
         assert_eq!(found.len(), 1, "{found:?}");
         assert_eq!(found[0].kind, InteractionKind::Press);
         assert!((found[0].point[2] - 0.05).abs() < 0.005, "{found:?}");
+    }
+
+    #[test]
+    fn a_hand_that_never_rests_over_its_target_begins_its_final_approach_where_it_slowed() {
+        // Straight on from the approach into the descent, still at the grasp, then the closing.
+        let s = demo(&[
+            ([0.0, 0.0, 0.4], 0.08, 0.5),
+            ([0.1, 0.0, 0.15], 0.08, 0.6),
+            ([0.1, 0.0, 0.05], 0.08, 0.5),
+            ([0.1, 0.0, 0.05], 0.08, 0.6),
+            ([0.1, 0.0, 0.05], 0.03, 0.9),
+            ([0.1, 0.0, 0.15], 0.03, 1.0),
+        ]);
+        let reading = MotionReading::new(&s, MotionParams::default());
+        let found = reading.interactions();
+        assert_eq!(found.len(), 1, "{found:?}");
+        let hover = 15 + 18;
+        let execute = reading.phases(&found)[0].execute;
+        assert!(
+            (hover - 3..=hover + 3).contains(&execute),
+            "the execution starts at frame {execute}, the hover is at {hover}"
+        );
+    }
+
+    #[test]
+    fn a_hover_a_jitter_broke_is_one_rest() {
+        // At rest over the target, a 1.5 cm twitch and back, at rest again, then the grasp.
+        let s = demo(&[
+            ([0.0, 0.0, 0.4], 0.08, 0.5),
+            ([0.1, 0.0, 0.15], 0.08, 1.5),
+            ([0.1, 0.0, 0.15], 0.08, 0.5),
+            ([0.1, 0.015, 0.15], 0.08, 0.1),
+            ([0.1, 0.0, 0.15], 0.08, 0.1),
+            ([0.1, 0.0, 0.15], 0.08, 0.5),
+            ([0.1, 0.0, 0.05], 0.08, 1.0),
+            ([0.1, 0.0, 0.05], 0.03, 0.9),
+            ([0.1, 0.0, 0.15], 0.03, 1.0),
+        ]);
+        let reading = MotionReading::new(&s, MotionParams::default());
+        let found = reading.interactions();
+        assert_eq!(found.len(), 1, "{found:?}");
+        let descent = 15 + 45 + 15 + 3 + 3 + 15;
+        let execute = reading.phases(&found)[0].execute;
+        assert!(
+            (descent - 4..=descent + 4).contains(&execute),
+            "the execution starts at frame {execute}, the descent at {descent}"
+        );
     }
 }
