@@ -284,16 +284,6 @@ impl CartesianGenerator {
         Isometry3::from_parts(Translation3::from(p), self.reference * exp(&r))
     }
 
-    /// The bounds the generator plans each axis with (see the module's documentation): what a
-    /// reference must keep to, along any one axis, for the generator to follow it.
-    pub fn per_axis(limits: &CartesianLimits) -> CartesianLimits {
-        let axis = 1.0 / 3f64.sqrt();
-        CartesianLimits {
-            translation: limits.translation.scaled(axis),
-            rotation: limits.rotation.scaled(ROTATION_MARGIN * axis),
-        }
-    }
-
     /// What the generator is doing.
     pub fn mode(&self) -> GeneratorMode {
         self.mode
