@@ -89,7 +89,12 @@ impl Manner {
     pub fn clearance(&mut self, radius_m: f64) -> f64 {
         let high = NOMINAL_CLEARANCE_M + CLEARANCE_SPREAD_M;
         let low = (NOMINAL_CLEARANCE_M - CLEARANCE_SPREAD_M).max(radius_m + IN_VIEW_MARGIN_M);
-        self.draw(low.min(high)..high, NOMINAL_CLEARANCE_M)
+        if low >= high {
+            // An object too wide for the range: a person hovers at its top (an empty range
+            // would panic).
+            return self.draw(high..high + f64::EPSILON, NOMINAL_CLEARANCE_M);
+        }
+        self.draw(low..high, NOMINAL_CLEARANCE_M)
     }
 
     /// Where the next hover stops off the target's centre, horizontally (m).
