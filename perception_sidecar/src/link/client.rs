@@ -17,8 +17,8 @@ use osil_shared::clock::now_ns;
 use osil_shared::demo::DemoSample;
 use osil_shared::ipc::{
     self, newest, publish, ClockGrant, Command, CommandKind, Correction, Heartbeat, Link,
-    LinkError, Phase, Publisher, Reason, RobotState, Status, Subscriber, Waypoint,
-    MAX_REPLAY_WAYPOINTS, REPLAY_CHUNK_LEN,
+    LinkError, Listener, Notifier, Phase, Publisher, Reason, RobotState, Status, Subscriber,
+    Waypoint, MAX_REPLAY_WAYPOINTS, REPLAY_CHUNK_LEN,
 };
 use osil_shared::se3::isometry_to_franka;
 
@@ -85,6 +85,12 @@ pub struct SidecarLink {
     correction: Publisher<Correction>,
     command: Publisher<Command>,
     clock_grant: Publisher<ClockGrant>,
+    /// Signals each published grant (the controller blocks on it).
+    granted: Notifier,
+    /// Signalled by the controller when the arm ran a grant and its states are published:
+    /// every wait for the controller blocks on it, so on virtual time the wait ends at once
+    /// (on the wall clock nothing signals it and it is a plain poll period).
+    grant_reached: Listener,
     robot_state: Subscriber<RobotState>,
     status: Subscriber<Status>,
     controller_heartbeat: Subscriber<Heartbeat>,
@@ -107,6 +113,8 @@ impl SidecarLink {
             correction: link.publisher(&ipc::CORRECTION)?,
             command: link.publisher(&ipc::COMMAND)?,
             clock_grant: link.publisher(&ipc::CLOCK_GRANT)?,
+            granted: link.notifier(&ipc::GRANTED)?,
+            grant_reached: link.listener(&ipc::GRANT_REACHED)?,
             robot_state: link.subscriber(&ipc::ROBOT_STATE)?,
             status: link.subscriber(&ipc::STATUS)?,
             controller_heartbeat: link.subscriber(&ipc::CONTROLLER_HEARTBEAT)?,
@@ -195,7 +203,7 @@ impl SidecarLink {
                     "the controller's robot state".into(),
                 ));
             }
-            std::thread::sleep(POLL);
+            ipc::wait(&self.grant_reached, POLL);
         }
     }
 
@@ -224,7 +232,7 @@ impl SidecarLink {
             if Instant::now() > deadline {
                 return Err(LinkClientError::Timeout(timeout, what.into()));
             }
-            std::thread::sleep(POLL);
+            ipc::wait(&self.grant_reached, POLL);
         }
     }
 
@@ -308,7 +316,7 @@ impl SidecarLink {
             if Instant::now() > deadline {
                 return Err(LinkClientError::Timeout(timeout, what));
             }
-            std::thread::sleep(POLL);
+            ipc::wait(&self.grant_reached, POLL);
         }
     }
 
@@ -425,8 +433,8 @@ impl SidecarLink {
         Ok(seq)
     }
 
-    /// On the virtual clock: lets the controller run its cycles up to `until_ns`. Everything
-    /// sent before reaches its cycles first.
+    /// On the virtual clock: lets the controller run its cycles up to `until_ns` and wakes
+    /// it. Everything sent before reaches its cycles first.
     pub fn grant(&mut self, until_ns: u64) -> Result<(), LinkClientError> {
         self.heartbeat.progress();
         let seq = self.take_seq();
@@ -436,6 +444,7 @@ impl SidecarLink {
                 detail,
             }
         })?;
+        ipc::notify(&self.granted);
         Ok(())
     }
 

@@ -8,13 +8,15 @@ use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::thread::JoinHandle;
+use std::time::Duration;
 
 use hdrhistogram::Histogram;
 use nalgebra::Isometry3;
 use osil_shared::config::ControllerConfig;
 use osil_shared::ipc::{
-    self, deliver_history, newest, publish, ClockGrant, Command, Correction, Heartbeat, Link,
-    LinkError, Phase, Publisher, RobotState, Status, Subscriber, REASON_SLOTS,
+    self, deliver_history, newest, notify, publish, wait, ClockGrant, Command, Correction,
+    Heartbeat, Link, LinkError, Listener, Notifier, Phase, Publisher, RobotState, Status,
+    Subscriber, REASON_SLOTS,
 };
 use osil_shared::se3::isometry_from_franka;
 
@@ -22,7 +24,7 @@ use super::decode::{CommandDecoder, Refusal};
 use super::PortsError;
 use crate::control::bridge::{RtBridge, STATE_CAPACITY};
 use crate::profile::fold::{IpcLatency, Percentiles};
-use crate::rt::{now_ns, set_fifo, sleep_until, Clock};
+use crate::rt::{now_ns, set_fifo, sleep_until, Clock, VirtualClock};
 
 /// Controller heartbeat period (20 Hz).
 const HEARTBEAT_PERIOD_NS: u64 = 50_000_000;
@@ -30,6 +32,9 @@ const HEARTBEAT_PERIOD_NS: u64 = 50_000_000;
 const RECEIVE_BUDGET: usize = 64;
 /// Corrections remembered to match their send times with the cycle that applied them.
 const FORWARDED_MEMORY: usize = 64;
+/// On the virtual clock, the longest the link thread blocks on one signal before it polls
+/// anyway (heartbeats, a sidecar that sends without signalling).
+const VIRTUAL_WAIT: Duration = Duration::from_millis(5);
 
 /// What the link thread measured and counted over a run.
 #[derive(Debug, Clone)]
@@ -95,14 +100,25 @@ struct Ports {
     correction: Subscriber<Correction>,
     sidecar_heartbeat: Subscriber<Heartbeat>,
     clock_grant: Subscriber<ClockGrant>,
+    /// On the virtual clock: woken by the sidecar's grants, and telling it they were run.
+    grant_signals: Option<(Listener, Notifier)>,
     // Keeps the node (and with it the ports' resources) alive.
     _link: Link,
 }
 
 impl Ports {
-    fn open(instance: &str) -> Result<Self, LinkError> {
+    fn open(instance: &str, virtual_time: bool) -> Result<Self, LinkError> {
         let link = Link::open(instance, "osil-controller")?;
+        let grant_signals = if virtual_time {
+            Some((
+                link.listener(&ipc::GRANTED)?,
+                link.notifier(&ipc::GRANT_REACHED)?,
+            ))
+        } else {
+            None
+        };
         Ok(Self {
+            grant_signals,
             robot_state: link.publisher(&ipc::ROBOT_STATE)?,
             status: link.publisher(&ipc::STATUS)?,
             heartbeat: link.publisher(&ipc::CONTROLLER_HEARTBEAT)?,
@@ -136,6 +152,7 @@ impl LinkThread {
         let period_ns = config.link.poll_period_us * 1000;
         let decoder = CommandDecoder::new(config);
         let flag = stop.clone();
+        let virtual_time = clock.is_virtual();
         // Just below the cycle: the thread that stamps the sidecar's heartbeat must not starve
         // behind other work while the cycle (SCHED_FIFO) runs, or the watchdog trips falsely.
         let priority = (config.rt.priority - 1).max(1);
@@ -145,7 +162,7 @@ impl LinkThread {
                 if let Err(why) = set_fifo(priority) {
                     tracing::warn!("link thread: {why}");
                 }
-                let ports = match Ports::open(&instance) {
+                let ports = match Ports::open(&instance, virtual_time) {
                     Ok(p) => {
                         let _ = ready_tx.send(Ok(()));
                         p
@@ -198,6 +215,8 @@ struct Poller {
     /// The session token of the last command taken: only its heartbeats keep the watchdog
     /// quiet (None before any command, when nothing moves).
     owner: Option<u32>,
+    /// On the virtual clock: the grant the sidecar was last told the arm reached.
+    reached_signalled_ns: u64,
 }
 
 impl Poller {
@@ -217,6 +236,7 @@ impl Poller {
             heartbeat_seq: 0,
             last_heartbeat_ns: 0,
             owner: None,
+            reached_signalled_ns: 0,
         }
     }
 
@@ -224,9 +244,22 @@ impl Poller {
         let mut next = now_ns();
         loop {
             let stopping = stop.load(Ordering::Acquire);
+            // Only this thread grants, so a grant the arm had run before this poll has all
+            // its states published by it.
+            let reached = match &self.clock {
+                Clock::Virtual(clock) if clock.caught_up() => Some(clock.granted_ns()),
+                _ => None,
+            };
             self.poll_once();
             if stopping {
                 return self.summary;
+            }
+            if let Clock::Virtual(clock) = &self.clock {
+                if !clock.released() {
+                    let clock = clock.clone();
+                    self.await_virtual(&clock, reached);
+                    continue;
+                }
             }
             next += period_ns;
             let now = now_ns();
@@ -234,6 +267,25 @@ impl Poller {
                 next = now + period_ns;
             }
             sleep_until(next);
+        }
+    }
+
+    /// On the virtual clock, between polls: tells the sidecar when the poll just made
+    /// published every state up to a grant (`reached`: the grant the arm had run before it),
+    /// then waits — for the arm while granted cycles run (the next poll publishes them), else
+    /// for the sidecar's next grant.
+    fn await_virtual(&mut self, clock: &VirtualClock, reached: Option<u64>) {
+        let Some((granted, reached_signal)) = &self.ports.grant_signals else {
+            return;
+        };
+        if let Some(until) = reached.filter(|&until| until > self.reached_signalled_ns) {
+            self.reached_signalled_ns = until;
+            notify(reached_signal);
+        }
+        if clock.caught_up() {
+            wait(granted, VIRTUAL_WAIT);
+        } else {
+            clock.wait_until_caught_up(VIRTUAL_WAIT);
         }
     }
 

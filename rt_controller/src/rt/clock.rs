@@ -3,20 +3,24 @@
 //! session runs faster than real time and gives the same result for the same seed.
 //!
 //! On the virtual clock the mock arm runs its cycles back to back until the granted time,
-//! then waits for the next grant; everything the controller stamps (robot states, statuses,
+//! then blocks (parked, no polling) until the next grant; the link thread, parked meanwhile,
+//! is woken the moment the arm has run every granted cycle, so it publishes their states at
+//! once. Everything the controller stamps (robot states, statuses,
 //! correction ages, the watchdog) reads the same virtual time, so the cycle code is the one
 //! that runs on the wall clock.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Arc;
-use std::time::Duration;
+use std::sync::{Arc, OnceLock};
+use std::thread::Thread;
+use std::time::{Duration, Instant};
 
 /// Virtual time at which a session starts (ns): far enough from 0 that "never" (0) and
 /// "just started" differ.
 pub const VIRTUAL_EPOCH_NS: u64 = 1_000_000_000;
 
-/// How long the mock arm sleeps between looks at the grant while it waits.
-const GRANT_POLL: Duration = Duration::from_micros(20);
+/// Longest the arm stays parked before it looks at the grant and the release flag again
+/// (a grant wakes it at once; this bounds how late it sees the clock released).
+const GRANT_LOOK: Duration = Duration::from_millis(5);
 
 /// Virtual time: where the arm is, and how far the sidecar lets it go.
 #[derive(Debug)]
@@ -24,6 +28,10 @@ pub struct VirtualClock {
     now_ns: AtomicU64,
     granted_ns: AtomicU64,
     release: Arc<AtomicBool>,
+    /// The thread that runs the cycles (woken by a grant).
+    arm: OnceLock<Thread>,
+    /// The thread that grants (woken when the arm has run what was granted).
+    granter: OnceLock<Thread>,
 }
 
 impl VirtualClock {
@@ -34,6 +42,8 @@ impl VirtualClock {
             now_ns: AtomicU64::new(VIRTUAL_EPOCH_NS),
             granted_ns: AtomicU64::new(VIRTUAL_EPOCH_NS),
             release,
+            arm: OnceLock::new(),
+            granter: OnceLock::new(),
         })
     }
 
@@ -47,16 +57,67 @@ impl VirtualClock {
         self.granted_ns.load(Ordering::Acquire)
     }
 
-    /// Link side: lets the arm run cycles up to `until_ns` (grants never go back).
-    pub fn grant(&self, until_ns: u64) {
-        self.granted_ns.fetch_max(until_ns, Ordering::AcqRel);
+    /// Whether the process is stopping and time runs freely.
+    pub fn released(&self) -> bool {
+        self.release.load(Ordering::Acquire)
     }
 
-    /// Arm side, before a cycle: waits until the cycle at the current time is granted (or the
-    /// clock is released). This is the virtual clock's `sleep_until`.
+    /// Whether the arm has run every granted cycle and waits for more.
+    pub fn caught_up(&self) -> bool {
+        self.now_ns() > self.granted_ns()
+    }
+
+    /// Link side: lets the arm run cycles up to `until_ns` (grants never go back) and wakes
+    /// it.
+    pub fn grant(&self, until_ns: u64) {
+        self.granted_ns.fetch_max(until_ns, Ordering::AcqRel);
+        if let Some(arm) = self.arm.get() {
+            arm.unpark();
+        }
+    }
+
+    /// Link side: blocks until the arm has run every granted cycle, the clock is released,
+    /// or `timeout` passes; returns whether the arm caught up.
+    pub fn wait_until_caught_up(&self, timeout: Duration) -> bool {
+        let current = std::thread::current();
+        let granter = self.granter.get_or_init(|| current.clone());
+        let deadline = Instant::now() + timeout;
+        loop {
+            if self.caught_up() {
+                return true;
+            }
+            let now = Instant::now();
+            if now >= deadline || self.release.load(Ordering::Acquire) {
+                return false;
+            }
+            if granter.id() == current.id() {
+                std::thread::park_timeout(deadline - now);
+            } else {
+                // Another thread registered first: it gets the wake-ups, this one looks often.
+                std::thread::sleep((deadline - now).min(GRANT_LOOK / 50));
+            }
+        }
+    }
+
+    /// Arm side, before a cycle: blocks until the cycle at the current time is granted (or
+    /// the clock is released), having woken the granter if it just caught up. This is the
+    /// virtual clock's `sleep_until`.
     pub fn wait_for_grant(&self) {
-        while self.now_ns() > self.granted_ns() && !self.release.load(Ordering::Acquire) {
-            std::thread::sleep(GRANT_POLL);
+        if !self.caught_up() || self.release.load(Ordering::Acquire) {
+            return;
+        }
+        if let Some(granter) = self.granter.get() {
+            granter.unpark();
+        }
+        let current = std::thread::current();
+        let arm = self.arm.get_or_init(|| current.clone());
+        let woken_by_grants = arm.id() == current.id();
+        while self.caught_up() && !self.release.load(Ordering::Acquire) {
+            if woken_by_grants {
+                std::thread::park_timeout(GRANT_LOOK);
+            } else {
+                std::thread::sleep(GRANT_LOOK / 50);
+            }
         }
     }
 
@@ -95,31 +156,39 @@ impl Clock {
 mod tests {
     use super::*;
 
+    /// Long enough for any busy machine: the waits below end when the arm catches up, never
+    /// on this timeout unless something is wrong.
+    const PATIENCE: Duration = Duration::from_secs(30);
+
     #[test]
-    fn the_arm_waits_for_each_grant_and_runs_freely_once_released() {
+    fn the_arm_runs_each_grant_and_wakes_the_granter_when_it_has_run_it_all() {
         let release = Arc::new(AtomicBool::new(false));
         let clock = VirtualClock::new(release.clone());
-        clock.wait_for_grant();
-        clock.tick(1_000_000);
         let (c, r) = (clock.clone(), release.clone());
         let arm = std::thread::spawn(move || {
-            for _ in 0..5 {
+            while !r.load(Ordering::Acquire) || c.now_ns() < VIRTUAL_EPOCH_NS + 8_000_000 {
                 c.wait_for_grant();
                 c.tick(1_000_000);
             }
         });
+        assert!(
+            clock.wait_until_caught_up(PATIENCE),
+            "the first cycle is granted"
+        );
+        assert_eq!(clock.now_ns(), VIRTUAL_EPOCH_NS + 1_000_000);
         std::thread::sleep(Duration::from_millis(20));
         assert_eq!(
             clock.now_ns(),
             VIRTUAL_EPOCH_NS + 1_000_000,
             "no grant, no time"
         );
+
         clock.grant(VIRTUAL_EPOCH_NS + 3_000_000);
-        std::thread::sleep(Duration::from_millis(20));
+        assert!(clock.wait_until_caught_up(PATIENCE));
         assert_eq!(
             clock.now_ns(),
             VIRTUAL_EPOCH_NS + 4_000_000,
-            "cycles at 1, 2, 3 ms ran"
+            "the cycles at 1, 2 and 3 ms ran, and no more"
         );
         clock.grant(VIRTUAL_EPOCH_NS + 2_000_000);
         assert_eq!(
@@ -127,8 +196,26 @@ mod tests {
             VIRTUAL_EPOCH_NS + 3_000_000,
             "grants never go back"
         );
-        r.store(true, Ordering::Release);
+        assert!(clock.caught_up());
+
+        release.store(true, Ordering::Release);
         arm.join().unwrap();
-        assert_eq!(clock.now_ns(), VIRTUAL_EPOCH_NS + 6_000_000);
+        assert!(
+            clock.now_ns() >= VIRTUAL_EPOCH_NS + 8_000_000,
+            "released, the arm runs without grants"
+        );
+    }
+
+    #[test]
+    fn a_granter_waiting_on_an_arm_that_never_runs_gives_up_at_its_timeout() {
+        let clock = VirtualClock::new(Arc::new(AtomicBool::new(false)));
+        assert!(
+            !clock.caught_up(),
+            "the first cycle is granted and not yet run"
+        );
+        assert!(!clock.wait_until_caught_up(Duration::from_millis(10)));
+        clock.tick(1_000_000);
+        assert!(clock.caught_up());
+        assert!(clock.wait_until_caught_up(Duration::ZERO));
     }
 }

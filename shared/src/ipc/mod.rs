@@ -1,14 +1,20 @@
 //! The iceoryx2 link between the controller and the sidecar: payload types
 //! ([`messages`]), typed topics with the quality of service both sides must agree on, and a
-//! [`Link`] that opens them under `osil/<instance>/<topic>`.
+//! [`Link`] that opens them under `osil/<instance>/<topic>`, and the wake-up [`Signal`]s a
+//! virtual-time session blocks on instead of polling.
 //!
 //! Every topic keeps only the newest samples when a reader falls behind (safe overflow), so
-//! no writer ever blocks on a slow or dead reader.
+//! no writer ever blocks on a slow or dead reader; a signal's notifications coalesce, so no
+//! notifier blocks either.
 
 pub mod messages;
 
 use std::marker::PhantomData;
 
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener as IoxListener;
+use iceoryx2::port::notifier::Notifier as IoxNotifier;
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
@@ -22,6 +28,12 @@ pub type Publisher<T> = IoxPublisher<IpcService, T, ()>;
 
 /// A subscriber to `T` on the link.
 pub type Subscriber<T> = IoxSubscriber<IpcService, T, ()>;
+
+/// The sending end of a [`Signal`].
+pub type Notifier = IoxNotifier<IpcService>;
+
+/// The waiting end of a [`Signal`].
+pub type Listener = IoxListener<IpcService>;
 
 /// One topic: its name under the instance, its payload type and its queue sizes.
 #[derive(Debug)]
@@ -60,6 +72,25 @@ pub const CONTROLLER_HEARTBEAT: Topic<Heartbeat> = Topic::new("heartbeat/control
 pub const SIDECAR_HEARTBEAT: Topic<Heartbeat> = Topic::new("heartbeat/sidecar", 4, 0);
 /// Sidecar → controller on the virtual clock: how far the arm may run. The newest counts.
 pub const CLOCK_GRANT: Topic<ClockGrant> = Topic::new("sim/clock", 8, 0);
+/// A wake-up call without payload (an iceoryx2 event service): whoever waits for what a
+/// topic brings blocks on its signal instead of polling, and wakes as soon as it is sent.
+/// Notifications sent while nobody waits are kept (coalesced) until the next wait.
+#[derive(Debug)]
+pub struct Signal {
+    /// Name below `osil/<instance>/`.
+    pub name: &'static str,
+}
+
+/// Sidecar → controller on the virtual clock: a [`CLOCK_GRANT`] was published.
+pub const GRANTED: Signal = Signal {
+    name: "sim/clock/granted",
+};
+/// Controller → sidecar on the virtual clock: the arm ran every granted cycle and their
+/// robot states are published.
+pub const GRANT_REACHED: Signal = Signal {
+    name: "sim/clock/reached",
+};
+
 /// Transport benchmark: probes out to the controller's echo port.
 pub const ECHO_PING: Topic<Probe> = Topic::new("echo/ping", 4, 0);
 /// Transport benchmark: probes back from the echo port.
@@ -168,6 +199,58 @@ impl Link {
             .subscriber_builder()
             .create()
             .map_err(|e| LinkError::new(format!("subscriber {}", self.service_name(topic)), e))
+    }
+
+    fn event_service(
+        &self,
+        signal: &Signal,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<IpcService>, LinkError> {
+        let full = format!("osil/{}/{}", self.instance, signal.name);
+        let name = ServiceName::new(&full).map_err(|e| LinkError::new(&full, e))?;
+        self.node
+            .service_builder(&name)
+            .event()
+            .max_notifiers(MAX_PORTS)
+            .max_listeners(MAX_PORTS)
+            .max_nodes(2 * MAX_PORTS)
+            .open_or_create()
+            .map_err(|e| LinkError::new(&full, e))
+    }
+
+    /// The sending end of `signal`.
+    pub fn notifier(&self, signal: &Signal) -> Result<Notifier, LinkError> {
+        self.event_service(signal)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| LinkError::new(format!("notifier {}", signal.name), e))
+    }
+
+    /// The waiting end of `signal`.
+    pub fn listener(&self, signal: &Signal) -> Result<Listener, LinkError> {
+        self.event_service(signal)?
+            .listener_builder()
+            .create()
+            .map_err(|e| LinkError::new(format!("listener {}", signal.name), e))
+    }
+}
+
+/// Wakes every waiter on the notifier's signal. A signal is only a hint to look now (the
+/// samples carry the facts, and every waiter also looks on its own timeout), so a failed
+/// notification is not an error.
+pub fn notify(notifier: &Notifier) {
+    let _ = notifier.notify();
+}
+
+/// Blocks until the signal comes or `timeout` passes, whichever is first; consumes every
+/// notification waiting. Returns whether one came. A failed wait sleeps the timeout instead,
+/// so a waiter never spins.
+pub fn wait(listener: &Listener, timeout: Duration) -> bool {
+    match listener.timed_wait(|_| {}, timeout) {
+        Ok(count) => count > 0,
+        Err(_) => {
+            std::thread::sleep(timeout);
+            false
+        }
     }
 }
 
