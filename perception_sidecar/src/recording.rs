@@ -1,5 +1,6 @@
-//! The recording loop: at the camera's rate, the newest `robot_state` and a frame, appended to
-//! the demo; it stops on request, after a number of frames, when the source runs dry, or — with
+//! The recording loop: at the camera's rate, a frame and the arm's pose at the frame's
+//! exposure (interpolated from the controller's states, not the newest one), appended to the
+//! demo; it stops on request, after a number of frames, when the source runs dry, or — with
 //! every frame so far kept — when the controller falls silent.
 
 use std::path::Path;
@@ -11,7 +12,8 @@ use osil_shared::frame_source::{CaptureError, FrameSource};
 use osil_shared::ipc::RobotState;
 use osil_shared::se3::isometry_from_franka;
 
-use crate::link::SidecarLink;
+use crate::link::state_history::PoseLookupError;
+use crate::link::{LinkClientError, SidecarLink};
 
 /// Why a recording stopped early; the frames written before are kept.
 #[derive(Debug, thiserror::Error)]
@@ -33,6 +35,17 @@ pub enum RecordError {
         /// How it is not rigid.
         why: String,
     },
+    /// The link failed.
+    #[error(transparent)]
+    Link(#[from] LinkClientError),
+    /// A frame could not be paired with the arm's pose at its exposure.
+    #[error("frame {frame}: no arm pose at its exposure: {why}")]
+    Pairing {
+        /// The frame's number in the recording.
+        frame: u64,
+        /// Why.
+        why: PoseLookupError,
+    },
     /// The controller stopped publishing.
     #[error("the controller has been silent for {seconds:.1} s: recording stopped (the frames so far are kept)")]
     ControllerSilent {
@@ -43,6 +56,8 @@ pub enum RecordError {
 
 /// A state older than this means the controller has gone silent.
 const STALE_STATE: Duration = Duration::from_millis(250);
+/// How long a frame waits for the states up to its exposure to arrive.
+const PAIRING_PATIENCE: Duration = Duration::from_millis(100);
 
 /// How to record.
 #[derive(Debug, Clone)]
@@ -57,9 +72,10 @@ pub struct RecordOptions {
     pub description: String,
 }
 
-/// Records into `out` from `source` with the states `link` receives (times counted from
-/// `first`, the state the controller was found with), until `stop` is set or `options` says;
-/// returns the frames written.
+/// Records into `out` from `source`, each frame with the arm's pose at its exposure from the
+/// states `link`'s controller publishes (times counted from `first`, the state the controller
+/// was found with), until `stop` is set or `options` says; returns the frames written. A frame
+/// that cannot be paired stops the recording with the frames before it kept.
 pub fn record(
     link: &mut SidecarLink,
     first: &RobotState,
@@ -79,21 +95,28 @@ pub fn record(
         software: format!("osil {}", env!("CARGO_PKG_VERSION")),
         source: options.description.clone(),
     };
+    let history = link.history()?;
     let mut writer = DemoWriter::create(out, &source.intrinsics(), &source.hand_eye(), &meta)?;
     let period = Duration::from_secs_f64(1.0 / options.rate_hz);
     let mut next = Instant::now();
     while !stop.load(Ordering::Acquire) && options.frames.is_none_or(|n| writer.frames() < n) {
         let state = fresh_state(link)?;
         source.follow(&state);
-        let Some(frame) = source.capture(&state)? else {
+        let Some(timed) = source.capture(&state)? else {
             break;
         };
-        let pose = isometry_from_franka(&state.o_t_ee).map_err(|e| RecordError::Pose {
-            seq: state.seq,
+        let at = history
+            .wait_at(timed.exposure_ns, PAIRING_PATIENCE)
+            .map_err(|why| RecordError::Pairing {
+                frame: writer.frames(),
+                why,
+            })?;
+        let pose = isometry_from_franka(&at.o_t_ee).map_err(|e| RecordError::Pose {
+            seq: at.seq,
             why: e.to_string(),
         })?;
-        let t_s = state.time_ns.saturating_sub(first.time_ns) as f64 * 1e-9;
-        writer.append(t_s, &pose, state.gripper_width_m, &frame)?;
+        let t_s = timed.exposure_ns.saturating_sub(first.time_ns) as f64 * 1e-9;
+        writer.append(t_s, &pose, at.gripper_width_m, &timed.frame)?;
         next += period;
         let now = Instant::now();
         if next > now {

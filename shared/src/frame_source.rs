@@ -1,6 +1,8 @@
 //! The one trait every camera implements: the live RealSense, a recording played back (a
 //! demo directory, a `.bag`), and the simulated wrist camera. The recorder and the run's rig
-//! take frames from it and nothing else.
+//! take frames from it and nothing else. Every frame carries its exposure time on the clock
+//! the controller stamps `robot_state` with, so that the arm's pose can be looked up at the
+//! moment the image was taken rather than when it arrived.
 
 use nalgebra::Isometry3;
 
@@ -24,6 +26,16 @@ pub enum CaptureError {
     },
 }
 
+/// A frame and the moment it was exposed.
+#[derive(Debug, Clone)]
+pub struct TimedFrame {
+    /// The image pair.
+    pub frame: RgbdFrame,
+    /// Middle of its exposure (ns) on the controller's clock (`CLOCK_MONOTONIC`, or the
+    /// virtual clock): a camera's own timestamp mapped onto it, never its arrival time.
+    pub exposure_ns: u64,
+}
+
 /// A camera on the arm's hand.
 pub trait FrameSource {
     /// What it is, for `meta.json` and messages ("sim-d435", "replay of DIR").
@@ -35,6 +47,8 @@ pub trait FrameSource {
     /// The newest robot state: a simulated camera's world follows the arm to it; a real
     /// camera has nothing to do.
     fn follow(&mut self, _state: &RobotState) {}
-    /// The frame exposed now, with the arm at `state`; `None` when the source has no more.
-    fn capture(&mut self, state: &RobotState) -> Result<Option<RgbdFrame>, CaptureError>;
+    /// The next frame, `state` being the newest robot state (a simulated camera renders the
+    /// arm there and reports that state's time as the exposure; a real camera ignores it and
+    /// reports its own exposure time); `None` when the source has no more.
+    fn capture(&mut self, state: &RobotState) -> Result<Option<TimedFrame>, CaptureError>;
 }

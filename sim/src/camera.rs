@@ -7,8 +7,7 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use osil_shared::camera::CameraIntrinsics;
-use osil_shared::frame::RgbdFrame;
-use osil_shared::frame_source::{CaptureError, FrameSource};
+use osil_shared::frame_source::{CaptureError, FrameSource, TimedFrame};
 use osil_shared::ipc::RobotState;
 use osil_shared::se3::isometry_from_franka;
 
@@ -117,8 +116,8 @@ impl FrameSource for SimCamera {
         }
     }
 
-    /// Renders the frame the camera takes with the arm in `state`.
-    fn capture(&mut self, state: &RobotState) -> Result<Option<RgbdFrame>, CaptureError> {
+    /// Renders the frame the camera takes with the arm in `state`, exposed at its time.
+    fn capture(&mut self, state: &RobotState) -> Result<Option<TimedFrame>, CaptureError> {
         let hand = hand_of(state, &self.t_world_o).ok_or(CaptureError::NotRigid)?;
         self.frames += 1;
         let view = self.renderer.render(
@@ -127,6 +126,9 @@ impl FrameSource for SimCamera {
             &self.sensor,
             self.seed.wrapping_mul(1_000_003).wrapping_add(self.frames),
         );
-        Ok(Some(view.frame))
+        Ok(Some(TimedFrame {
+            frame: view.frame,
+            exposure_ns: state.time_ns,
+        }))
     }
 }

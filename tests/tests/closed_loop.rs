@@ -330,6 +330,27 @@ fn a_trial_runs_on_the_fake_franka_through_libfranka_on_the_wall_clock() {
 }
 
 #[test]
+fn a_trial_runs_through_the_live_rig_on_the_wall_clock_with_frames_paired_at_their_exposure() {
+    let _one = serial();
+    let out = scratch("live-rig");
+    let report = trials("press_button", "1", "1", &out, &["--rig", "live"]);
+    assert_successful(&report, "press_button", 1);
+    assert_eq!(report["rig"], "live");
+    assert_eq!(report["latency"]["clock"], "wall");
+    // Photon → motion counts from the exposure, which the simulated camera puts its modelled
+    // 33 ms before the frame is handed over: a rig pairing frames with the newest state
+    // would count from the hand-over.
+    let p50 = report["latency"]["photon_to_motion_ms"]["p50"]
+        .as_f64()
+        .unwrap();
+    let lag = 33.0;
+    assert!(
+        p50 >= lag,
+        "photon → motion p50 {p50} ms < the camera's {lag} ms lag"
+    );
+}
+
+#[test]
 fn run_executes_a_plan_directory_against_a_serving_controller() {
     let _one = serial();
     let dir = scratch("run");

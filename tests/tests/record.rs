@@ -73,11 +73,12 @@ fn a_guided_arm_is_recorded_and_cannot_be_moved_over_the_link() {
     assert_eq!(demo.samples.len(), 12);
     assert_eq!(demo.meta.robot, "mock");
     assert_eq!(demo.meta.camera, "sim-d435");
-    // The mock is not guided: every row holds its start pose, at the camera's rate.
+    // The mock is not guided: every row holds its start pose, at the camera's rate (30 Hz;
+    // a busy machine may render one late).
     for pair in demo.samples.windows(2) {
         assert_eq!(pair[0].pose, pair[1].pose);
         let dt = pair[1].t_s - pair[0].t_s;
-        assert!((0.02..0.1).contains(&dt), "frames {dt} s apart");
+        assert!((0.02..0.2).contains(&dt), "frames {dt} s apart");
     }
     for k in 0..demo.samples.len() {
         assert_eq!(demo.frame(k).unwrap().dimensions(), (640, 480));

@@ -14,9 +14,11 @@ use image::{ImageBuffer, Luma, RgbImage};
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::file_error::FileError;
-use osil_shared::frame_source::{CaptureError, FrameSource};
+use osil_shared::frame_source::{CaptureError, FrameSource, TimedFrame};
 use osil_shared::ipc::RobotState;
 use rosbag::{ChunkRecord, MessageRecord, RosBag};
+
+use super::replayed_time::ReplayedTime;
 
 use osil_shared::frame::{DepthImage, RgbdFrame};
 
@@ -376,6 +378,7 @@ pub struct BagSource {
     recording: BagRecording,
     t_ee_cam: Isometry3<f64>,
     next: usize,
+    time: ReplayedTime,
 }
 
 impl BagSource {
@@ -386,6 +389,7 @@ impl BagSource {
             recording: BagRecording::open(path)?,
             t_ee_cam,
             next: 0,
+            time: ReplayedTime::default(),
         })
     }
 }
@@ -403,10 +407,15 @@ impl FrameSource for BagSource {
         self.t_ee_cam
     }
 
-    fn capture(&mut self, _state: &RobotState) -> Result<Option<RgbdFrame>, CaptureError> {
-        let frame = self.recording.frames.get(self.next).map(|(_, f)| f.clone());
+    fn capture(&mut self, state: &RobotState) -> Result<Option<TimedFrame>, CaptureError> {
+        let Some((stamp_s, frame)) = self.recording.frames.get(self.next) else {
+            return Ok(None);
+        };
         self.next += 1;
-        Ok(frame)
+        Ok(Some(TimedFrame {
+            frame: frame.clone(),
+            exposure_ns: self.time.exposure_ns(*stamp_s, state.time_ns),
+        }))
     }
 }
 

@@ -1,9 +1,11 @@
 //! The cameras the sidecar takes frames from, each a
 //! [`FrameSource`](osil_shared::frame_source::FrameSource): the live RealSense (`realsense`,
 //! behind the `realsense` feature), a RealSense recording ([`bag`]) and a demo directory
-//! ([`replay`]) played back. The simulated wrist camera is `osil_sim::SimCamera`.
+//! ([`replay`]) played back, their stamps on the session clock ([`replayed_time`]). The
+//! simulated wrist camera is `osil_sim::SimCamera`.
 
 pub mod bag;
 #[cfg(feature = "realsense")]
 pub mod realsense;
 pub mod replay;
+pub mod replayed_time;

@@ -1,6 +1,9 @@
 //! The live RealSense camera (cargo feature `realsense`): colour and depth from
 //! `realsense-rust`, depth aligned to colour by librealsense's own align block, intrinsics
-//! from the colour stream's profile and the depth units from the depth frames.
+//! from the colour stream's profile and the depth units from the depth frames. Each frame's
+//! exposure is its own timestamp: in librealsense's global time domain (the camera's clock
+//! converted to the host's system clock by librealsense's measurements) mapped onto
+//! `CLOCK_MONOTONIC` by [`SystemToMonotonic`]'s.
 
 use std::collections::HashSet;
 use std::time::Duration;
@@ -8,13 +11,14 @@ use std::time::Duration;
 use image::{ImageBuffer, Luma, RgbImage};
 use nalgebra::Isometry3;
 use osil_shared::camera::CameraIntrinsics;
+use osil_shared::clock::SystemToMonotonic;
 use osil_shared::frame::{DepthImage, RgbdFrame};
-use osil_shared::frame_source::{CaptureError, FrameSource};
+use osil_shared::frame_source::{CaptureError, FrameSource, TimedFrame};
 use osil_shared::ipc::RobotState;
 use realsense_rust::config::Config;
 use realsense_rust::context::Context;
 use realsense_rust::frame::{ColorFrame, DepthFrame, FrameEx, PixelKind};
-use realsense_rust::kind::{Rs2Format, Rs2StreamKind};
+use realsense_rust::kind::{Rs2Format, Rs2StreamKind, Rs2TimestampDomain};
 use realsense_rust::pipeline::{ActivePipeline, InactivePipeline};
 use realsense_rust::processing_blocks::align::Align;
 
@@ -40,6 +44,8 @@ pub struct RealSenseSource {
     camera: CameraIntrinsics,
     t_ee_cam: Isometry3<f64>,
     name: String,
+    clock: SystemToMonotonic,
+    frame_period_ns: u64,
 }
 
 impl RealSenseSource {
@@ -87,6 +93,8 @@ impl RealSenseSource {
             camera: CameraIntrinsics::d435_640x480(),
             t_ee_cam,
             name: "realsense".into(),
+            clock: SystemToMonotonic::new(),
+            frame_period_ns: 1_000_000_000 / fps.max(1) as u64,
         };
         let (colour, depth) = source.aligned()?;
         source.camera = intrinsics_of(&colour, &depth)?;
@@ -104,6 +112,31 @@ impl RealSenseSource {
         colour
             .zip(depth)
             .ok_or_else(|| device("the camera sent no colour and depth pair".into()))
+    }
+
+    /// The colour frame's exposure on `CLOCK_MONOTONIC`.
+    fn exposure_ns(&mut self, colour: &ColorFrame) -> Result<u64, CaptureError> {
+        let stamp_ns = (colour.timestamp() * 1e6).round() as i128;
+        match colour.timestamp_domain() {
+            Rs2TimestampDomain::GlobalTime => Ok(self.clock.to_monotonic(stamp_ns)),
+            // The host's time at the frame's arrival (no metadata from the driver): the
+            // exposure was about a frame's readout before.
+            Rs2TimestampDomain::SystemTime => Ok(self
+                .clock
+                .to_monotonic(stamp_ns)
+                .saturating_sub(self.frame_period_ns)),
+            Rs2TimestampDomain::HardwareClock => Err(device(
+                "frames carry only the camera's own clock (hardware time domain), which cannot be \
+                 paired with the arm's pose: enable global time (RS2_OPTION_GLOBAL_TIME_ENABLED)"
+                    .into(),
+            )),
+        }
+    }
+
+    /// The system clock's offset from `CLOCK_MONOTONIC` as measured (ns), its uncertainty (ns)
+    /// and drift (ns per s).
+    pub fn clock_offset(&self) -> Option<(i128, u64, f64)> {
+        self.clock.offset()
     }
 }
 
@@ -143,8 +176,9 @@ impl FrameSource for RealSenseSource {
         self.t_ee_cam
     }
 
-    fn capture(&mut self, _state: &RobotState) -> Result<Option<RgbdFrame>, CaptureError> {
+    fn capture(&mut self, _state: &RobotState) -> Result<Option<TimedFrame>, CaptureError> {
         let (colour, depth) = self.aligned()?;
+        let exposure_ns = self.exposure_ns(&colour)?;
         let (w, h) = (colour.width() as u32, colour.height() as u32);
         let mut color = RgbImage::new(w, h);
         for (p, px) in colour.iter().zip(color.pixels_mut()) {
@@ -160,9 +194,12 @@ impl FrameSource for RealSenseSource {
                 px.0 = [*depth];
             }
         }
-        Ok(Some(RgbdFrame {
-            color,
-            depth: aligned,
+        Ok(Some(TimedFrame {
+            frame: RgbdFrame {
+                color,
+                depth: aligned,
+            },
+            exposure_ns,
         }))
     }
 }

@@ -6,14 +6,16 @@ use std::path::Path;
 use nalgebra::Isometry3;
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::demo::{Demo, DemoError};
-use osil_shared::frame::RgbdFrame;
-use osil_shared::frame_source::{CaptureError, FrameSource};
+use osil_shared::frame_source::{CaptureError, FrameSource, TimedFrame};
 use osil_shared::ipc::RobotState;
 
-/// The frames of a demo directory, in order.
+use super::replayed_time::ReplayedTime;
+
+/// The frames of a demo directory, in order, exposed as far apart as they were recorded.
 pub struct ReplaySource {
     demo: Demo,
     next: usize,
+    time: ReplayedTime,
 }
 
 impl ReplaySource {
@@ -22,6 +24,7 @@ impl ReplaySource {
         Ok(Self {
             demo: Demo::open(dir)?,
             next: 0,
+            time: ReplayedTime::default(),
         })
     }
 }
@@ -39,10 +42,11 @@ impl FrameSource for ReplaySource {
         self.demo.t_ee_cam
     }
 
-    fn capture(&mut self, _state: &RobotState) -> Result<Option<RgbdFrame>, CaptureError> {
-        if self.next >= self.demo.samples.len() {
+    fn capture(&mut self, state: &RobotState) -> Result<Option<TimedFrame>, CaptureError> {
+        let Some(sample) = self.demo.samples.get(self.next) else {
             return Ok(None);
-        }
+        };
+        let exposure_ns = self.time.exposure_ns(sample.t_s, state.time_ns);
         self.next += 1;
         let frame = self
             .demo
@@ -51,6 +55,6 @@ impl FrameSource for ReplaySource {
                 source_name: self.describe(),
                 problem: e.to_string(),
             })?;
-        Ok(Some(frame))
+        Ok(Some(TimedFrame { frame, exposure_ns }))
     }
 }

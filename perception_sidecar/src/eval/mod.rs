@@ -1,9 +1,12 @@
 //! Evaluation in the simulated world (the `sim` feature): the simulated rig the sequencer
-//! runs on there ([`sim_rig`]), the trials that teach a task once, plan it and run it on
+//! runs on there ([`sim_rig`]), or the live rig with the simulated camera behind it
+//! ([`lagged_camera`]), either judged against the truth ([`judged`]), the trials that teach a task once, plan it and run it on
 //! randomised scenes against the real controller ([`trials`], asked by [`options`]), and
 //! their report ([`report`]: `report.json` and the figures). The world, its truth and the scoring are
 //! `osil_sim`'s; this module is the glue that drives the product's sequencer through them.
 
+pub mod judged;
+pub mod lagged_camera;
 pub mod options;
 pub mod report;
 pub mod sim_rig;

@@ -39,6 +39,18 @@ pub enum ClockChoice {
     Wall,
 }
 
+/// Which rig the sequencer runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RigChoice {
+    /// The simulated rig: renders the arm's newest state (virtual or wall clock).
+    Sim,
+    /// The live rig a real arm runs on (wall clock): frames with their exposure times, each
+    /// paired with the pose at its exposure; the simulated camera behind it, lagging as a
+    /// real one does.
+    Live,
+}
+
 /// What to run.
 #[derive(Debug, Clone)]
 pub struct TrialsOptions {
@@ -55,6 +67,8 @@ pub struct TrialsOptions {
     pub planner: PlannerChoice,
     /// The clock.
     pub clock: ClockChoice,
+    /// The rig.
+    pub rig: RigChoice,
     /// Seed of the (first) demo, the scenes and the sensor noise.
     pub seed: u64,
     /// Output directory.

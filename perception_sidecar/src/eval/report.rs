@@ -10,9 +10,9 @@ use osil_shared::ipc::ControllerMode;
 use plotters::prelude::*;
 use serde::Serialize;
 
-use super::options::{ArmChoice, ClockChoice, PlannerChoice, TrialsOptions};
+use super::judged::TraceSample;
+use super::options::{ArmChoice, ClockChoice, PlannerChoice, RigChoice, TrialsOptions};
 use super::sim_rig::LatencyModel;
-use super::sim_rig::TraceSample;
 use crate::localize::config::LocalizerKind;
 use crate::run::{Iteration, SubtaskOutcome, Update};
 
@@ -207,6 +207,8 @@ pub struct Report {
     pub max_final_error_deg: f64,
     /// The arm.
     pub arm: ArmChoice,
+    /// The rig the sequencer ran on: `"sim"` or `"live"`.
+    pub rig: RigChoice,
     /// The planner.
     pub planner: PlannerChoice,
     /// Which localiser found the targets in live frames.
@@ -304,6 +306,7 @@ pub fn assemble(
         max_final_error_m: errors_m.iter().copied().fold(0.0, f64::max),
         max_final_error_deg: errors_deg.iter().copied().fold(0.0, f64::max),
         arm: options.arm,
+        rig: options.rig,
         planner: options.planner,
         localizer: options.sequencer.align.localizer.kind,
         update: options.sequencer.update,

@@ -1,19 +1,17 @@
 //! The simulated rig: the simulated wrist camera on the arm (`osil_sim::SimCamera`, which
 //! renders the world from the arm's reported pose and lets the world follow the arm), on the
 //! virtual clock — it grants the controller time step by step and models the camera's and
-//! perception's latency — or on the wall clock, where it just waits. It scores every estimate
-//! and alignment against the simulation's truth when judged, and traces the TCP's path.
+//! perception's latency — or on the wall clock, where it just waits.
 
 use std::time::{Duration, Instant};
 
-use nalgebra::Isometry3;
 use osil_shared::frame::RgbdFrame;
 use osil_shared::frame_source::FrameSource;
 use osil_shared::ipc::RobotState;
-use osil_sim::score::TrialScorer;
 use osil_sim::SimCamera;
 use serde::{Deserialize, Serialize};
 
+use super::judged::SimWorld;
 use crate::link::SidecarLink;
 use crate::run::rig::{Rig, RigError, STEP_NS};
 
@@ -48,26 +46,11 @@ enum SimTime {
     Wall,
 }
 
-/// One point of a traced TCP path.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TraceSample {
-    /// Rig time (s).
-    pub t_s: f64,
-    /// TCP position in the base frame (m).
-    pub position: [f64; 3],
-    /// The controller's mode code.
-    pub mode: u32,
-}
-
 /// The simulated camera on the arm, on the virtual or the wall clock.
 pub struct SimRig {
     camera: SimCamera,
     time: SimTime,
     latest: RobotState,
-    /// Scores against the ground truth, when judged.
-    scorer: Option<TrialScorer>,
-    /// The TCP path, when traced.
-    trace: Option<Vec<TraceSample>>,
 }
 
 impl SimRig {
@@ -81,8 +64,6 @@ impl SimRig {
                 latency,
             },
             latest,
-            scorer: None,
-            trace: None,
         }
     }
 
@@ -92,51 +73,11 @@ impl SimRig {
             camera,
             time: SimTime::Wall,
             latest,
-            scorer: None,
-            trace: None,
         }
-    }
-
-    /// Scores every estimate and alignment with `scorer` from now on.
-    pub fn judge_with(&mut self, scorer: TrialScorer) {
-        self.scorer = Some(scorer);
-    }
-
-    /// The scores so far (None when not judged).
-    pub fn scores(&self) -> Option<&TrialScorer> {
-        self.scorer.as_ref()
-    }
-
-    fn tcp_in_world(&self, state: &RobotState) -> Option<Isometry3<f64>> {
-        let t_o_ee = osil_shared::se3::isometry_from_franka(&state.o_t_ee).ok()?;
-        Some(self.camera.robot_base() * t_o_ee)
-    }
-
-    /// The simulated camera and its world (for judging the trial).
-    pub fn sim_camera(&self) -> &SimCamera {
-        &self.camera
-    }
-
-    /// Records the TCP path from now on (into `buffer`).
-    pub fn trace_into(&mut self, buffer: Vec<TraceSample>) {
-        self.trace = Some(buffer);
-    }
-
-    /// The TCP path recorded so far (empty when not traced).
-    pub fn take_trace(&mut self) -> Vec<TraceSample> {
-        self.trace.take().unwrap_or_default()
     }
 
     fn follow(&mut self, state: RobotState) {
         self.camera.follow(&state);
-        if let Some(trace) = &mut self.trace {
-            let p = &state.o_t_ee;
-            trace.push(TraceSample {
-                t_s: state.time_ns as f64 / 1e9,
-                position: [p[12], p[13], p[14]],
-                mode: state.mode,
-            });
-        }
         self.latest = state;
     }
 }
@@ -195,11 +136,11 @@ impl Rig for SimRig {
                 state
             }
         };
-        let frame = self
+        let timed = self
             .camera
             .capture(&state)?
             .expect("the simulated camera renders a frame for every rigid pose");
-        Ok((frame, state))
+        Ok((timed.frame, state))
     }
 
     fn processed(&mut self, link: &mut SidecarLink, capture_ns: u64) -> Result<(), RigError> {
@@ -211,19 +152,10 @@ impl Rig for SimRig {
         }
         Ok(())
     }
+}
 
-    fn estimated(&mut self, subtask: usize, at: &RobotState, delta_cam: &Isometry3<f64>) {
-        let tcp = self.tcp_in_world(at);
-        if let (Some(scorer), Some(tcp)) = (&mut self.scorer, tcp) {
-            let x = self.camera.hand_eye();
-            scorer.estimate(subtask, self.camera.world(), &(tcp * x), &x, delta_cam);
-        }
-    }
-
-    fn aligned(&mut self, subtask: usize, state: &RobotState) {
-        let tcp = self.tcp_in_world(state);
-        if let (Some(scorer), Some(tcp)) = (&mut self.scorer, tcp) {
-            scorer.aligned(subtask, self.camera.world(), &tcp);
-        }
+impl SimWorld for SimRig {
+    fn sim_camera(&self) -> &SimCamera {
+        &self.camera
     }
 }

@@ -11,7 +11,7 @@ use nalgebra::Isometry3;
 use osil_shared::config::{load_toml, ControllerConfig};
 use osil_shared::demo::{read_trajectory, DemoError, DemoSample, TrajectoryError};
 use osil_shared::file_error::FileError;
-use osil_shared::ipc::{Phase, RobotState};
+use osil_shared::ipc::Phase;
 use osil_shared::se3::isometry_from_rows;
 use osil_sim::camera::robot_base;
 use osil_sim::ground_truth::{plan_from_ground_truth, read_truth, GroundTruthError};
@@ -21,12 +21,14 @@ use osil_sim::{trial_scene, SimCamera};
 use rand::rngs::SmallRng;
 use rand::SeedableRng;
 
-use super::options::{ArmChoice, ClockChoice, PlannerChoice, TrialsOptions};
+use super::judged::{Judged, SimWorld, TraceSample};
+use super::lagged_camera::LaggedCamera;
+use super::options::{ArmChoice, ClockChoice, PlannerChoice, RigChoice, TrialsOptions};
 use super::report::{
     assemble, read_correction_to_command, subtask_report, write_figures, RefusedDemo, Report,
     TrialReport,
 };
-use super::sim_rig::{SimRig, TraceSample};
+use super::sim_rig::SimRig;
 use crate::controller_process::{
     controller_binary, read_table, set, ControllerProcess, ProcessError, Role,
 };
@@ -36,6 +38,7 @@ use crate::models::runtime::ModelError;
 use crate::plan_dir::{LoadedPlan, PlanDirError};
 use crate::planner::offline::plan_offline;
 use crate::planner::PlanError;
+use crate::run::live_rig::LiveRig;
 use crate::run::rig::{await_command, Rig, RigError};
 use crate::run::SequencerError;
 use crate::run::{run_plan, Iteration, SequencerConfig, SubtaskOutcome, Update};
@@ -199,11 +202,18 @@ struct Setup {
     truths: Vec<AlignmentTruth>,
     home: DemoSample,
     localizer: Box<dyn TargetLocalizer>,
+    /// The controller's correction age limit (ms): the live rig uses no older frame.
+    max_age_ms: f64,
 }
 
 impl Setup {
     /// Reads the plan and, from the demo's ground truth, where each alignment should end.
-    fn new(demo: &Path, plan_dir: &Path, options: &TrialsOptions) -> Result<Self, TrialsError> {
+    fn new(
+        demo: &Path,
+        plan_dir: &Path,
+        options: &TrialsOptions,
+        max_age_ms: f64,
+    ) -> Result<Self, TrialsError> {
         let plan = LoadedPlan::load(plan_dir)?;
         let truth = read_truth(demo)?;
         let csv = demo.join("trajectory.csv");
@@ -234,6 +244,7 @@ impl Setup {
             truths,
             home,
             localizer: options.sequencer.align.build_localizer()?,
+            max_age_ms,
         })
     }
 }
@@ -250,6 +261,11 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
             "--arm fake-franka runs on the wall clock: add --clock wall",
         ));
     }
+    if options.rig == RigChoice::Live && options.clock == ClockChoice::Virtual {
+        return Err(TrialsError::Options(
+            "--rig live runs on the wall clock: add --clock wall",
+        ));
+    }
     if options.demos == 0 || options.trials == 0 {
         return Err(TrialsError::Options(
             "--demos and --trials must be at least 1",
@@ -258,6 +274,11 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
     std::fs::create_dir_all(&options.out).map_err(|e| FileError::new(&options.out, e))?;
     // 2. Start the controller and connect.
     let (table, gain) = controller_table(options)?;
+    let max_age_ms = table
+        .get("tracking")
+        .and_then(|t| t.get("max_age_ms"))
+        .and_then(|a| a.as_float().or_else(|| a.as_integer().map(|i| i as f64)))
+        .unwrap_or(osil_shared::config::TrackingConfig::default().max_age_ms);
     let role = Role::Serve {
         profile: options.clock == ClockChoice::Wall,
         echo: false,
@@ -276,8 +297,8 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
     let mut collected = Collected::default();
     for d in 0..options.demos {
         let seed = options.seed + d as u64;
-        let prepared =
-            prepare(options, seed).and_then(|(demo, plan)| Setup::new(&demo, &plan, options));
+        let prepared = prepare(options, seed)
+            .and_then(|(demo, plan)| Setup::new(&demo, &plan, options, max_age_ms));
         match prepared {
             Ok(setup) => run_demo(seed, &setup, &mut link, options, &bar, &mut collected)?,
             Err(
@@ -372,9 +393,8 @@ fn progress_bar(options: &TrialsOptions) -> ProgressBar {
 }
 
 /// Trial `index` on the demonstration taught with `demo_seed`: the scene randomised from its
-/// own seed, the arm sent home, the plan run on the simulated rig, the world judged by the
-/// task's check and the alignments by the truth; returns the trial's report, its iterations,
-/// and the TCP path (traced when `trace`).
+/// own seed, on the options' rig; returns the trial's report, its iterations, and the TCP path
+/// (traced when `trace`).
 fn run_trial(
     index: usize,
     demo_seed: u64,
@@ -386,45 +406,82 @@ fn run_trial(
     let trial_seed = demo_seed.wrapping_mul(1_000).wrapping_add(index as u64);
     let mut rng = SmallRng::seed_from_u64(trial_seed);
     let world = trial_scene(options.task, &mut rng);
-    let wall = Instant::now();
     let state = link.latest_state().ok_or(RigError::NoState)?;
-    let mut rig = sim_rig(SimCamera::new(world, &state, trial_seed), state, options);
-    if trace {
-        rig.trace_into(Vec::new());
-    }
-    rig.judge_with(TrialScorer::new(setup.truths.clone()));
-    let t0 = rig.now_ns();
-    go_home(&mut rig, link, &setup.home.pose, setup.home.gripper_width_m)?;
-    let sequencer = trial_sequencer(options, index, &setup.home.pose);
-    let outcomes = run_plan(
-        &setup.plan,
-        &mut rig,
-        link,
-        &sequencer,
-        setup.localizer.as_ref(),
-    )?;
-    let camera = rig.sim_camera();
-    let verdict = options.task.check(camera.world(), camera.physics());
-    let complete = outcomes.len() == setup.plan.plan.subtasks.len()
-        && outcomes.iter().all(|o| o.failure.is_none());
-    let scores = rig.scores().cloned().expect("judged above");
-    let subtasks = outcomes
-        .iter()
-        .enumerate()
-        .map(|(k, o)| subtask_report(o, scores.aligned[k], &scores.estimates[k]))
-        .collect::<Vec<_>>();
-    let iterations = outcomes.iter().flat_map(|o| o.iterations.clone()).collect();
-    let trial = TrialReport {
+    let camera = SimCamera::new(world, &state, trial_seed);
+    let scorer = TrialScorer::new(setup.truths.clone());
+    let trial = Trial {
         index,
         demo_seed,
-        failure: trial_failure(&outcomes, verdict.success),
-        success: complete && verdict.success,
-        verdict: verdict.detail,
-        subtasks,
-        time_s: (rig.now_ns() - t0) as f64 / 1e9,
-        wall_s: wall.elapsed().as_secs_f64(),
+        setup,
+        options,
     };
-    Ok((trial, iterations, rig.take_trace()))
+    match options.rig {
+        RigChoice::Sim => {
+            let rig = match options.clock {
+                ClockChoice::Virtual => SimRig::on_virtual_clock(camera, state, options.latency),
+                ClockChoice::Wall => SimRig::on_wall_clock(camera, state),
+            };
+            trial.run(Judged::new(rig, scorer, trace), link)
+        }
+        RigChoice::Live => {
+            let camera = LaggedCamera::new(camera, options.latency.camera_ms);
+            let rig = LiveRig::new(camera, link.history()?, state, setup.max_age_ms);
+            trial.run(Judged::new(rig, scorer, trace), link)
+        }
+    }
+}
+
+/// One trial, before it runs.
+struct Trial<'a> {
+    index: usize,
+    demo_seed: u64,
+    setup: &'a Setup,
+    options: &'a TrialsOptions,
+}
+
+impl Trial<'_> {
+    /// The arm sent home, the plan run on `rig`, the world judged by the task's check and the
+    /// alignments by the truth.
+    fn run<R: Rig + SimWorld>(
+        self,
+        mut rig: Judged<R>,
+        link: &mut SidecarLink,
+    ) -> Result<(TrialReport, Vec<Iteration>, Vec<TraceSample>), TrialsError> {
+        let (setup, options) = (self.setup, self.options);
+        let wall = Instant::now();
+        let t0 = rig.now_ns();
+        go_home(&mut rig, link, &setup.home.pose, setup.home.gripper_width_m)?;
+        let sequencer = trial_sequencer(options, self.index, &setup.home.pose);
+        let outcomes = run_plan(
+            &setup.plan,
+            &mut rig,
+            link,
+            &sequencer,
+            setup.localizer.as_ref(),
+        )?;
+        let camera = rig.rig().sim_camera();
+        let verdict = options.task.check(camera.world(), camera.physics());
+        let complete = outcomes.len() == setup.plan.plan.subtasks.len()
+            && outcomes.iter().all(|o| o.failure.is_none());
+        let scores = rig.scores();
+        let subtasks = outcomes
+            .iter()
+            .enumerate()
+            .map(|(k, o)| subtask_report(o, scores.aligned[k], &scores.estimates[k]))
+            .collect::<Vec<_>>();
+        let iterations = outcomes.iter().flat_map(|o| o.iterations.clone()).collect();
+        let trial = TrialReport {
+            index: self.index,
+            demo_seed: self.demo_seed,
+            failure: trial_failure(&outcomes, verdict.success),
+            success: complete && verdict.success,
+            verdict: verdict.detail,
+            subtasks,
+            time_s: (rig.now_ns() - t0) as f64 / 1e9,
+            wall_s: wall.elapsed().as_secs_f64(),
+        };
+        Ok((trial, iterations, rig.take_trace()))
+    }
 }
 
 /// The sequencer's settings for trial `index`: the options' own, its frames saved under
@@ -458,17 +515,9 @@ fn trial_failure(outcomes: &[SubtaskOutcome], checked: bool) -> Option<String> {
         .or_else(|| (!checked).then(|| "task-check".to_string()))
 }
 
-/// The simulated rig around `camera` on the options' clock.
-fn sim_rig(camera: SimCamera, state: RobotState, options: &TrialsOptions) -> SimRig {
-    match options.clock {
-        ClockChoice::Virtual => SimRig::on_virtual_clock(camera, state, options.latency),
-        ClockChoice::Wall => SimRig::on_wall_clock(camera, state),
-    }
-}
-
 /// Opens the gripper and moves to the demo's start pose.
 fn go_home(
-    rig: &mut SimRig,
+    rig: &mut dyn Rig,
     link: &mut SidecarLink,
     pose: &Isometry3<f64>,
     width_m: f64,

@@ -23,6 +23,7 @@ use osil_shared::ipc::{
 use osil_shared::se3::isometry_to_franka;
 
 use super::heartbeat::HeartbeatThread;
+use super::state_history::StateHistory;
 
 /// How often waiting calls look at the link.
 const POLL: Duration = Duration::from_micros(500);
@@ -96,6 +97,7 @@ pub struct SidecarLink {
     controller_heartbeat: Subscriber<Heartbeat>,
     heartbeat: HeartbeatThread,
     _link: Link,
+    instance: String,
     session: u32,
     next_seq: u64,
     latest_state: Option<RobotState>,
@@ -120,6 +122,7 @@ impl SidecarLink {
             controller_heartbeat: link.subscriber(&ipc::CONTROLLER_HEARTBEAT)?,
             heartbeat: HeartbeatThread::start(instance, session)?,
             _link: link,
+            instance: instance.to_string(),
             session,
             // Numbers from the clock: a restarted sidecar never reuses an old number.
             next_seq: now_ns(),
@@ -127,6 +130,12 @@ impl SidecarLink {
             latest_status: None,
             controller_seen: None,
         })
+    }
+
+    /// Starts keeping every robot state of this link's controller (a thread of its own), to
+    /// find the arm's pose at a frame's exposure.
+    pub fn history(&self) -> Result<StateHistory, LinkClientError> {
+        Ok(StateHistory::start(&self.instance)?)
     }
 
     /// Why the heartbeat runs without real-time priority, if it does: on a busy core it may

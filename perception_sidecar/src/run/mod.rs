@@ -1,9 +1,11 @@
-//! Running a plan: the rig the sequencer works on (camera and time, [`rig`]), the sequencer
+//! Running a plan: the rig the sequencer works on (camera and time, [`rig`]; on a real arm
+//! [`live_rig`]), the sequencer
 //! that carries out the paper's Algorithm 1 over it subtask by subtask ([`sequencer`]), its
 //! ALIGN loop ([`align_loop`]), its settings ([`config`]) and what it reports ([`outcome`]).
 
 pub mod align_loop;
 pub mod config;
+pub mod live_rig;
 pub mod outcome;
 pub mod rig;
 pub mod sequencer;

@@ -1,7 +1,8 @@
 //! The rig the sequencer works on: a camera on the arm and the passage of time — the seam
 //! between the method and the world it runs in. The simulated rig (`eval::sim_rig`, with the
-//! `sim` feature) renders the world from the arm's reported pose; a rig on a real arm takes
-//! its frames from a [`FrameSource`] on the wall clock.
+//! `sim` feature) renders the world from the arm's reported pose; a rig on a real arm
+//! ([`LiveRig`](super::live_rig::LiveRig)) takes its frames from a [`FrameSource`] on the
+//! wall clock.
 
 use nalgebra::Isometry3;
 use osil_shared::frame::RgbdFrame;
@@ -9,6 +10,7 @@ use osil_shared::frame_source::{CaptureError, FrameSource};
 use osil_shared::ipc::{Phase, Reason, RobotState, Status};
 
 use crate::link::client::command_answer;
+use crate::link::state_history::PoseLookupError;
 use crate::link::{LinkClientError, SidecarLink};
 
 /// Time the world advances per step: physics follows the arm at this rate, and virtual time
@@ -30,6 +32,21 @@ pub enum RigError {
     /// The camera failed.
     #[error(transparent)]
     Camera(#[from] CaptureError),
+    /// The camera has no more frames (a recording's end).
+    #[error("the camera has no more frames")]
+    CameraEnded,
+    /// No frame the rig may use came: the camera stopped, or sends only frames older than the
+    /// correction age limit.
+    #[error("no usable frame from the camera for {seconds} s (the last was {age_ms:.0} ms old): is it still streaming?")]
+    NoFreshFrame {
+        /// How long the rig waited (s).
+        seconds: f64,
+        /// The last frame's age (ms).
+        age_ms: f64,
+    },
+    /// A frame could not be paired with the arm's pose at its exposure.
+    #[error("no arm pose at the frame's exposure: {0}")]
+    Pairing(PoseLookupError),
     /// The arm kept moving.
     #[error("the arm did not come to rest within {seconds} s")]
     NotAtRest {
@@ -56,6 +73,9 @@ pub trait Rig {
     fn estimated(&mut self, _subtask: usize, _at: &RobotState, _delta_cam: &Isometry3<f64>) {}
     /// Called once the arm rests aligned for `subtask` (a simulated rig scores it).
     fn aligned(&mut self, _subtask: usize, _state: &RobotState) {}
+    /// Called when the arm has come to rest at `state` after a motion: a live rig uses no
+    /// frame exposed before it.
+    fn settled(&mut self, _state: &RobotState) {}
 }
 
 /// Why a command did not reach the phase waited for.
@@ -116,6 +136,7 @@ pub fn await_rest(
             && rotation_distance(&c0, &c1) < 1e-4
             && translation_distance(&c1, &m1) < 5e-4
         {
+            rig.settled(&state);
             return Ok(state);
         }
         if rig.now_ns() > deadline {

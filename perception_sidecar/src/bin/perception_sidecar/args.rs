@@ -1,7 +1,7 @@
 //! The command line's words for the library's choices (clap stays out of the library).
 
 use osil_sim::Task;
-use perception_sidecar::eval::options::{ArmChoice, ClockChoice, PlannerChoice};
+use perception_sidecar::eval::options::{ArmChoice, ClockChoice, PlannerChoice, RigChoice};
 use perception_sidecar::run::Update;
 
 /// `--task NAME`.
@@ -81,6 +81,25 @@ impl From<ClockArg> for ClockChoice {
         match c {
             ClockArg::Virtual => ClockChoice::Virtual,
             ClockArg::Wall => ClockChoice::Wall,
+        }
+    }
+}
+
+/// `--rig`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RigArg {
+    /// The simulated rig: renders the arm's newest state (virtual or wall clock).
+    Sim,
+    /// The live rig a real arm runs on (wall clock), the simulated camera behind it: frames
+    /// with exposure times, paired with the pose at their exposure.
+    Live,
+}
+
+impl From<RigArg> for RigChoice {
+    fn from(r: RigArg) -> Self {
+        match r {
+            RigArg::Sim => RigChoice::Sim,
+            RigArg::Live => RigChoice::Live,
         }
     }
 }

@@ -9,7 +9,8 @@ use clap::Args;
 use osil_shared::config::{load_toml, Backend, ControllerConfig, Pacing};
 use osil_sim::{trial_scene, SimCamera, Task};
 use perception_sidecar::align::pipeline::AlignConfig;
-use perception_sidecar::eval::options::{ArmChoice, ClockChoice, TrialsOptions};
+use perception_sidecar::eval::judged::SimWorld;
+use perception_sidecar::eval::options::{ArmChoice, ClockChoice, RigChoice, TrialsOptions};
 use perception_sidecar::eval::report::Report;
 use perception_sidecar::eval::sim_rig::{LatencyModel, SimRig};
 use perception_sidecar::eval::trials::run_trials;
@@ -19,7 +20,7 @@ use perception_sidecar::run::{run_plan, SequencerConfig, Update};
 use rand::rngs::SmallRng;
 use rand::SeedableRng;
 
-use crate::args::{task_named, ArmArg, ClockArg, PlannerArg, UpdateArg};
+use crate::args::{task_named, ArmArg, ClockArg, PlannerArg, RigArg, UpdateArg};
 
 /// How the ALIGN loop runs (shared by `run` and `trials`).
 #[derive(Args)]
@@ -98,9 +99,14 @@ pub struct TrialsArgs {
     /// Output directory (report.json, figures, demo, plan, controller log).
     #[arg(long)]
     out: PathBuf,
-    /// virtual (mock arm; the default there) or wall (real latencies; always for fake-franka).
+    /// virtual (mock arm; the default there) or wall (real latencies; always for fake-franka
+    /// and the live rig).
     #[arg(long, value_enum)]
     clock: Option<ClockArg>,
+    /// sim (renders the arm's newest state) or live (the rig a real arm runs on, the
+    /// simulated camera behind it; wall clock).
+    #[arg(long, value_enum, default_value_t = RigArg::Sim)]
+    rig: RigArg,
     /// The controller config to start from (default config/mock.toml or
     /// config/fake-franka.toml).
     #[arg(long)]
@@ -116,10 +122,11 @@ pub struct TrialsArgs {
 pub fn trials(args: &TrialsArgs) -> anyhow::Result<bool> {
     let task = task_named(&args.task)?;
     let arm = ArmChoice::from(args.arm);
+    let rig = RigChoice::from(args.rig);
     let clock = args.clock.map_or(
-        match arm {
-            ArmChoice::Mock => ClockChoice::Virtual,
-            ArmChoice::FakeFranka => ClockChoice::Wall,
+        match (arm, rig) {
+            (ArmChoice::Mock, RigChoice::Sim) => ClockChoice::Virtual,
+            _ => ClockChoice::Wall,
         },
         ClockChoice::from,
     );
@@ -136,6 +143,7 @@ pub fn trials(args: &TrialsArgs) -> anyhow::Result<bool> {
         arm,
         planner: args.planner.into(),
         clock,
+        rig,
         seed: args.seed,
         out: args.out.clone(),
         controller_config,
