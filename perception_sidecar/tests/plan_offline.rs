@@ -110,3 +110,13 @@ fn the_offline_planner_recovers_every_sim_task_s_ground_truth() {
     let problems: Vec<String> = Task::ALL.iter().flat_map(|&t| judge(t, 1)).collect();
     assert!(problems.is_empty(), "{problems:#?}");
 }
+
+/// The teacher's seed-4 wiper holds the eraser so that, in every late frame of the approach,
+/// the eraser's far end lies next to the smudge in the image at the smudge's depth: the
+/// object found near the seed pixel there is the eraser, 10 cm in front of the board, and
+/// the plan was refused ("only 0 of the target's pixels have a depth the alignment uses").
+#[test]
+fn an_object_held_above_a_flat_target_is_not_taken_for_it() {
+    let problems = judge(Task::Wipe, 4);
+    assert!(problems.is_empty(), "{problems:#?}");
+}

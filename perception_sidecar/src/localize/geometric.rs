@@ -375,6 +375,14 @@ impl Scene {
             .map(|(k, _)| k)
     }
 
+    /// Whether cluster `k` has a scanned point within `reach_m` of `point` (camera frame): the
+    /// cluster nearest a pixel in the image may be a body far in front of what the pixel shows.
+    pub fn reaches(&self, k: usize, point: &Point3<f64>, reach_m: f64) -> bool {
+        self.clusters[k]
+            .iter()
+            .any(|&i| (self.scans[i].point - point).norm() <= reach_m)
+    }
+
     /// Whether cluster `k` reaches the image border.
     pub fn touches_border(&self, k: usize) -> bool {
         let s = self.stride;

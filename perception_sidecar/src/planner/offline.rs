@@ -204,10 +204,11 @@ fn keyframe(
     moved: &[[u8; 3]],
 ) -> Result<(Candidate, Vec<CandidateEvidence>), String> {
     let anchor = anchor(demo, it, ph)?;
+    let inside = it.kind == InteractionKind::Pick;
     let mut judged: Vec<Candidate> = Vec::new();
     let mut evidence = Vec::new();
     for i in candidate_samples(demo, ph) {
-        let (candidate, judgement) = judge(demo, i, &anchor, table, moved)?;
+        let (candidate, judgement) = judge(demo, i, (&anchor, inside), table, moved)?;
         judged.extend(candidate);
         evidence.push(judgement);
     }
@@ -254,12 +255,13 @@ fn candidate_samples(demo: &Demo, ph: &Phases) -> Vec<usize> {
     picks
 }
 
-/// Sample `i` as a keyframe: its target segmented at `anchor`; a candidate if it shows
-/// enough of it with depth, clear of the border; and the evidence either way.
+/// Sample `i` as a keyframe: its target segmented at `anchor` (`.1`: whether the point lies
+/// inside the target, where fingers closed, rather than on a surface seen); a candidate if it
+/// shows enough of it with depth, clear of the border; and the evidence either way.
 fn judge(
     demo: &Demo,
     i: usize,
-    anchor: &Point3<f64>,
+    (anchor, inside): (&Point3<f64>, bool),
     table: Option<&Plane>,
     moved: &[[u8; 3]],
 ) -> Result<(Option<Candidate>, CandidateEvidence), String> {
@@ -270,6 +272,7 @@ fn judge(
         &frame,
         &demo.camera,
         &(to_camera * anchor),
+        inside,
         support.as_ref(),
         moved,
     );
@@ -363,7 +366,9 @@ fn anchor(demo: &Demo, it: &Interaction, ph: &Phases) -> Result<Point3<f64>, Str
         let to_base = demo.camera_pose(i);
         let to_camera = to_base.inverse();
         let down = to_camera * -Vector3::z();
-        if let Some(hit) = surface_below(&frame, &demo.camera, &(to_camera * point), &down) {
+        let depth = KeypointParams::default().depth;
+        if let Some(hit) = surface_below(&frame, &demo.camera, &depth, &(to_camera * point), &down)
+        {
             return Ok(to_base * hit);
         }
     }

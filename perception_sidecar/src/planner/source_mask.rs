@@ -114,42 +114,27 @@ pub fn planner_localizer() -> GeometricLocalizer {
 }
 
 /// Segments the keyframe `frame` at `anchor` (a point on or in the target, in the keyframe
-/// camera's frame) on the support plane `support` (camera frame; fitted to the frame when
-/// `None`). `moved` holds the colours of objects the demonstration moved before.
+/// camera's frame: `inside` it where the fingers closed on it, else on a surface seen) on the
+/// support plane `support` (camera frame; fitted to the frame when `None`). `moved` holds the
+/// colours of objects the demonstration moved before.
 pub fn segment_at(
     frame: &RgbdFrame,
     camera: &CameraIntrinsics,
     anchor: &Point3<f64>,
+    inside: bool,
     support: Option<&Plane>,
     moved: &[[u8; 3]],
 ) -> Result<Segmentation, String> {
     let localizer = planner_localizer();
     let depth = localizer.depth;
-    let seed = seed_pixel(frame, camera, &depth, anchor)?;
-    let radius = 3 * localizer.params.stride;
-    let scene = match support {
-        Some(plane) => localizer.scene_on(frame, camera, plane),
-        None => localizer.scene(frame, camera),
-    }
-    .map_err(|e| e.to_string())?;
-    let (mut mask, flat) = match scene.cluster_at(seed[0], seed[1], radius) {
-        Some(k) => (scene.mask(k, frame, camera, &depth), false),
-        None => {
-            let patch = patch_signature(frame, camera, &depth, seed);
-            let flat = match support {
-                Some(plane) => localizer.flat_scene_on(frame, camera, &patch, plane),
-                None => localizer.flat_scene(frame, camera, &patch),
-            }
-            .map_err(|e| e.to_string())?;
-            let k = flat.cluster_at(seed[0], seed[1], radius).ok_or_else(|| {
-                format!(
-                    "nothing stands on the support plane at pixel ({}, {}) and its colour forms no region",
-                    seed[0], seed[1]
-                )
-            })?;
-            (flat.mask(k, frame, camera, &depth), true)
-        }
-    };
+    let seed = seed_pixel(
+        frame,
+        camera,
+        &depth,
+        anchor,
+        &SeedBand::around(inside, support),
+    )?;
+    let (mut mask, flat) = object_at(frame, camera, seed, support)?;
     let seed_colour = mean_colour(frame, &mask, Some(seed)).ok_or_else(|| {
         format!(
             "the object at pixel ({}, {}) has no pixels",
@@ -175,12 +160,57 @@ pub fn segment_at(
     })
 }
 
+/// The mask of the object the seed pixel shows — what stands on the support plane there,
+/// else the region of its colour on the plane — and whether it is the latter (a flat target).
+fn object_at(
+    frame: &RgbdFrame,
+    camera: &CameraIntrinsics,
+    seed: [u32; 2],
+    support: Option<&Plane>,
+) -> Result<(Mask, bool), String> {
+    let localizer = planner_localizer();
+    let depth = localizer.depth;
+    let radius = 3 * localizer.params.stride;
+    let scene = match support {
+        Some(plane) => localizer.scene_on(frame, camera, plane),
+        None => localizer.scene(frame, camera),
+    }
+    .map_err(|e| e.to_string())?;
+    // What the seed shows: the cluster found near it in the image must reach it in space (an
+    // object held above a flat target lies beside it in the image, far in front of it).
+    let seen = valid_depth(frame, camera, &depth, seed[0], seed[1])
+        .map(|z| camera.back_project(f64::from(seed[0]), f64::from(seed[1]), z));
+    let standing = scene
+        .cluster_at(seed[0], seed[1], radius)
+        .filter(|&k| seen.is_none_or(|p| scene.reaches(k, &p, OCCLUDER_M)));
+    Ok(match standing {
+        Some(k) => (scene.mask(k, frame, camera, &depth), false),
+        None => {
+            let patch = patch_signature(frame, camera, &depth, seed);
+            let flat = match support {
+                Some(plane) => localizer.flat_scene_on(frame, camera, &patch, plane),
+                None => localizer.flat_scene(frame, camera, &patch),
+            }
+            .map_err(|e| e.to_string())?;
+            let k = flat.cluster_at(seed[0], seed[1], radius).ok_or_else(|| {
+                format!(
+                    "nothing stands on the support plane at pixel ({}, {}) and its colour forms no region",
+                    seed[0], seed[1]
+                )
+            })?;
+            (flat.mask(k, frame, camera, &depth), true)
+        }
+    })
+}
+
 /// The first visible surface on the way down from `point` along `down` (both in the camera
-/// frame), as the point seen there: where the hand released a thing or pressed, the target is
-/// the support below its tool-centre point.
+/// frame), as the point seen there: where the hand released a thing, pressed or wiped, the
+/// target is the support below its tool-centre point. A reading nearer than `depth` reads is
+/// the held object (an eraser held flat fills the view below the hand), never that surface.
 pub fn surface_below(
     frame: &RgbdFrame,
     camera: &CameraIntrinsics,
+    depth: &DepthFilter,
     point: &Point3<f64>,
     down: &nalgebra::Vector3<f64>,
 ) -> Option<Point3<f64>> {
@@ -195,19 +225,49 @@ pub fn surface_below(
         }
         let raw = frame.depth.get_pixel(u as u32, v as u32)[0];
         let z = f64::from(raw) * camera.depth_scale;
-        (raw > 0 && z >= q.z - OCCLUDER_M && z <= q.z + SURFACE_BEHIND_M)
+        (raw > 0 && z >= depth.min_m && z >= q.z - OCCLUDER_M && z <= q.z + SURFACE_BEHIND_M)
             .then(|| camera.back_project(u, v, z))
     })
 }
 
-/// The pixel nearest the projection of `anchor` that shows a surface at the anchor's depth
-/// (within [`ANCHOR_NEARER_M`] nearer, [`ANCHOR_BEHIND_M`] farther): off anything in front of
-/// it, such as the held object.
+/// Which surfaces a seed may lie on, around the anchor.
+struct SeedBand<'a> {
+    /// How much nearer than the anchor the surface may be (m): [`ANCHOR_NEARER_M`] for a point
+    /// inside the object, where the fingers closed; [`OCCLUDER_M`] for a surface point, since
+    /// anything nearer stands in front of it.
+    nearer_m: f64,
+    /// For a surface point: the support plane, over which the seed must lie at the anchor's
+    /// height (within [`OCCLUDER_M`]). An object held above the target may show a face at the
+    /// target's depth when the camera looks at it obliquely, never at its height.
+    level_of: Option<&'a Plane>,
+}
+
+impl<'a> SeedBand<'a> {
+    /// The band around an anchor `inside` the target, or on a surface seen over `support`.
+    fn around(inside: bool, support: Option<&'a Plane>) -> Self {
+        if inside {
+            Self {
+                nearer_m: ANCHOR_NEARER_M,
+                level_of: None,
+            }
+        } else {
+            Self {
+                nearer_m: OCCLUDER_M,
+                level_of: support,
+            }
+        }
+    }
+}
+
+/// The pixel nearest the projection of `anchor` that shows a surface in `band` around it
+/// (and at most [`ANCHOR_BEHIND_M`] farther): off anything in front of it, such as the held
+/// object.
 fn seed_pixel(
     frame: &RgbdFrame,
     camera: &CameraIntrinsics,
     depth: &DepthFilter,
     anchor: &Point3<f64>,
+    band: &SeedBand,
 ) -> Result<[u32; 2], String> {
     let (w, h) = frame.dimensions();
     let (u, v) = camera
@@ -225,8 +285,15 @@ fn seed_pixel(
             && v >= 0
             && u < i64::from(w)
             && v < i64::from(h)
-            && valid_depth(frame, camera, depth, u as u32, v as u32)
-                .is_some_and(|z| z >= anchor.z - ANCHOR_NEARER_M && z <= anchor.z + ANCHOR_BEHIND_M)
+            && valid_depth(frame, camera, depth, u as u32, v as u32).is_some_and(|z| {
+                let level = |plane: &Plane| {
+                    let seen = camera.back_project(u as f64, v as f64, z);
+                    (plane.height(&seen) - plane.height(anchor)).abs() <= OCCLUDER_M
+                };
+                z >= anchor.z - band.nearer_m
+                    && z <= anchor.z + ANCHOR_BEHIND_M
+                    && band.level_of.is_none_or(level)
+            })
     };
     for r in 0..=SEED_SEARCH_PX {
         let ring = (-r..=r).flat_map(|d| [(d, -r), (d, r), (-r, d), (r, d)]);
