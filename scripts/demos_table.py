@@ -4,7 +4,11 @@ report (task, planner, success over every trial — a refused demonstration's co
 the spread per demonstration, ΔT estimates per subtask, final error, the demonstrations below
 100 % with their failures, wall time).
 
-Usage: demos_table.py DIR/report.json ...
+Usage: demos_table.py [--fitness N] DIR/report.json ...
+
+With --fitness N, also the N converged alignments of lowest GICP fitness over all the reports,
+each with its last estimate's error against the truth: how well fitness tells a false
+convergence.
 """
 import json
 import sys
@@ -36,13 +40,34 @@ def row(path):
     )
 
 
+def lowest_fitness(paths, n):
+    converged = []
+    for path in paths:
+        r = json.load(open(path))
+        for t in r["trials"]:
+            for s in t["subtasks"]:
+                if s["converged"] and s["fitness"] and s["estimate_errors"]:
+                    mm, deg = s["estimate_errors"][-1]
+                    converged.append((s["fitness"][-1], mm, deg, r["task"], s["name"], t["demo_seed"], t["index"]))
+    converged.sort()
+    print(f"\n{len(converged)} converged alignments; the {n} of lowest fitness:")
+    for fitness, mm, deg, task, name, seed, index in converged[:n]:
+        print(f"  fitness {fitness:.3f}: {mm:.1f} mm / {deg:.2f}° off — {task} demo {seed} trial {index}, {name}")
+
+
 def main():
-    if len(sys.argv) < 2:
+    args = sys.argv[1:]
+    fitness = None
+    if args[:1] == ["--fitness"]:
+        fitness, args = int(args[1]), args[2:]
+    if not args:
         sys.exit(__doc__)
     print("| task | planner | success | per demonstration | ΔT / subtask | final error mean (max) | demonstrations below 100 % | wall |")
     print("|---|---|---|---|---|---|---|---|")
-    for path in sys.argv[1:]:
+    for path in args:
         print(row(path))
+    if fitness:
+        lowest_fitness(args, fitness)
 
 
 if __name__ == "__main__":
