@@ -63,7 +63,13 @@ fn rig(link: &SidecarLink, lag_ms: u64, frames: usize) -> LiveRig<LaggingCamera>
         frames,
     };
     let history = link.history().unwrap();
-    std::thread::sleep(Duration::from_millis(300)); // the history fills
+    // The history must reach back past the camera's lag before the first frame (however
+    // slowly a busy machine fills it).
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while history.at(now_ns() - (lag_ms + 50) * 1_000_000).is_err() {
+        assert!(std::time::Instant::now() < deadline, "no robot states kept");
+        std::thread::sleep(Duration::from_millis(5));
+    }
     let newest = history.newest().unwrap();
     LiveRig::new(camera, history, newest, 500.0)
 }
@@ -80,7 +86,7 @@ fn moving(controller: &ControllerProcess) -> (SidecarLink, StateRecorder) {
         Duration::from_secs(5),
     )
     .unwrap();
-    std::thread::sleep(Duration::from_millis(400)); // well under way
+    std::thread::sleep(Duration::from_millis(200)); // under way (the move takes about 2 s)
     (link, recorder)
 }
 
