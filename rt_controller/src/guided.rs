@@ -104,23 +104,15 @@ impl WidthReader {
 
 /// The state as `robot_state` carries it in record mode (nothing but the arm's reading).
 fn guided_state(seq: u64, now: u64, state: &ArmState, gripper_width_m: f64) -> RobotState {
-    RobotState {
+    RobotState::reading(
         seq,
-        time_ns: now,
-        arm_time_s: state.time_s,
-        o_t_ee: isometry_to_franka(&state.pose),
-        o_t_ee_c: isometry_to_franka(&state.commanded),
+        now,
+        state.time_s,
+        isometry_to_franka(&state.pose),
+        isometry_to_franka(&state.commanded),
         gripper_width_m,
-        mode: ControllerMode::Guided.code(),
-        subtask: 0,
-        error_bits: 0,
-        last_rejection: 0,
-        command_seq: 0,
-        corrections_accepted: 0,
-        corrections_rejected: 0,
-        correction_seq: 0,
-        correction_applied_ns: 0,
-    }
+        ControllerMode::Guided.code(),
+    )
 }
 
 /// The controller's heartbeat, with the states' history delivered to late readers.

@@ -238,23 +238,15 @@ mod tests {
             Translation3::new(x, 0.0, 0.4),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
         );
-        RobotState {
-            seq: time_ms,
-            time_ns: time_ms * 1_000_000,
-            arm_time_s: time_ms as f64 / 1e3,
-            o_t_ee: isometry_to_franka(&pose),
-            o_t_ee_c: isometry_to_franka(&pose),
-            gripper_width_m: width,
-            mode: 0,
-            subtask: 0,
-            error_bits: 0,
-            last_rejection: 0,
-            command_seq: 0,
-            corrections_accepted: 0,
-            corrections_rejected: 0,
-            correction_seq: 0,
-            correction_applied_ns: 0,
-        }
+        RobotState::reading(
+            time_ms,
+            time_ms * 1_000_000,
+            time_ms as f64 / 1e3,
+            isometry_to_franka(&pose),
+            isometry_to_franka(&pose),
+            width,
+            0,
+        )
     }
 
     fn x_yaw(s: &RobotState) -> (f64, f64) {

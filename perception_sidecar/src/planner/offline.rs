@@ -358,6 +358,7 @@ fn anchor(demo: &Demo, it: &Interaction, ph: &Phases) -> Result<Point3<f64>, Str
         return Ok(point);
     }
     let t_end = demo.samples[ph.execute - 1].t_s;
+    let depth = KeypointParams::default().depth;
     for i in (ph.start..ph.execute).rev() {
         if t_end - demo.samples[i].t_s > KEYFRAME_WINDOW_S {
             break;
@@ -366,7 +367,6 @@ fn anchor(demo: &Demo, it: &Interaction, ph: &Phases) -> Result<Point3<f64>, Str
         let to_base = demo.camera_pose(i);
         let to_camera = to_base.inverse();
         let down = to_camera * -Vector3::z();
-        let depth = KeypointParams::default().depth;
         if let Some(hit) = surface_below(&frame, &demo.camera, &depth, &(to_camera * point), &down)
         {
             return Ok(to_base * hit);

@@ -18,8 +18,9 @@ use std::time::{Duration, Instant};
 /// "just started" differ.
 pub const VIRTUAL_EPOCH_NS: u64 = 1_000_000_000;
 
-/// Longest the arm stays parked before it looks at the grant and the release flag again
-/// (a grant wakes it at once; this bounds how late it sees the clock released).
+/// Longest the arm (or the granter) stays parked before it looks at the clock and the
+/// release flag again (a grant, or the arm catching up, wakes it at once; this bounds how
+/// late it sees the clock released).
 const GRANT_LOOK: Duration = Duration::from_millis(5);
 
 /// Virtual time: where the arm is, and how far the sidecar lets it go.
@@ -77,47 +78,36 @@ impl VirtualClock {
     }
 
     /// Link side: blocks until the arm has run every granted cycle, the clock is released,
-    /// or `timeout` passes; returns whether the arm caught up.
+    /// or `timeout` passes; returns whether the arm caught up. The first thread to wait is the
+    /// one the arm wakes; any other looks again every 5 ms.
     pub fn wait_until_caught_up(&self, timeout: Duration) -> bool {
-        let current = std::thread::current();
-        let granter = self.granter.get_or_init(|| current.clone());
+        self.granter.get_or_init(std::thread::current);
         let deadline = Instant::now() + timeout;
         loop {
             if self.caught_up() {
                 return true;
             }
             let now = Instant::now();
-            if now >= deadline || self.release.load(Ordering::Acquire) {
+            if now >= deadline || self.released() {
                 return false;
             }
-            if granter.id() == current.id() {
-                std::thread::park_timeout(deadline - now);
-            } else {
-                // Another thread registered first: it gets the wake-ups, this one looks often.
-                std::thread::sleep((deadline - now).min(GRANT_LOOK / 50));
-            }
+            std::thread::park_timeout((deadline - now).min(GRANT_LOOK));
         }
     }
 
     /// Arm side, before a cycle: blocks until the cycle at the current time is granted (or
     /// the clock is released), having woken the granter if it just caught up. This is the
-    /// virtual clock's `sleep_until`.
+    /// virtual clock's `sleep_until`. The first thread to wait is the one a grant wakes.
     pub fn wait_for_grant(&self) {
-        if !self.caught_up() || self.release.load(Ordering::Acquire) {
+        if !self.caught_up() || self.released() {
             return;
         }
         if let Some(granter) = self.granter.get() {
             granter.unpark();
         }
-        let current = std::thread::current();
-        let arm = self.arm.get_or_init(|| current.clone());
-        let woken_by_grants = arm.id() == current.id();
-        while self.caught_up() && !self.release.load(Ordering::Acquire) {
-            if woken_by_grants {
-                std::thread::park_timeout(GRANT_LOOK);
-            } else {
-                std::thread::sleep(GRANT_LOOK / 50);
-            }
+        self.arm.get_or_init(std::thread::current);
+        while self.caught_up() && !self.released() {
+            std::thread::park_timeout(GRANT_LOOK);
         }
     }
 

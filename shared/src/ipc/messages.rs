@@ -192,6 +192,40 @@ pub struct RobotState {
     pub correction_applied_ns: u64,
 }
 
+impl RobotState {
+    /// A state carrying only the arm's reading — cycle `seq` at `time_ns` (the arm's own
+    /// clock at `arm_time_s`), measured and commanded `O_T_EE` (column-major), the gripper
+    /// width, the [`ControllerMode`] code — with every command and correction counter zero:
+    /// what a controller that takes no commands publishes.
+    pub fn reading(
+        seq: u64,
+        time_ns: u64,
+        arm_time_s: f64,
+        o_t_ee: [f64; 16],
+        o_t_ee_c: [f64; 16],
+        gripper_width_m: f64,
+        mode: u32,
+    ) -> Self {
+        Self {
+            seq,
+            time_ns,
+            arm_time_s,
+            o_t_ee,
+            o_t_ee_c,
+            gripper_width_m,
+            mode,
+            subtask: 0,
+            error_bits: 0,
+            last_rejection: 0,
+            command_seq: 0,
+            corrections_accepted: 0,
+            corrections_rejected: 0,
+            correction_seq: 0,
+            correction_applied_ns: 0,
+        }
+    }
+}
+
 /// A ΔT correction from the sidecar (`correction`).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("osil::Correction")]
