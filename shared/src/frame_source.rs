@@ -52,3 +52,26 @@ pub trait FrameSource {
     /// reports its own exposure time); `None` when the source has no more.
     fn capture(&mut self, state: &RobotState) -> Result<Option<TimedFrame>, CaptureError>;
 }
+
+/// A boxed camera is a camera (the one a command line chose at run time).
+impl<S: FrameSource + ?Sized> FrameSource for Box<S> {
+    fn describe(&self) -> String {
+        (**self).describe()
+    }
+
+    fn intrinsics(&self) -> CameraIntrinsics {
+        (**self).intrinsics()
+    }
+
+    fn hand_eye(&self) -> Isometry3<f64> {
+        (**self).hand_eye()
+    }
+
+    fn follow(&mut self, state: &RobotState) {
+        (**self).follow(state);
+    }
+
+    fn capture(&mut self, state: &RobotState) -> Result<Option<TimedFrame>, CaptureError> {
+        (**self).capture(state)
+    }
+}

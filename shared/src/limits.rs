@@ -69,6 +69,15 @@ pub const PANDA_LIMITS: CartesianLimits = CartesianLimits {
 pub const MIN_LIMIT_FRACTION: f64 = 0.01;
 
 impl CartesianLimits {
+    /// Every velocity, acceleration and jerk bound multiplied by `factor` (a session's
+    /// speed scale).
+    pub fn scaled(&self, factor: f64) -> Self {
+        Self {
+            translation: self.translation.scaled(factor),
+            rotation: self.rotation.scaled(factor),
+        }
+    }
+
     /// Checks every bound is finite, at least [`MIN_LIMIT_FRACTION`] of the Panda's and at
     /// most the Panda's; on failure names the dotted field (e.g. `translation.velocity`) and
     /// the reason.
@@ -107,7 +116,7 @@ mod tests {
 
     #[test]
     fn limits_above_the_panda_are_named() {
-        let mut limits = PANDA_LIMITS.scaled_for_test();
+        let mut limits = PANDA_LIMITS.scaled(0.5);
         limits.rotation.jerk = 20000.0;
         let e = limits.check_within(&PANDA_LIMITS).unwrap_err();
         assert_eq!(e.field, "rotation.jerk");
@@ -117,7 +126,7 @@ mod tests {
 
     #[test]
     fn non_positive_limits_are_rejected() {
-        let mut limits = PANDA_LIMITS.scaled_for_test();
+        let mut limits = PANDA_LIMITS.scaled(0.5);
         limits.translation.velocity = 0.0;
         assert_eq!(
             limits.check_within(&PANDA_LIMITS).unwrap_err().field,
@@ -131,21 +140,12 @@ mod tests {
             (1e-6, 250.0, "translation.velocity"),
             (0.25, 1e-300, "translation.jerk"),
         ] {
-            let mut limits = PANDA_LIMITS.scaled_for_test();
+            let mut limits = PANDA_LIMITS.scaled(0.5);
             limits.translation.velocity = velocity;
             limits.translation.jerk = jerk;
             let e = limits.check_within(&PANDA_LIMITS).unwrap_err();
             assert_eq!(e.field, field);
             assert!(e.problem.contains("1 %"), "{e}");
-        }
-    }
-
-    impl CartesianLimits {
-        fn scaled_for_test(&self) -> Self {
-            Self {
-                translation: self.translation.scaled(0.5),
-                rotation: self.rotation.scaled(0.5),
-            }
         }
     }
 }

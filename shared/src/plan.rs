@@ -235,6 +235,9 @@ pub struct PlanDraft {
     pub plan: Plan,
     /// The demo's camera.
     pub camera: CameraIntrinsics,
+    /// The demo's hand-eye calibration `T_ee_cam`: the keyframes' camera poses hang off the
+    /// hand through it, so the plan runs only with the camera mounted the same way.
+    pub hand_eye: Isometry3<f64>,
     /// Per subtask, its keyframe and source mask.
     pub keyframes: Vec<Keyframe>,
     /// Why the planner decided as it did (its rules and measurements, or the VLM's answers).

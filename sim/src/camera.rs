@@ -75,6 +75,13 @@ impl SimCamera {
         }
     }
 
+    /// The camera mounted at `t_ee_cam` on the hand instead of the teacher's wrist mount (a
+    /// truth that differs from the nominal calibration, for testing calibration).
+    pub fn mounted_at(mut self, t_ee_cam: Isometry3<f64>) -> Self {
+        self.t_ee_cam = t_ee_cam;
+        self
+    }
+
     /// The camera's intrinsics.
     pub fn camera(&self) -> &CameraIntrinsics {
         &self.camera

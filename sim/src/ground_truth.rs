@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use osil_shared::camera::CameraIntrinsics;
-use osil_shared::demo::{read_trajectory, DemoSample, TrajectoryError};
+use osil_shared::demo::{read_trajectory, DemoSample, HandEyeFile, TrajectoryError};
 use osil_shared::file_error::FileError;
 use osil_shared::frame::{load_mask, Mask, RgbdFrame};
 use osil_shared::plan::{
@@ -31,7 +31,7 @@ pub enum GroundTruthError {
         /// What is wrong.
         problem: String,
     },
-    /// A file of the demo: `camera.json`, a keyframe or a truth mask.
+    /// A file of the demo: `camera.json`, `hand_eye.json`, a keyframe or a truth mask.
     #[error(transparent)]
     File(#[from] FileError),
     /// `trajectory.csv`, or a frame the truth names that it lacks.
@@ -54,6 +54,7 @@ pub fn read_truth(demo: &Path) -> Result<GroundTruth, GroundTruthError> {
 pub fn plan_from_ground_truth(demo: &Path) -> Result<PlanDraft, GroundTruthError> {
     let truth = read_truth(demo)?;
     let camera = CameraIntrinsics::load(&demo.join("camera.json"))?;
+    let hand_eye = HandEyeFile::load(&demo.join("hand_eye.json"))?;
     let csv = demo.join("trajectory.csv");
     let samples = read_trajectory(&csv)?.samples;
     let mut subtasks = Vec::new();
@@ -80,6 +81,7 @@ pub fn plan_from_ground_truth(demo: &Path) -> Result<PlanDraft, GroundTruthError
     Ok(PlanDraft {
         plan,
         camera,
+        hand_eye,
         keyframes,
         evidence,
     })

@@ -1,10 +1,13 @@
 //! End-to-end tests that start both processes — the `rt_controller` binary and a sidecar
 //! (the `perception_sidecar` binary, or this test process through the client API) — and talk
 //! to them over the iceoryx2 link. This library is their harness: start a controller with a
-//! private link instance, record its robot states, find the binaries; and the soak that
+//! private link instance, record its robot states, check their commands against the limits
+//! ([`motion`]), find the binaries; and the soak that
 //! drives the served cycle for a million cycles ([`soak`]).
 
+pub mod cli;
 pub mod controller;
+pub mod motion;
 pub mod recorder;
 pub mod soak;
 

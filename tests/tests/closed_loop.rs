@@ -4,43 +4,19 @@
 //! this test serves. Both processes are the real binaries.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use osil_tests::binary;
+use osil_tests::cli::{serial, sidecar, text};
 use osil_tests::controller::{mock_config, set, start_controller};
 use serde_json::Value;
-
-/// One test at a time: each runs both processes flat out, and the wall-clock one (the fake
-/// Franka at 1 kHz) must not compete with the others for two cores.
-static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
-}
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("osil-closed-loop-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
-fn sidecar(args: &[&str]) -> Output {
-    Command::new(binary("perception_sidecar"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn text(out: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    )
+    osil_tests::cli::scratch("closed-loop", name)
 }
 
 /// Runs `trials` and returns its report.

@@ -6,7 +6,6 @@ use std::process::Command;
 use std::time::Duration;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use osil_fake_robot::limit_check::FiniteDifferenceMonitor;
 use osil_shared::clock::now_ns;
 use osil_shared::config::{load_toml, ControllerConfig};
 use osil_shared::demo::read_trajectory;
@@ -16,6 +15,7 @@ use osil_tests::binary;
 use osil_tests::controller::{
     commanded, connect, measured, set, start_controller, ControllerProcess,
 };
+use osil_tests::motion::{assert_commands_within, assert_holding, peak_speed};
 use osil_tests::recorder::StateRecorder;
 use perception_sidecar::link::SidecarLink;
 
@@ -205,6 +205,43 @@ fn nan_scaled_rotation_jump_and_stale_corrections_are_rejected_and_counted() {
     );
 }
 
+/// `--speed-scale`: after a speed scale of 0.3 the controller plans every motion within 0.3
+/// of its configured limits, and it refuses a scale above 1.
+#[test]
+fn a_speed_scale_keeps_every_motion_within_its_share_of_the_limits() {
+    let controller = start_controller(|_| {});
+    let config: ControllerConfig = load_toml(&controller.config).unwrap();
+    let recorder = StateRecorder::start(&controller.instance);
+    let (mut link, start) = connect(&controller);
+    let too_fast = link.speed_scale(1.5).unwrap();
+    let refused = link
+        .await_done(too_fast, Duration::from_secs(5))
+        .unwrap_err();
+    assert!(refused.to_string().contains("speed scale"), "{refused}");
+    let scale = link.speed_scale(0.3).unwrap();
+    link.await_done(scale, Duration::from_secs(5)).unwrap();
+    let from = recorder.snapshot().len();
+    let mut target = commanded(&start);
+    target.translation.vector.y += 0.25;
+    let goto = link.goto(SUBTASK, &target).unwrap();
+    link.await_done(goto, Duration::from_secs(30)).unwrap();
+    let states = recorder.finish();
+    let slow = config.limits.scaled(0.3);
+    let checked = assert_commands_within(&states[from..], slow);
+    assert!(checked > 500, "only {checked} commands checked");
+    let peak = peak_speed(&states[from..]);
+    let allowed = slow.translation.velocity;
+    assert!(
+        peak <= allowed * (1.0 + 1e-6) && peak > 0.4 * allowed,
+        "peak {peak:.4} m/s against {allowed:.4} m/s allowed at 0.3"
+    );
+    assert_close(
+        "the go-to's end",
+        &commanded(states.last().unwrap()),
+        &target,
+    );
+}
+
 /// The sidecar (a `perception_sidecar link goto` process) is killed with SIGKILL while the
 /// arm moves at speed: the controller's watchdog brakes within the limits and holds; a new
 /// sidecar process then drives the arm again with no cleanup by hand.
@@ -253,38 +290,11 @@ fn a_killed_sidecar_stops_the_arm_smoothly_and_a_restarted_one_reconnects() {
     std::thread::sleep(Duration::from_millis(1500));
     let states = recorder.finish();
 
-    // Every commanded pose, cycle to cycle, within the limits (finite differences on the
-    // arm's clock) over contiguous runs (the recorder may miss samples); a run's first three
-    // differences only prime the velocity, acceleration and jerk estimates.
-    let mut monitor: Option<(FiniteDifferenceMonitor, u32)> = None;
-    let mut last: Option<&RobotState> = None;
-    let mut checked = 0;
-    for s in &states[at..] {
-        let pose = commanded(s);
-        match (last, monitor.as_mut()) {
-            (Some(prev), Some((m, primed))) if s.seq == prev.seq + 1 => {
-                let result = m.observe(&pose, s.arm_time_s - prev.arm_time_s);
-                if *primed >= 3 {
-                    result.unwrap_or_else(|v| panic!("seq {}: {v:?}", s.seq));
-                    checked += 1;
-                }
-                *primed += 1;
-            }
-            _ => monitor = Some((FiniteDifferenceMonitor::new(&pose, config.limits, 1e-6), 0)),
-        }
-        last = Some(s);
-    }
+    let checked = assert_commands_within(&states[at..], config.limits);
     assert!(checked > 1000, "only {checked} commands checked");
     // At rest and holding: the last 500 ms of commands do not move.
+    assert_holding(&states, 0.5);
     let end = states.last().unwrap();
-    let hold_from = states
-        .iter()
-        .find(|s| s.arm_time_s >= end.arm_time_s - 0.5)
-        .unwrap();
-    assert!(
-        translation_distance(&commanded(end), &commanded(hold_from)) < 1e-9,
-        "the arm is not holding"
-    );
     assert_eq!(end.error_bits & error_bits::REFLEX, 0, "the arm reflexed");
     let travelled = translation_distance(&commanded(end), &commanded(&start));
     assert!(

@@ -5,18 +5,17 @@
 //! arm in record mode.
 
 use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use osil_shared::demo::Demo;
 use osil_shared::ipc::ControllerMode;
 use osil_tests::binary;
+use osil_tests::cli::text;
 use osil_tests::controller::{connect, measured, start_recording_controller, ControllerProcess};
 
 fn scratch(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("osil-record-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+    osil_tests::cli::scratch("record", name)
 }
 
 fn recorder(controller: &ControllerProcess, out: &Path, extra: &[&str]) -> Command {
@@ -28,14 +27,6 @@ fn recorder(controller: &ControllerProcess, out: &Path, extra: &[&str]) -> Comma
         .arg(out)
         .args(extra);
     c
-}
-
-fn text(out: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    )
 }
 
 /// Waits until `out/trajectory.csv` holds `rows` samples.

@@ -12,6 +12,7 @@ use osil_sim::score::TrialScorer;
 use osil_sim::SimCamera;
 
 use crate::link::SidecarLink;
+use crate::run::operator::{Approval, Motion};
 use crate::run::rig::{Rig, RigError};
 
 /// A rig whose camera looks at the simulated world.
@@ -75,6 +76,10 @@ impl<R: Rig + SimWorld> Rig for Judged<R> {
         self.rig.camera()
     }
 
+    fn hand_eye(&self) -> Isometry3<f64> {
+        self.rig.hand_eye()
+    }
+
     fn now_ns(&self) -> u64 {
         self.rig.now_ns()
     }
@@ -120,5 +125,9 @@ impl<R: Rig + SimWorld> Rig for Judged<R> {
 
     fn settled(&mut self, state: &RobotState) {
         self.rig.settled(state);
+    }
+
+    fn approve(&mut self, motion: &Motion) -> Result<Approval, RigError> {
+        self.rig.approve(motion)
     }
 }

@@ -14,6 +14,7 @@ use super::judged::TraceSample;
 use super::options::{ArmChoice, ClockChoice, PlannerChoice, RigChoice, TrialsOptions};
 use super::sim_rig::LatencyModel;
 use crate::localize::config::LocalizerKind;
+use crate::run::latency::{photon_to_motion, Percentiles, StageLatency};
 use crate::run::{Iteration, SubtaskOutcome, Update};
 
 /// One subtask of one trial, as `report.json` has it.
@@ -171,23 +172,6 @@ pub struct LatencyProfile {
     pub correction_to_command_us: Option<serde_json::Value>,
 }
 
-/// Wall time per perception stage (ms).
-#[derive(Debug, Clone, Serialize)]
-pub struct StageLatency {
-    /// Rendering (or grabbing) the frame.
-    pub capture: Percentiles,
-    /// Finding the target in it.
-    pub localize: Percentiles,
-    /// Sampling the live keypoints.
-    pub keypoints: Percentiles,
-    /// Their kd-tree and covariances.
-    pub prepare: Percentiles,
-    /// RANSAC hypotheses and GICP.
-    pub register: Percentiles,
-    /// Localise to registered, together.
-    pub perception_total: Percentiles,
-}
-
 /// `report.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
@@ -286,13 +270,6 @@ pub fn assemble(
     let counts: Vec<f64> = subtasks.iter().map(|s| s.iterations as f64).collect();
     let errors_m: Vec<f64> = subtasks.iter().filter_map(|s| s.final_error_m).collect();
     let errors_deg: Vec<f64> = subtasks.iter().filter_map(|s| s.final_error_deg).collect();
-    let stage = |f: &dyn Fn(&Iteration) -> f64| {
-        Percentiles::of(&iterations.iter().map(f).collect::<Vec<_>>())
-    };
-    let photon: Vec<f64> = iterations
-        .iter()
-        .filter_map(|i| i.photon_to_motion_ms)
-        .collect();
     let seeds = (0..options.demos as u64).map(|d| options.seed + d);
     let (demos, demo_spread) = demo_reports(&trials, refused, seeds);
     // A refused demonstration's trials count as failed: the user would have had nothing.
@@ -320,57 +297,13 @@ pub fn assemble(
         latency: LatencyProfile {
             clock: options.clock,
             modelled: (options.clock == ClockChoice::Virtual).then_some(options.latency),
-            stages_ms: StageLatency {
-                capture: stage(&|i| i.capture_ms),
-                localize: stage(&|i| i.stages.localize),
-                keypoints: stage(&|i| i.stages.keypoints),
-                prepare: stage(&|i| i.stages.prepare),
-                register: stage(&|i| i.stages.register),
-                perception_total: stage(&|i| i.stages.total),
-            },
-            photon_to_motion_ms: (!photon.is_empty()).then(|| Percentiles::of(&photon)),
+            stages_ms: StageLatency::of(iterations),
+            photon_to_motion_ms: photon_to_motion(iterations),
             correction_to_command_us,
         },
         trials,
         demos,
         demo_spread,
-    }
-}
-
-/// Order statistics of a sample.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Percentiles {
-    /// Sample size.
-    pub count: usize,
-    /// Median.
-    pub p50: f64,
-    /// 90th percentile.
-    pub p90: f64,
-    /// 99th percentile.
-    pub p99: f64,
-    /// Largest.
-    pub max: f64,
-}
-
-impl Percentiles {
-    /// The percentiles of `values` (nearest rank; zeros when empty).
-    pub fn of(values: &[f64]) -> Self {
-        let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-        v.sort_by(f64::total_cmp);
-        let at = |q: f64| {
-            if v.is_empty() {
-                0.0
-            } else {
-                v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
-            }
-        };
-        Self {
-            count: v.len(),
-            p50: at(0.5),
-            p90: at(0.9),
-            p99: at(0.99),
-            max: v.last().copied().unwrap_or(0.0),
-        }
     }
 }
 

@@ -5,6 +5,7 @@
 
 use std::time::{Duration, Instant};
 
+use nalgebra::Isometry3;
 use osil_shared::frame::RgbdFrame;
 use osil_shared::frame_source::FrameSource;
 use osil_shared::ipc::RobotState;
@@ -51,6 +52,8 @@ pub struct SimRig {
     camera: SimCamera,
     time: SimTime,
     latest: RobotState,
+    /// The calibration the run uses (the camera's true mount unless told otherwise).
+    hand_eye: Isometry3<f64>,
 }
 
 impl SimRig {
@@ -58,6 +61,7 @@ impl SimRig {
     /// virtual time); `latest` is the controller's newest state.
     pub fn on_virtual_clock(camera: SimCamera, latest: RobotState, latency: LatencyModel) -> Self {
         Self {
+            hand_eye: camera.hand_eye(),
             camera,
             time: SimTime::Virtual {
                 now_ns: latest.time_ns,
@@ -70,10 +74,18 @@ impl SimRig {
     /// A rig around `camera` on the wall clock.
     pub fn on_wall_clock(camera: SimCamera, latest: RobotState) -> Self {
         Self {
+            hand_eye: camera.hand_eye(),
             camera,
             time: SimTime::Wall,
             latest,
         }
+    }
+
+    /// The rig with `t_ee_cam`, a calibration that may differ from the camera's true mount,
+    /// as the one the run maps `ΔT_cam` through.
+    pub fn calibrated(mut self, t_ee_cam: Isometry3<f64>) -> Self {
+        self.hand_eye = t_ee_cam;
+        self
     }
 
     fn follow(&mut self, state: RobotState) {
@@ -85,6 +97,10 @@ impl SimRig {
 impl Rig for SimRig {
     fn camera(&self) -> &dyn FrameSource {
         &self.camera
+    }
+
+    fn hand_eye(&self) -> Isometry3<f64> {
+        self.hand_eye
     }
 
     fn now_ns(&self) -> u64 {

@@ -365,6 +365,15 @@ impl SidecarLink {
         self.simple(subtask, CommandKind::Stop)
     }
 
+    /// Asks the controller to plan the motions that follow within its configured limits
+    /// times `scale` (0 < scale ≤ 1; it refuses anything else); returns the command number.
+    pub fn speed_scale(&mut self, scale: f64) -> Result<u64, LinkClientError> {
+        let seq = self.take_seq();
+        let mut command = Command::new(seq, 0, CommandKind::SpeedScale);
+        command.speed_scale = scale;
+        self.send(command)
+    }
+
     /// Starts the alignment of `subtask`: the controller accepts its corrections from now on.
     pub fn align(&mut self, subtask: u32) -> Result<u64, LinkClientError> {
         self.simple(subtask, CommandKind::Align)

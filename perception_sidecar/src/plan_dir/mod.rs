@@ -1,5 +1,6 @@
 //! The plan directory, the offline step's output and the run's input (ARCHITECTURE.md
 //! "Data on disk"): `plan.json` (its schema is [`osil_shared::plan`]), `camera.json`,
+//! `hand_eye.json` (the demo's, as it was recorded with),
 //! `keyframes/<k>.color.png|.depth.png|.mask.png`, `keypoints/<k>.ply` (the source keypoints
 //! in the keyframe camera frame), the planner's `evidence.json` and the contact sheet.
 //!
@@ -11,9 +12,10 @@ pub mod contact_sheet;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use nalgebra::Isometry3;
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::config::ConfigError;
-use osil_shared::demo::{read_trajectory, write_json};
+use osil_shared::demo::{read_trajectory, write_json, HandEyeFile};
 use osil_shared::file_error::FileError;
 use osil_shared::frame::{load_mask, RgbdFrame};
 use osil_shared::plan::{Keyframe, Plan, PlanDraft};
@@ -22,6 +24,9 @@ use crate::align::pipeline::{check_keyframe, AlignConfig, KeypointParams};
 use crate::align::AlignError;
 use crate::cloud::{sample_points, valid_pixels, Cloud};
 use contact_sheet::write_contact_sheet;
+
+/// The demo's hand-eye calibration, in the plan directory.
+pub const HAND_EYE: &str = "hand_eye.json";
 
 /// The plan at a glance, in the plan directory.
 pub const CONTACT_SHEET: &str = "contact_sheet.png";
@@ -111,6 +116,7 @@ pub fn write(out: &Path, draft: &PlanDraft) -> Result<(), PlanDirError> {
         .save(&plan)
         .map_err(|e| FileError::new(&plan, e))?;
     write_json(&out.join("camera.json"), &draft.camera)?;
+    write_json(&out.join(HAND_EYE), &HandEyeFile::new(&draft.hand_eye))?;
     write_contact_sheet(&out.join(CONTACT_SHEET), &draft.plan, &draft.keyframes)?;
     Ok(())
 }
@@ -121,6 +127,9 @@ pub struct LoadedPlan {
     pub plan: Plan,
     /// `camera.json`.
     pub camera: CameraIntrinsics,
+    /// `hand_eye.json`: the calibration the demo was recorded with (None in a plan directory
+    /// made before plans kept it).
+    pub hand_eye: Option<Isometry3<f64>>,
     /// Per subtask: the keyframe image and the target's mask in it.
     pub keyframes: Vec<Keyframe>,
     /// Where it was loaded from.
@@ -132,6 +141,11 @@ impl LoadedPlan {
     pub fn load(dir: &Path) -> Result<Self, PlanDirError> {
         let plan = Plan::load(&dir.join("plan.json"))?;
         let camera = CameraIntrinsics::load(&dir.join("camera.json"))?;
+        let hand_eye_path = dir.join(HAND_EYE);
+        let hand_eye = hand_eye_path
+            .exists()
+            .then(|| HandEyeFile::load(&hand_eye_path))
+            .transpose()?;
         let keyframes = (0..plan.subtasks.len())
             .map(|k| {
                 let stem = dir.join("keyframes").join(k.to_string());
@@ -144,6 +158,7 @@ impl LoadedPlan {
         Ok(Self {
             plan,
             camera,
+            hand_eye,
             keyframes,
             dir: dir.to_path_buf(),
         })

@@ -129,6 +129,7 @@ pub fn plan_offline(demo_dir: &Path, progress: &ProgressBar) -> Result<PlanDraft
     Ok(PlanDraft {
         plan,
         camera: demo.camera,
+        hand_eye: demo.t_ee_cam,
         keyframes,
         evidence,
     })

@@ -22,6 +22,7 @@ use osil_shared::plan::PlanSubtask;
 use osil_shared::se3::{delta_ee_from_delta_cam, isometry_from_franka, isometry_from_rows};
 
 use super::config::{SequencerConfig, Update};
+use super::operator::{Approval, Extent, Motion};
 use super::outcome::{controller_failure, Failure, Iteration, SubtaskOutcome};
 use super::rig::{await_command, await_rest, Rig, RigError, STEP_NS};
 use super::SequencerError;
@@ -63,6 +64,20 @@ enum Look {
     Missed(AlignError, RgbdFrame),
     /// A correction was sent; whether it was the converged one.
     Corrected { converged: bool },
+    /// The operator approved the alignment from this estimate: look again with a fresh frame
+    /// (this one aged while they answered) and correct from that.
+    Approved,
+    /// The operator did not approve the alignment.
+    Declined(String),
+}
+
+/// How long a look took before its correction (ms).
+#[derive(Debug, Clone, Copy)]
+struct Timing {
+    /// Grabbing (or rendering) the frame, wall time.
+    capture_ms: f64,
+    /// Its exposure → the estimate, on the rig's clock.
+    exposure_to_estimate_ms: f64,
 }
 
 /// One subtask's ALIGN loop: the keyframe prepared once, the localiser primed with its object.
@@ -95,6 +110,8 @@ pub struct AlignLoop<'p> {
     t_o_cam_keyframe: Option<Isometry3<f64>>,
     /// The vertical (up) in the keyframe's camera frame, from the demonstration's pose there.
     up_keyframe: Option<Vector3<f64>>,
+    /// Whether the rig approved corrections since the alignment was last opened.
+    approved: bool,
 }
 
 impl<'p> AlignLoop<'p> {
@@ -141,7 +158,7 @@ impl<'p> AlignLoop<'p> {
             keyframe,
             target,
             camera: rig.camera().intrinsics(),
-            hand_eye: rig.camera().hand_eye(),
+            hand_eye: rig.hand_eye(),
             config,
             live_path: PathBuf::from(format!("live view (subtask {k})")),
             align_seq: 0,
@@ -154,7 +171,8 @@ impl<'p> AlignLoop<'p> {
             up_keyframe: subtask
                 .keyframe_pose
                 .and_then(|rows| isometry_from_rows(&rows).ok())
-                .map(|t_o_ee| up_in(&(t_o_ee * rig.camera().hand_eye()))),
+                .map(|t_o_ee| up_in(&(t_o_ee * rig.hand_eye()))),
+            approved: false,
         })
     }
 
@@ -181,7 +199,8 @@ impl<'p> AlignLoop<'p> {
                             outcome.converged = true;
                             State::Settling
                         }
-                        Look::Corrected { converged: false } => State::Aligning,
+                        Look::Corrected { converged: false } | Look::Approved => State::Aligning,
+                        Look::Declined(what) => return Ok(Some(Failure::Declined(what))),
                         Look::Missed(why, live) => match self.after_miss(why, &live) {
                             Ok(Some(pose)) => State::Searching(pose),
                             Ok(None) => State::Aligning,
@@ -211,6 +230,7 @@ impl<'p> AlignLoop<'p> {
     ) -> Result<Result<(), Failure>, SequencerError> {
         let seq = link.align(self.k as u32)?;
         self.align_seq = seq;
+        self.approved = false;
         Ok(
             await_command(rig, link, seq, &[Phase::Aligning], OPEN_TIMEOUT_NS)?
                 .map(|_| ())
@@ -250,6 +270,7 @@ impl<'p> AlignLoop<'p> {
             &self.config.align,
             &self.live_path,
         );
+        let estimated_ns = rig.now_ns();
         let alignment = match found {
             Ok(a) => a,
             Err(e) => {
@@ -263,9 +284,66 @@ impl<'p> AlignLoop<'p> {
             self.t_o_cam_keyframe = t_o_cam.map(|t| t * alignment.delta_cam);
         }
         rig.estimated(self.k, &at, &alignment.delta_cam);
+        if let Some(answer) = self.ask_first(rig, link, &alignment, &at)? {
+            return Ok(answer);
+        }
         self.last_error = alignment.frobenius();
-        let converged = self.correct(rig, link, &alignment, &at, capture_ms, outcome)?;
+        let timing = Timing {
+            capture_ms,
+            exposure_to_estimate_ms: estimated_ns.saturating_sub(at.time_ns) as f64 / 1e6,
+        };
+        let converged = self.correct(rig, link, &alignment, &at, timing, outcome)?;
         Ok(Look::Corrected { converged })
+    }
+
+    /// Before the first correction since the alignment opened, asks the rig whether the
+    /// alignment `alignment` starts (from the frame exposed at `at`) may go ahead: `None` to
+    /// go on with this estimate, else what this look came to.
+    fn ask_first(
+        &mut self,
+        rig: &mut dyn Rig,
+        link: &mut SidecarLink,
+        alignment: &Alignment,
+        at: &RobotState,
+    ) -> Result<Option<Look>, SequencerError> {
+        if self.approved {
+            return Ok(None);
+        }
+        self.approved = true;
+        let motion = self.align_motion(alignment);
+        Ok(match rig.approve(&motion)? {
+            Approval::Unattended => None,
+            Approval::Approved => {
+                rig.processed(link, at.time_ns)?;
+                Some(Look::Approved)
+            }
+            Approval::Declined => Some(Look::Declined(motion.to_string())),
+        })
+    }
+
+    /// The alignment phase about to start, `alignment` its first estimate (the rig approves it
+    /// before the first correction).
+    fn align_motion(&self, alignment: &Alignment) -> Motion {
+        let delta_cam = if alignment.cut_off {
+            alignment.centring_delta_cam
+        } else {
+            alignment.delta_cam
+        };
+        let step = limit_step(
+            &delta_ee_from_delta_cam(&self.hand_eye, &delta_cam),
+            self.config.max_step_m,
+            self.config.max_step_deg.to_radians(),
+        );
+        Motion::Align {
+            subtask: self.k,
+            name: self.subtask.name.clone(),
+            first: Extent::of(&step),
+            max_step: Extent {
+                m: self.config.max_step_m,
+                deg: self.config.max_step_deg,
+            },
+            max_steps: self.config.max_iterations,
+        }
     }
 
     /// Sends the correction `alignment` asks for (only a centring step when the border cuts
@@ -277,7 +355,7 @@ impl<'p> AlignLoop<'p> {
         link: &mut SidecarLink,
         alignment: &Alignment,
         at: &RobotState,
-        capture_ms: f64,
+        timing: Timing,
         outcome: &mut SubtaskOutcome,
     ) -> Result<bool, SequencerError> {
         let converged = !alignment.cut_off && self.last_error < self.subtask.convergence_threshold;
@@ -307,8 +385,9 @@ impl<'p> AlignLoop<'p> {
         outcome.iterations.push(Iteration {
             frobenius: self.last_error,
             fitness: alignment.fitness,
-            capture_ms,
+            capture_ms: timing.capture_ms,
             stages: alignment.timing_ms,
+            exposure_to_estimate_ms: timing.exposure_to_estimate_ms,
             photon_to_motion_ms: applied_after(&state, seq, at.time_ns),
             refused: (state.corrections_rejected > rejected_before)
                 .then(|| Reason::from_code(state.last_rejection).map_or("unknown", Reason::name)),
@@ -344,13 +423,23 @@ impl<'p> AlignLoop<'p> {
         Ok(Some(pose))
     }
 
-    /// Moves to `pose` (`O_T_EE`) to look for the target from there.
+    /// Moves to `pose` (`O_T_EE`) to look for the target from there, once the rig approves.
     fn look_from(
         &self,
         rig: &mut dyn Rig,
         link: &mut SidecarLink,
         pose: &Isometry3<f64>,
     ) -> Result<Option<Failure>, SequencerError> {
+        let here = rig.advance(link, STEP_NS)?;
+        let from = isometry_from_franka(&here.o_t_ee_c).unwrap_or(*pose);
+        let motion = Motion::Search {
+            subtask: self.k,
+            name: self.subtask.name.clone(),
+            extent: Extent::of(&(from.inverse() * pose)),
+        };
+        if !rig.approve(&motion)?.goes() {
+            return Ok(Some(Failure::Declined(motion.to_string())));
+        }
         let seq = link.goto(self.k as u32, pose)?;
         Ok(
             await_command(rig, link, seq, &[Phase::Done], SEARCH_MOVE_TIMEOUT_NS)?

@@ -45,6 +45,9 @@ pub struct SequencerConfig {
     pub max_step_deg: f64,
     /// Keep every live frame here as `<subtask>_<n>.color.png|.depth.png` (for audit).
     pub save_frames: Option<PathBuf>,
+    /// Execute each aligned subtask (false: `--align-only`, align every subtask from where
+    /// the arm is and never replay).
+    pub execute: bool,
 }
 
 impl Default for SequencerConfig {
@@ -59,6 +62,7 @@ impl Default for SequencerConfig {
             max_step_m: 0.14,
             max_step_deg: 40.0,
             save_frames: None,
+            execute: true,
         }
     }
 }

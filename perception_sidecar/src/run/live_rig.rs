@@ -6,14 +6,23 @@
 //! still hold one taken while it moved) and is younger than the controller's correction age
 //! limit (the correction made from it would be refused). The camera's `follow` gets the arm's
 //! states in order, every [`STEP_NS`] of them, as a real camera's world would see them.
+//!
+//! On a real arm the rig also carries the hand-eye calibration the run uses (made elsewhere,
+//! or by `calibrate`), the operator who approves each motion phase (`--confirm`), and the
+//! stop request of a Ctrl-C or SIGTERM: every wait of the sequencer passes through the rig,
+//! so a stop request ends the run within one step, and the caller brakes the arm.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use nalgebra::Isometry3;
 use osil_shared::clock::now_ns;
 use osil_shared::frame::RgbdFrame;
 use osil_shared::frame_source::FrameSource;
 use osil_shared::ipc::RobotState;
 
+use super::operator::{Approval, Motion, Operator};
 use super::rig::{Rig, RigError, STEP_NS};
 use crate::link::state_history::StateHistory;
 use crate::link::SidecarLink;
@@ -24,7 +33,7 @@ pub const FRAME_PATIENCE: Duration = Duration::from_secs(2);
 const PAIRING_PATIENCE: Duration = Duration::from_millis(100);
 
 /// Frames a capture passed over, by why.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct SkippedFrames {
     /// Exposed before the arm last came to rest.
     pub before_rest: u64,
@@ -43,6 +52,9 @@ pub struct LiveRig<C: FrameSource> {
     /// The last state the camera's world followed (ns).
     followed_ns: u64,
     skipped: SkippedFrames,
+    hand_eye: Isometry3<f64>,
+    operator: Option<Box<dyn Operator>>,
+    stop: Option<Arc<AtomicBool>>,
 }
 
 impl<C: FrameSource> LiveRig<C> {
@@ -51,13 +63,44 @@ impl<C: FrameSource> LiveRig<C> {
     /// controller's newest state.
     pub fn new(camera: C, history: StateHistory, latest: RobotState, max_age_ms: f64) -> Self {
         Self {
-            camera,
             history,
             latest,
             rest_ns: 0,
             max_age_ns: (max_age_ms * 1e6) as u64,
             followed_ns: latest.time_ns,
             skipped: SkippedFrames::default(),
+            hand_eye: camera.hand_eye(),
+            camera,
+            operator: None,
+            stop: None,
+        }
+    }
+
+    /// The rig with `t_ee_cam`, a calibration made elsewhere, in place of the camera's own.
+    pub fn calibrated(mut self, t_ee_cam: Isometry3<f64>) -> Self {
+        self.hand_eye = t_ee_cam;
+        self
+    }
+
+    /// The rig with `operator` approving each motion phase.
+    pub fn attended(mut self, operator: Box<dyn Operator>) -> Self {
+        self.operator = Some(operator);
+        self
+    }
+
+    /// The rig ending the run ([`RigError::Interrupted`]) once `stop` is set.
+    pub fn stoppable(mut self, stop: Arc<AtomicBool>) -> Self {
+        self.stop = Some(stop);
+        self
+    }
+
+    /// An error if a stop was requested.
+    fn check_stop(&self) -> Result<(), RigError> {
+        match &self.stop {
+            Some(stop) if stop.load(Ordering::Acquire) => {
+                Err(RigError::Interrupted("a stop was requested"))
+            }
+            _ => Ok(()),
         }
     }
 
@@ -94,11 +137,16 @@ impl<C: FrameSource> Rig for LiveRig<C> {
         &self.camera
     }
 
+    fn hand_eye(&self) -> Isometry3<f64> {
+        self.hand_eye
+    }
+
     fn now_ns(&self) -> u64 {
         now_ns()
     }
 
     fn advance(&mut self, link: &mut SidecarLink, dt_ns: u64) -> Result<RobotState, RigError> {
+        self.check_stop()?;
         let end = Instant::now() + Duration::from_nanos(dt_ns);
         loop {
             self.follow_history();
@@ -115,6 +163,7 @@ impl<C: FrameSource> Rig for LiveRig<C> {
     fn capture(&mut self, link: &mut SidecarLink) -> Result<(RgbdFrame, RobotState), RigError> {
         let start = Instant::now();
         loop {
+            self.check_stop()?;
             self.follow_history();
             if let Some(state) = link.latest_state() {
                 self.latest = state;
@@ -149,5 +198,15 @@ impl<C: FrameSource> Rig for LiveRig<C> {
 
     fn settled(&mut self, state: &RobotState) {
         self.rest_ns = self.rest_ns.max(state.time_ns);
+    }
+
+    fn approve(&mut self, motion: &Motion) -> Result<Approval, RigError> {
+        let approval = match self.operator.as_mut().map(|o| o.approve(motion)) {
+            None => Approval::Unattended,
+            Some(true) => Approval::Approved,
+            Some(false) => Approval::Declined,
+        };
+        self.check_stop()?;
+        Ok(approval)
     }
 }

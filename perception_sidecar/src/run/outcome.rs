@@ -21,6 +21,8 @@ pub enum Failure {
     GraspFailed(String),
     /// The controller refused or failed a command, or did not finish it in time.
     Controller(String),
+    /// The operator did not approve this motion (`--confirm`): the arm holds where it is.
+    Declined(String),
 }
 
 impl std::fmt::Display for Failure {
@@ -31,6 +33,7 @@ impl std::fmt::Display for Failure {
             Failure::Reflex(d) => write!(f, "reflex: {d}"),
             Failure::GraspFailed(d) => write!(f, "grasp failed: {d}"),
             Failure::Controller(d) => write!(f, "controller: {d}"),
+            Failure::Declined(d) => write!(f, "declined by the operator: {d}"),
         }
     }
 }
@@ -44,6 +47,7 @@ impl Failure {
             Failure::Reflex(_) => "reflex",
             Failure::GraspFailed(_) => "grasp-failed",
             Failure::Controller(_) => "controller",
+            Failure::Declined(_) => "declined",
         }
     }
 }
@@ -59,6 +63,8 @@ pub struct Iteration {
     pub capture_ms: f64,
     /// Wall time per perception stage (ms).
     pub stages: StageTimings,
+    /// Exposure → the estimate made from it, on the rig's clock (ms).
+    pub exposure_to_estimate_ms: f64,
     /// Exposure → the first cycle commanding toward the correction, on the rig's clock (ms);
     /// None if the controller refused it or it was not seen applied.
     pub photon_to_motion_ms: Option<f64>,

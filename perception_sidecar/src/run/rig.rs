@@ -9,6 +9,7 @@ use osil_shared::frame::RgbdFrame;
 use osil_shared::frame_source::{CaptureError, FrameSource};
 use osil_shared::ipc::{Phase, Reason, RobotState, Status};
 
+use super::operator::{Approval, Motion};
 use crate::link::client::command_answer;
 use crate::link::state_history::PoseLookupError;
 use crate::link::{LinkClientError, SidecarLink};
@@ -53,12 +54,20 @@ pub enum RigError {
         /// How long it was given (s).
         seconds: f64,
     },
+    /// The operator stopped the run (Ctrl-C, SIGTERM).
+    #[error("stopped by the operator ({0})")]
+    Interrupted(&'static str),
 }
 
 /// What the sequencer needs from a rig.
 pub trait Rig {
-    /// The camera on the arm (its intrinsics and hand-eye calibration `T_ee_cam`).
+    /// The camera on the arm (its intrinsics).
     fn camera(&self) -> &dyn FrameSource;
+    /// The hand-eye calibration `T_ee_cam` the run maps `ΔT_cam` through: the camera's own
+    /// unless the rig was given a calibration made elsewhere.
+    fn hand_eye(&self) -> Isometry3<f64> {
+        self.camera().hand_eye()
+    }
     /// The rig's time now (ns, the clock the controller stamps states with).
     fn now_ns(&self) -> u64;
     /// Lets about `dt_ns` pass with the arm under the controller; returns the newest state.
@@ -76,6 +85,11 @@ pub trait Rig {
     /// Called when the arm has come to rest at `state` after a motion: a live rig uses no
     /// frame exposed before it.
     fn settled(&mut self, _state: &RobotState) {}
+    /// Asked before each motion phase (a search move, an alignment, an execution): whether
+    /// it may go ahead. A rig with an operator at it asks them; others go ahead.
+    fn approve(&mut self, _motion: &Motion) -> Result<Approval, RigError> {
+        Ok(Approval::Unattended)
+    }
 }
 
 /// Why a command did not reach the phase waited for.

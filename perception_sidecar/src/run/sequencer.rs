@@ -11,6 +11,7 @@ use osil_shared::plan::ReplaySample;
 
 use super::align_loop::AlignLoop;
 use super::config::SequencerConfig;
+use super::operator::Motion;
 use super::outcome::{controller_failure, Failure, SubtaskOutcome};
 use super::rig::{await_command, Rig, RigError, STEP_NS};
 use super::SequencerError;
@@ -32,22 +33,43 @@ pub fn run_plan(
     config: &SequencerConfig,
     localizer: &dyn TargetLocalizer,
 ) -> Result<Vec<SubtaskOutcome>, SequencerError> {
-    if let Some(dir) = &config.save_frames {
-        std::fs::create_dir_all(dir).map_err(|e| FileError::new(dir, e))?;
-    }
     let mut outcomes = Vec::new();
-    for k in 0..plan.plan.subtasks.len() {
-        let outcome = run_subtask(plan, k, rig, link, config, localizer)?;
-        let failed = outcome.failure.is_some();
-        outcomes.push(outcome);
-        if failed {
-            break;
-        }
-    }
+    run_plan_into(plan, rig, link, config, localizer, &mut outcomes)?;
     Ok(outcomes)
 }
 
-/// ALIGN then EXECUTE subtask `k`.
+/// [`run_plan`], each subtask's outcome pushed onto `outcomes` as it starts and filled in as
+/// it goes: when link or rig trouble ends the run, what happened up to then is still there.
+pub fn run_plan_into(
+    plan: &LoadedPlan,
+    rig: &mut dyn Rig,
+    link: &mut SidecarLink,
+    config: &SequencerConfig,
+    localizer: &dyn TargetLocalizer,
+    outcomes: &mut Vec<SubtaskOutcome>,
+) -> Result<(), SequencerError> {
+    if let Some(dir) = &config.save_frames {
+        std::fs::create_dir_all(dir).map_err(|e| FileError::new(dir, e))?;
+    }
+    for k in 0..plan.plan.subtasks.len() {
+        outcomes.push(SubtaskOutcome {
+            name: plan.plan.subtasks[k].name.clone(),
+            iterations: Vec::new(),
+            converged: false,
+            align_s: 0.0,
+            execute_s: 0.0,
+            failure: None,
+        });
+        let outcome = outcomes.last_mut().expect("just pushed");
+        run_subtask(plan, k, rig, link, config, localizer, outcome)?;
+        if outcome.failure.is_some() {
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// ALIGN then EXECUTE subtask `k`, into `outcome`.
 fn run_subtask(
     plan: &LoadedPlan,
     k: usize,
@@ -55,26 +77,18 @@ fn run_subtask(
     link: &mut SidecarLink,
     config: &SequencerConfig,
     localizer: &dyn TargetLocalizer,
-) -> Result<SubtaskOutcome, SequencerError> {
-    let subtask = &plan.plan.subtasks[k];
-    let mut outcome = SubtaskOutcome {
-        name: subtask.name.clone(),
-        iterations: Vec::new(),
-        converged: false,
-        align_s: 0.0,
-        execute_s: 0.0,
-        failure: None,
-    };
+    outcome: &mut SubtaskOutcome,
+) -> Result<(), SequencerError> {
     let started = rig.now_ns();
     let mut align = AlignLoop::new(plan, k, rig, config, localizer)?;
-    outcome.failure = align.run(rig, link, &mut outcome)?;
+    outcome.failure = align.run(rig, link, outcome)?;
     outcome.align_s = (rig.now_ns() - started) as f64 / 1e9;
-    if outcome.failure.is_none() {
+    if outcome.failure.is_none() && config.execute {
         let started = rig.now_ns();
         outcome.failure = execute(plan, k, rig, link)?;
         outcome.execute_s = (rig.now_ns() - started) as f64 / 1e9;
     }
-    Ok(outcome)
+    Ok(())
 }
 
 /// EXECUTE: the replay from the aligned pose; returns why it failed, if it did.
@@ -96,6 +110,10 @@ fn execute(
         })
         .collect();
     let duration_s = replay.last().map_or(0.0, |s| s.t_s) - replay.first().map_or(0.0, |s| s.t_s);
+    let motion = execute_motion(k, &plan.plan.subtasks[k].name, replay, duration_s);
+    if !rig.approve(&motion)?.goes() {
+        return Ok(Some(Failure::Declined(motion.to_string())));
+    }
     let seq = link.replay(k as u32, &samples)?;
     let timeout_ns = ((3.0 * duration_s + REPLAY_SLACK_S) * 1e9) as u64;
     if let Err(f) = await_command(rig, link, seq, &[Phase::Done], timeout_ns)? {
@@ -103,6 +121,22 @@ fn execute(
     }
     let state = rig.advance(link, STEP_NS)?;
     Ok(grasp_failure(replay, state.gripper_width_m).map(Failure::GraspFailed))
+}
+
+/// What executing subtask `k` (`name`, its `replay` taking `duration_s`) moves.
+fn execute_motion(k: usize, name: &str, replay: &[ReplaySample], duration_s: f64) -> Motion {
+    let positions: Vec<_> = replay.iter().map(|s| s.pose().translation.vector).collect();
+    let path_m = positions.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+    let reach_m = positions.iter().map(|p| p.norm()).fold(0.0, f64::max);
+    let width = |s: Option<&ReplaySample>| s.map_or(0.0, |s| s.gripper_width_m);
+    Motion::Execute {
+        subtask: k,
+        name: name.to_string(),
+        duration_s,
+        path_m,
+        reach_m,
+        gripper_m: [width(replay.first()), width(replay.last())],
+    }
 }
 
 /// How much narrower than the demo's grip the fingers may close before the grasp counts as

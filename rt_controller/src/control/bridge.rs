@@ -40,6 +40,8 @@ pub enum Action {
     },
     /// Brake to rest and hold.
     Stop,
+    /// Plan the motions that follow within the configured limits times this (in (0, 1]).
+    SpeedScale(f64),
 }
 
 /// A checked command for the cycle.

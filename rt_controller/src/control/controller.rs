@@ -72,6 +72,8 @@ enum Phase {
 /// The 1 kHz controller.
 pub struct Controller {
     generator: CartesianGenerator,
+    /// The configured limits (a speed scale multiplies them).
+    limits: CartesianLimits,
     workspace: WorkspaceBox,
     job: Job,
     phase: Phase,
@@ -94,6 +96,7 @@ impl Controller {
     ) -> Self {
         Self {
             generator: CartesianGenerator::new(&Isometry3::identity(), limits, workspace),
+            limits: *limits,
             workspace: *workspace,
             job,
             phase: Phase::Moving,
@@ -205,6 +208,12 @@ impl Controller {
         let old = std::mem::replace(&mut self.job, job);
         self.enter_job(state);
         old
+    }
+
+    /// Plans from now on within the configured limits times `scale` (checked by the caller
+    /// to lie in (0, 1]).
+    pub fn set_speed_scale(&mut self, scale: f64) {
+        self.generator.set_limits(&self.limits.scaled(scale));
     }
 
     /// Brakes to rest within the limits and holds there (the job is abandoned).

@@ -115,11 +115,23 @@ impl ServedController {
     }
 
     fn report(&mut self, phase: Phase, reason: Reason, detail: &str) {
+        self.report_about(self.command_seq, self.subtask, phase, reason, detail);
+    }
+
+    /// Publishes a status about command `command_seq` of `subtask`.
+    fn report_about(
+        &mut self,
+        command_seq: u64,
+        subtask: u32,
+        phase: Phase,
+        reason: Reason,
+        detail: &str,
+    ) {
         let mut status = Status {
             seq: 0,
             time_ns: self.clock.now_ns(),
-            command_seq: self.command_seq,
-            subtask: self.subtask,
+            command_seq,
+            subtask,
             phase: phase.code(),
             reason: reason.code(),
             mode: self.mode.code(),
@@ -132,7 +144,7 @@ impl ServedController {
     }
 
     // Long because it is the served controller's dispatch: one short arm per checked command the
-    // link thread hands the cycle (hold, go-to, align, execute, gripper, stop), each with what it
+    // link thread hands the cycle (hold, go-to, align, execute, gripper, stop, speed scale), each with what it
     // does to the job and the status.
     fn take_command(&mut self, state: &ArmState) {
         // Take a command only when a replaced job can be handed back for disposal.
@@ -147,6 +159,12 @@ impl ServedController {
         else {
             return;
         };
+        if let Action::SpeedScale(scale) = action {
+            // A setting, not a motion: the command being carried out goes on.
+            self.inner.set_speed_scale(scale);
+            self.report_about(seq, subtask, Phase::Done, Reason::None, "speed scale set");
+            return;
+        }
         if self.activity != Activity::None {
             // The command being carried out gets its answer before the new one is taken.
             self.report(
@@ -198,6 +216,8 @@ impl ServedController {
                     Phase::Executing,
                 )
             }
+            // Taken aside above.
+            Action::SpeedScale(_) => return,
             Action::Gripper { width_m, grasp } => {
                 let failures_before = self.inner.gripper_failures();
                 if !self

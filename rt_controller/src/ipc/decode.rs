@@ -7,7 +7,7 @@ use nalgebra::Isometry3;
 use osil_shared::config::{ControllerConfig, WorkspaceBox};
 use osil_shared::demo::DemoSample;
 use osil_shared::ipc::{Command, CommandKind, Reason, MAX_REPLAY_WAYPOINTS, REPLAY_CHUNK_LEN};
-use osil_shared::limits::CartesianLimits;
+use osil_shared::limits::{CartesianLimits, PANDA_LIMITS};
 use osil_shared::se3::isometry_from_franka;
 
 use crate::control::{Action, RtCommand};
@@ -28,6 +28,9 @@ pub struct Refusal {
 
 /// Turns command payloads into checked [`RtCommand`]s.
 pub struct CommandDecoder {
+    /// The configured limits.
+    configured: CartesianLimits,
+    /// The limits replays are planned within: the configured ones times the speed scale.
     limits: CartesianLimits,
     workspace: WorkspaceBox,
     max_gripper_width_m: f64,
@@ -45,6 +48,7 @@ impl CommandDecoder {
     /// A decoder for the configured limits, workspace and gripper.
     pub fn new(config: &ControllerConfig) -> Self {
         Self {
+            configured: config.limits,
             limits: config.limits,
             workspace: config.workspace,
             max_gripper_width_m: config.arm.sim.gripper_max_width_m,
@@ -77,6 +81,24 @@ impl CommandDecoder {
         let action = match kind {
             CommandKind::Hold => Action::Hold,
             CommandKind::Stop => Action::Stop,
+            CommandKind::SpeedScale => {
+                let scale = command.speed_scale;
+                let limits = self.configured.scaled(scale);
+                if !(scale.is_finite() && scale > 0.0 && scale <= 1.0) {
+                    return Err(refuse(
+                        Reason::BadCommand,
+                        format!("speed scale {scale} outside (0, 1]"),
+                    ));
+                }
+                if let Err(e) = limits.check_within(&PANDA_LIMITS) {
+                    return Err(refuse(
+                        Reason::BadCommand,
+                        format!("speed scale {scale}: limits.{e}"),
+                    ));
+                }
+                self.limits = limits;
+                Action::SpeedScale(scale)
+            }
             CommandKind::Align => Action::Align,
             CommandKind::GoTo => {
                 let pose = isometry_from_franka(&command.pose)
@@ -268,6 +290,43 @@ mod tests {
         };
         assert_eq!(plan.len(), 150);
         assert!((plan.relative_end().translation.x - 149e-4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_speed_scale_is_checked_and_slows_the_replays_planned_after_it() {
+        // A replay at 0.5 m/s: faster than the limits allow, so its timing follows them.
+        let fast = |seq| {
+            let mut chunks = replay_chunks(seq, 50);
+            for w in &mut chunks[0].waypoints[..50] {
+                w.o_t_ee[12] *= 50.0;
+            }
+            chunks
+        };
+        let duration = |d: &mut CommandDecoder, seq| {
+            let Action::Replay(plan) = d.decode(&fast(seq)[0], &start()).unwrap().unwrap().action
+            else {
+                panic!("not a replay")
+            };
+            plan.duration_s()
+        };
+        let mut d = decoder();
+        let full = duration(&mut d, 1);
+        let mut scale = Command::new(2, 0, CommandKind::SpeedScale);
+        for bad in [0.0, -0.5, 1.01, f64::NAN, f64::INFINITY, 1e-4] {
+            scale.speed_scale = bad;
+            let e = d.decode(&scale, &start()).unwrap_err();
+            assert_eq!(e.reason, Reason::BadCommand, "{bad}");
+            assert!(e.detail.contains("speed scale"), "{}", e.detail);
+        }
+        assert!(
+            (duration(&mut d, 3) - full).abs() < 1e-9,
+            "refused scales change nothing"
+        );
+        scale.speed_scale = 0.3;
+        let cmd = d.decode(&scale, &start()).unwrap().unwrap();
+        assert!(matches!(cmd.action, Action::SpeedScale(s) if s == 0.3));
+        let slow = duration(&mut d, 4);
+        assert!(slow > 2.5 * full, "{slow} s at 0.3 against {full} s");
     }
 
     #[test]

@@ -18,6 +18,19 @@ use rsruckig::prelude::*;
 use super::rotation::{body_rates, exp, log};
 use osil_shared::limits::CYCLE_S;
 
+/// Writes the per-axis bounds of `limits` into Ruckig's `input`.
+fn set_axis_limits(input: &mut InputParameter<6>, limits: &CartesianLimits) {
+    let axis = per_axis(limits);
+    for i in 0..3 {
+        input.max_velocity[i] = axis.translation.velocity;
+        input.max_acceleration[i] = axis.translation.acceleration;
+        input.max_jerk[i] = axis.translation.jerk;
+        input.max_velocity[3 + i] = axis.rotation.velocity;
+        input.max_acceleration[3 + i] = axis.rotation.acceleration;
+        input.max_jerk[3 + i] = axis.rotation.jerk;
+    }
+}
+
 /// Fraction of the rotational limits the generator plans with (room for the `J_r` terms).
 pub const ROTATION_MARGIN: f64 = 0.9;
 /// The rotation vector's norm beyond which the reference orientation is rebased.
@@ -71,15 +84,7 @@ impl CartesianGenerator {
     pub fn new(start: &Isometry3<f64>, limits: &CartesianLimits, workspace: &WorkspaceBox) -> Self {
         let mut input = InputParameter::new(None);
         input.synchronization = Synchronization::Phase;
-        let axis = per_axis(limits);
-        for i in 0..3 {
-            input.max_velocity[i] = axis.translation.velocity;
-            input.max_acceleration[i] = axis.translation.acceleration;
-            input.max_jerk[i] = axis.translation.jerk;
-            input.max_velocity[3 + i] = axis.rotation.velocity;
-            input.max_acceleration[3 + i] = axis.rotation.acceleration;
-            input.max_jerk[3 + i] = axis.rotation.jerk;
-        }
+        set_axis_limits(&mut input, limits);
         let (w_min, w_max) = (workspace.min, workspace.max);
         input.min_position = Some(DataArrayOrVec::Stack([
             w_min[0], w_min[1], w_min[2], -1e6, -1e6, -1e6,
@@ -99,6 +104,13 @@ impl CartesianGenerator {
         };
         generator.reset_at(start);
         generator
+    }
+
+    /// Plans from now on within `limits` (a session's speed scale); a motion under way
+    /// slows to them within their acceleration and jerk. Writes six bounds in place: real-time
+    /// safe.
+    pub fn set_limits(&mut self, limits: &CartesianLimits) {
+        set_axis_limits(&mut self.input, limits);
     }
 
     /// Puts the generator at rest at `pose` (e.g. the arm's commanded pose at start).

@@ -32,10 +32,15 @@ impl HandEyeFile {
         }
     }
 
-    /// Reads `T_ee_cam` from `path`, rejecting other versions and non-rigid matrices.
+    /// Reads `T_ee_cam` from `path` — this format, or a bare row-major 4×4 matrix as other
+    /// calibration tools write it — rejecting other versions and non-rigid matrices.
     pub fn load(path: &Path) -> Result<Isometry3<f64>, FileError> {
         let text = crate::bounded::read_text(path, crate::bounded::MAX_SMALL_FILE_BYTES)
             .map_err(|e| FileError::new(path, e))?;
+        if let Ok(rows) = serde_json::from_str::<[[f64; 4]; 4]>(&text) {
+            return isometry_from_rows(&rows)
+                .map_err(|e| FileError::new(path, format!("the 4×4 T_ee_cam: {e}")));
+        }
         let file: HandEyeFile = serde_json::from_str(&text).map_err(|e| FileError::new(path, e))?;
         if file.version != DEMO_VERSION {
             return Err(FileError::new(
@@ -129,5 +134,16 @@ mod tests {
         .unwrap();
         let e = HandEyeFile::load(&path).unwrap_err().to_string();
         assert!(e.contains("T_ee_cam"), "{e}");
+        // A bare 4×4 from another tool: read, and checked the same way.
+        let rows = crate::se3::isometry_to_rows(&pose);
+        std::fs::write(&path, serde_json::to_string(&rows).unwrap()).unwrap();
+        let bare = HandEyeFile::load(&path).unwrap();
+        assert!((bare.to_homogeneous() - pose.to_homogeneous()).abs().max() < 1e-12);
+        std::fs::write(&path, "[[1,0,0,0],[0,1,0.5,0],[0,0,1,0],[0,0,0,1]]").unwrap();
+        let e = HandEyeFile::load(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("hand_eye.json") && e.contains("4×4 T_ee_cam"),
+            "{e}"
+        );
     }
 }

@@ -138,6 +138,9 @@ coded_enum! {
         Gripper = 4 => "gripper",
         /// Brake to rest and hold.
         Stop = 5 => "stop",
+        /// Scale the configured velocity, acceleration and jerk limits by `speed_scale` for the
+        /// motions that follow (a session's `--speed-scale`; never above the config).
+        SpeedScale = 6 => "speed-scale",
     }
 }
 
@@ -299,6 +302,8 @@ pub struct Command {
     pub session: u32,
     /// Padding (zero).
     pub reserved: u32,
+    /// `SpeedScale`: the factor in (0, 1] on the configured limits.
+    pub speed_scale: f64,
 }
 
 impl Command {
@@ -318,6 +323,7 @@ impl Command {
             waypoints: [Waypoint::ZERO; REPLAY_CHUNK_LEN],
             session: 0,
             reserved: 0,
+            speed_scale: 1.0,
         }
     }
 }

@@ -2,7 +2,6 @@
 
 use osil_sim::Task;
 use perception_sidecar::eval::options::{ArmChoice, ClockChoice, PlannerChoice, RigChoice};
-use perception_sidecar::run::Update;
 
 /// `--task NAME`.
 pub fn task_named(name: &str) -> anyhow::Result<Task> {
@@ -10,25 +9,6 @@ pub fn task_named(name: &str) -> anyhow::Result<Task> {
         let names: Vec<_> = Task::ALL.iter().map(|t| t.name()).collect();
         anyhow::anyhow!("unknown task {name:?}; one of {}", names.join(", "))
     })
-}
-
-/// `--update`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum UpdateArg {
-    /// Stream corrections while the arm moves; each is relative to the pose at its image's
-    /// exposure, so latency does not bias it (the controller's tracking gain applies).
-    Incremental,
-    /// The paper's update: move by the full ΔT, wait until the arm rests, look again.
-    FullStep,
-}
-
-impl From<UpdateArg> for Update {
-    fn from(u: UpdateArg) -> Self {
-        match u {
-            UpdateArg::Incremental => Update::Incremental,
-            UpdateArg::FullStep => Update::FullStep,
-        }
-    }
 }
 
 /// `--arm`.

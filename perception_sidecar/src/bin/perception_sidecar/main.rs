@@ -1,6 +1,6 @@
 //! `perception_sidecar`: the perception process's command line. Each subcommand parses its
-//! arguments, calls the library, and prints; the simulator's subcommands (`teach`, `run`,
-//! `trials`) exist with the `sim` feature.
+//! arguments, calls the library, and prints; the simulator's subcommands (`teach`, `trials`)
+//! exist with the `sim` feature.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -10,13 +10,15 @@ use clap::{Parser, Subcommand};
 mod align;
 #[cfg(feature = "sim")]
 mod args;
+mod camera_arg;
 mod link;
 mod plan;
 mod record;
-#[cfg(feature = "sim")]
 mod run;
 #[cfg(feature = "sim")]
 mod teach;
+#[cfg(feature = "sim")]
+mod trials;
 
 /// The osil perception sidecar.
 #[derive(Parser)]
@@ -45,15 +47,16 @@ enum Command {
     /// Make a plan directory from a demonstration (`plan DEMO_DIR --out PLAN_DIR`), or check a
     /// plan directory after editing it by hand (`plan --check PLAN_DIR`).
     Plan(plan::PlanArgs),
-    /// Run a plan directory (the paper's Algorithm 1) against a serving controller, with the
-    /// simulated wrist camera looking at the plan's task scene.
-    #[cfg(feature = "sim")]
+    /// Run a plan directory (the paper's Algorithm 1) against a serving controller: the live
+    /// rig with the RealSense, a recording or the simulated camera; checks before anything
+    /// moves, --confirm / --align-only / --speed-scale for first runs, a smooth stop on
+    /// Ctrl-C or SIGTERM, and the evidence in --out (report.json, convergence.png, frames/).
     Run(run::RunArgs),
     /// Teach TASK once, plan it, then run randomised trials end to end (rt_controller serve as
     /// a child process, this process as the sidecar with the simulated camera); writes
     /// OUT/report.json, success.png, iterations.png, trajectory.png.
     #[cfg(feature = "sim")]
-    Trials(run::TrialsArgs),
+    Trials(trials::TrialsArgs),
     /// Drive a controller that serves the link (`rt_controller --config FILE serve`).
     Link {
         /// The controller's configuration (its [link] instance names the services).
@@ -76,10 +79,9 @@ fn main() -> ExitCode {
         Command::Teach(args) => teach::run(args).map(|()| true),
         Command::Record(args) => record::run(args).map(|()| true),
         Command::Plan(args) => plan::run(args),
-        #[cfg(feature = "sim")]
         Command::Run(args) => run::run(args),
         #[cfg(feature = "sim")]
-        Command::Trials(args) => run::trials(args),
+        Command::Trials(args) => trials::trials(args),
         Command::Link { config, action } => link::run_link(config, action).map(|()| true),
         Command::BenchLink(args) => link::run_bench(args).map(|()| true),
     })

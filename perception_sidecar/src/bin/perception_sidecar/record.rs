@@ -7,27 +7,12 @@ use std::time::Duration;
 
 use anyhow::Context;
 use osil_shared::config::{load_toml, ControllerConfig};
-use osil_shared::demo::HandEyeFile;
 use osil_shared::frame_source::FrameSource;
 use osil_shared::ipc::RobotState;
-use perception_sidecar::camera::bag::BagSource;
-use perception_sidecar::camera::replay::ReplaySource;
 use perception_sidecar::link::SidecarLink;
 use perception_sidecar::recording::{record, RecordOptions};
 
-/// Where the frames come from.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum CameraChoice {
-    /// The simulated wrist camera in `--task`'s scene, at the arm's reported pose.
-    #[cfg(feature = "sim")]
-    Sim,
-    /// The frames of the demo directory `--from`, in order.
-    Replay,
-    /// The frames of the RealSense recording `--from FILE.bag`, in order (with `--hand-eye`).
-    Bag,
-    /// A live RealSense (with `--hand-eye`; a build with `--features realsense`).
-    Realsense,
-}
+use crate::camera_arg::{open_camera, CameraChoice};
 
 /// `record`'s arguments.
 #[derive(clap::Args)]
@@ -97,63 +82,19 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
 /// one starts with the hand where the controller's first state `first` puts it.
 #[cfg_attr(not(feature = "sim"), allow(unused_variables))]
 fn camera(args: &RecordArgs, first: &RobotState) -> anyhow::Result<(Box<dyn FrameSource>, String)> {
-    Ok(match args.camera {
-        #[cfg(feature = "sim")]
-        CameraChoice::Sim => {
-            let task = crate::args::task_named(&args.task)?;
-            let camera = osil_sim::SimCamera::new(task.scene(), first, args.seed);
-            (
-                Box::new(camera),
-                format!("recorded: {} (sim scene)", task.name()),
-            )
-        }
-        CameraChoice::Replay => {
-            let from = args
-                .from
-                .as_ref()
-                .context("--camera replay needs --from DEMO_DIR")?;
-            (
-                Box::new(ReplaySource::open(from)?),
-                format!("recorded: replay of {}", from.display()),
-            )
-        }
-        CameraChoice::Bag => {
-            let from = args
-                .from
-                .as_ref()
-                .context("--camera bag needs --from FILE.bag")?;
-            let hand_eye = args
-                .hand_eye
-                .as_ref()
-                .context("--camera bag needs --hand-eye FILE (the camera's pose on the hand)")?;
-            let t_ee_cam = HandEyeFile::load(hand_eye)?;
-            (
-                Box::new(BagSource::open(from, t_ee_cam)?),
-                format!("recorded: {}", from.display()),
-            )
-        }
-        CameraChoice::Realsense => (live_camera(args)?, "recorded: live".into()),
-    })
-}
-
-/// The live RealSense at 640×480, `--rate-hz` fps.
-#[cfg(feature = "realsense")]
-fn live_camera(args: &RecordArgs) -> anyhow::Result<Box<dyn FrameSource>> {
-    let hand_eye = args
-        .hand_eye
-        .as_ref()
-        .context("--camera realsense needs --hand-eye FILE (the camera's pose on the hand)")?;
-    let t_ee_cam = HandEyeFile::load(hand_eye)?;
-    let fps = args.rate_hz.round() as usize;
-    Ok(Box::new(
-        perception_sidecar::camera::realsense::RealSenseSource::open(640, 480, fps, t_ee_cam)?,
-    ))
-}
-
-/// This build has no RealSense support.
-#[cfg(not(feature = "realsense"))]
-fn live_camera(_args: &RecordArgs) -> anyhow::Result<Box<dyn FrameSource>> {
-    anyhow::bail!(
-        "this build has no live RealSense: build with `cargo build --release --features perception_sidecar/realsense` on a machine with librealsense2 (README, \"Deploying on a real Franka\")"
+    #[cfg(feature = "sim")]
+    if args.camera == CameraChoice::Sim {
+        let task = crate::args::task_named(&args.task)?;
+        let camera = osil_sim::SimCamera::new(task.scene(), first, args.seed);
+        return Ok((
+            Box::new(camera),
+            format!("recorded: {} (sim scene)", task.name()),
+        ));
+    }
+    open_camera(
+        args.camera,
+        args.from.as_deref(),
+        args.hand_eye.as_deref(),
+        args.rate_hz,
     )
 }

@@ -1,26 +1,54 @@
-//! `perception_sidecar run PLAN_DIR` (the sequencer against a serving controller, with the
-//! simulated wrist camera) and `trials` (teach, plan, and run randomised trials end to end).
+//! `perception_sidecar run PLAN_DIR`: a plan on the rig, against a serving controller — the
+//! live rig on the wall clock with the RealSense, a recording or the simulated camera behind
+//! it (the deployment path), or the simulated rig when the mock arm runs on the virtual clock.
+//! Before anything moves it checks the controller, the camera and the hand-eye calibration
+//! against the plan; it asks the operator before each motion phase with `--confirm`; a
+//! Ctrl-C or SIGTERM brakes the arm to rest; and whatever happens it leaves its evidence in
+//! `--out` (`run::evidence`).
 
+use std::io::BufReader;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
 use osil_shared::config::{load_toml, Backend, ControllerConfig, Pacing};
-use osil_sim::{trial_scene, SimCamera, Task};
+use osil_shared::demo::HandEyeFile;
+use osil_shared::ipc::Phase;
 use perception_sidecar::align::pipeline::AlignConfig;
-use perception_sidecar::eval::judged::SimWorld;
-use perception_sidecar::eval::options::{ArmChoice, ClockChoice, RigChoice, TrialsOptions};
-use perception_sidecar::eval::report::Report;
-use perception_sidecar::eval::sim_rig::{LatencyModel, SimRig};
-use perception_sidecar::eval::trials::run_trials;
+#[cfg(feature = "sim")]
+use perception_sidecar::eval::sim_rig::LatencyModel;
 use perception_sidecar::link::SidecarLink;
 use perception_sidecar::plan_dir::LoadedPlan;
-use perception_sidecar::run::{run_plan, SequencerConfig, Update};
-use rand::rngs::SmallRng;
-use rand::SeedableRng;
+use perception_sidecar::run::evidence::{RunReport, RunSettings, FRAMES_DIR};
+use perception_sidecar::run::live_rig::{LiveRig, SkippedFrames};
+use perception_sidecar::run::operator::TerminalOperator;
+use perception_sidecar::run::preflight::{check_camera, check_hand_eye, check_serving};
+use perception_sidecar::run::rig::await_command;
+use perception_sidecar::run::{run_plan_into, Rig, SequencerConfig, SubtaskOutcome, Update};
 
-use crate::args::{task_named, ArmArg, ClockArg, PlannerArg, RigArg, UpdateArg};
+use crate::camera_arg::{open_camera, CameraChoice};
+
+/// `--update`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum UpdateArg {
+    /// Stream corrections while the arm moves; each is relative to the pose at its image's
+    /// exposure, so latency does not bias it (the controller's tracking gain applies).
+    Incremental,
+    /// The paper's update: move by the full ΔT, wait until the arm rests, look again.
+    FullStep,
+}
+
+impl From<UpdateArg> for Update {
+    fn from(u: UpdateArg) -> Self {
+        match u {
+            UpdateArg::Incremental => Update::Incremental,
+            UpdateArg::FullStep => Update::FullStep,
+        }
+    }
+}
 
 /// How the ALIGN loop runs (shared by `run` and `trials`).
 #[derive(Args)]
@@ -36,19 +64,24 @@ pub struct SequencerArgs {
     /// Alignment settings (TOML, as for `align --config`; defaults otherwise).
     #[arg(long)]
     align_config: Option<PathBuf>,
-    /// Modelled exposure → frame latency on the virtual clock (ms).
+    /// The simulated camera's exposure → frame latency (ms; modelled on the virtual clock,
+    /// the frame's age on hand-over on the live rig).
+    #[cfg(feature = "sim")]
     #[arg(long, default_value_t = LatencyModel::default().camera_ms)]
     camera_ms: f64,
     /// Modelled perception time on the virtual clock (ms).
+    #[cfg(feature = "sim")]
     #[arg(long, default_value_t = LatencyModel::default().perception_ms)]
     perception_ms: f64,
-    /// Keep every live frame in this directory (`<subtask>_<n>.color.png|.depth.png`).
+    /// Keep every live frame in this directory (`<subtask>_<n>.color.png|.depth.png`; `run`
+    /// keeps them in OUT/frames unless told otherwise).
     #[arg(long)]
     save_frames: Option<PathBuf>,
 }
 
 impl SequencerArgs {
-    fn config(&self) -> anyhow::Result<SequencerConfig> {
+    /// The sequencer's settings these arguments ask for.
+    pub fn config(&self) -> anyhow::Result<SequencerConfig> {
         let align: AlignConfig = match &self.align_config {
             Some(path) => load_toml(path)?,
             None => AlignConfig::default(),
@@ -66,7 +99,9 @@ impl SequencerArgs {
         })
     }
 
-    fn latency(&self) -> LatencyModel {
+    /// The latencies modelled on the virtual clock.
+    #[cfg(feature = "sim")]
+    pub fn latency(&self) -> LatencyModel {
         LatencyModel {
             camera_ms: self.camera_ms,
             perception_ms: self.perception_ms,
@@ -74,192 +109,12 @@ impl SequencerArgs {
     }
 }
 
-/// `trials`.
-#[derive(Args)]
-pub struct TrialsArgs {
-    /// stack_blocks, sort_fruits, tea, wipe, press_button or pick_screwdriver.
-    #[arg(long)]
-    task: String,
-    /// How many randomised trials (on each demonstration).
-    #[arg(long, default_value_t = 20)]
-    trials: usize,
-    /// How many demonstrations, taught with seeds SEED … SEED+K−1, each planned and tried
-    /// (`report.json`'s `demos` has each one's results).
-    #[arg(long, default_value_t = 1, value_name = "K")]
-    demos: usize,
-    /// The controller's arm.
-    #[arg(long, value_enum, default_value_t = ArmArg::Mock)]
-    arm: ArmArg,
-    /// Who makes the plan from the demo (the annotation-free offline planner by default).
-    #[arg(long, value_enum, default_value_t = PlannerArg::Offline)]
-    planner: PlannerArg,
-    /// Seed of the (first) demo, the scenes and the sensor noise.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Output directory (report.json, figures, demo, plan, controller log).
-    #[arg(long)]
-    out: PathBuf,
-    /// virtual (mock arm; the default there) or wall (real latencies; always for fake-franka
-    /// and the live rig).
-    #[arg(long, value_enum)]
-    clock: Option<ClockArg>,
-    /// sim (renders the arm's newest state) or live (the rig a real arm runs on, the
-    /// simulated camera behind it; wall clock).
-    #[arg(long, value_enum, default_value_t = RigArg::Sim)]
-    rig: RigArg,
-    /// The controller config to start from (default config/mock.toml or
-    /// config/fake-franka.toml).
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Exit with 1 when fewer trials than this fraction succeed.
-    #[arg(long, default_value_t = 0.0)]
-    min_success: f64,
-    #[command(flatten)]
-    sequencer: SequencerArgs,
-}
-
-/// Runs `trials` and prints the summary; true if at least `--min-success` of them succeeded.
-pub fn trials(args: &TrialsArgs) -> anyhow::Result<bool> {
-    let task = task_named(&args.task)?;
-    let arm = ArmChoice::from(args.arm);
-    let rig = RigChoice::from(args.rig);
-    let clock = args.clock.map_or(
-        match (arm, rig) {
-            (ArmChoice::Mock, RigChoice::Sim) => ClockChoice::Virtual,
-            _ => ClockChoice::Wall,
-        },
-        ClockChoice::from,
-    );
-    let controller_config = args.config.clone().unwrap_or_else(|| {
-        PathBuf::from(match arm {
-            ArmChoice::Mock => "config/mock.toml",
-            ArmChoice::FakeFranka => "config/fake-franka.toml",
-        })
-    });
-    let options = TrialsOptions {
-        task,
-        trials: args.trials,
-        demos: args.demos,
-        arm,
-        planner: args.planner.into(),
-        clock,
-        rig,
-        seed: args.seed,
-        out: args.out.clone(),
-        controller_config,
-        sequencer: args.sequencer.config()?,
-        latency: args.sequencer.latency(),
-        progress: true,
-    };
-    let report = run_trials(&options)?;
-    print_report(&report, args.trials, &args.out);
-    Ok(report.success_rate >= args.min_success)
-}
-
-/// The trials the success rate is over, in words: a refused demonstration's `per_demo` trials
-/// count as failed, so they count here too.
-fn counted_trials(report: &Report, per_demo: usize) -> String {
-    let refused = report.demos.iter().filter(|d| d.refused.is_some()).count();
-    if refused == 0 {
-        return format!("{} trials", report.trials.len());
-    }
-    format!(
-        "{} trials ({} on {refused} demonstrations refused at planning, counted failed)",
-        report.trials.len() + refused * per_demo,
-        refused * per_demo
-    )
-}
-
-/// One line per trial (its check's words, each subtask's iterations, error and failure)
-/// and the summary; `per_demo` trials were asked for on each demonstration.
-fn print_report(report: &Report, per_demo: usize, out: &Path) {
-    for t in &report.trials {
-        let subtasks: Vec<String> = t
-            .subtasks
-            .iter()
-            .map(|s| {
-                let error = s
-                    .final_error_m
-                    .zip(s.final_error_deg)
-                    .map_or(String::new(), |(m, d)| {
-                        format!(", {:.1} mm {:.2}°", m * 1e3, d)
-                    });
-                let failure = s
-                    .failure
-                    .as_ref()
-                    .map_or(String::new(), |f| format!(" — {f}"));
-                format!("{} ({} it{error}){failure}", s.name, s.iterations)
-            })
-            .collect();
-        let demo = if report.demos.len() > 1 {
-            format!(" (demo {})", t.demo_seed)
-        } else {
-            String::new()
-        };
-        println!(
-            "trial {:2}{demo}: {} — {} [{}]",
-            t.index,
-            if t.success { "success" } else { "FAILED" },
-            t.verdict,
-            subtasks.join("; ")
-        );
-    }
-    if report.demos.len() > 1 {
-        print_demos(report);
-    }
-    let counted = counted_trials(report, per_demo);
-    println!(
-        "{}: {:.0} % success over {counted}; {:.2} iterations per subtask; final error mean {:.2} mm / {:.2}°, max {:.2} mm / {:.2}° ({:?}, gain {}, {:.0} s); report in {}",
-        report.task,
-        report.success_rate * 100.0,
-        report.mean_iterations,
-        report.mean_final_error_m * 1e3,
-        report.mean_final_error_deg,
-        report.max_final_error_m * 1e3,
-        report.max_final_error_deg,
-        report.update,
-        report.gain,
-        report.wall_s,
-        out.join("report.json").display()
-    );
-}
-
-/// One line per demonstration (its success, iterations and failures, or why it was refused)
-/// and the spread.
-fn print_demos(report: &Report) {
-    for d in &report.demos {
-        match &d.refused {
-            Some(why) => println!("demo {}: refused at planning: {why}", d.seed),
-            None => {
-                let failures: Vec<String> = d
-                    .failures
-                    .iter()
-                    .map(|(f, n)| format!("{f} ×{n}"))
-                    .collect();
-                println!(
-                    "demo {}: {:.0} % over {} trials, {:.2} ΔT/subtask{}",
-                    d.seed,
-                    d.success_rate * 100.0,
-                    d.trials,
-                    d.mean_iterations,
-                    if failures.is_empty() {
-                        String::new()
-                    } else {
-                        format!("; failed: {}", failures.join(", "))
-                    }
-                );
-            }
-        }
-    }
-    let s = &report.demo_spread;
-    println!(
-        "{} demonstrations: success {:.0}–{:.0} % per demonstration, worst seed {}",
-        report.demos.len(),
-        s.min_success_rate * 100.0,
-        s.max_success_rate * 100.0,
-        s.worst_seed
-    );
-}
+/// How long `run` waits for the controller's first state.
+const CONTROLLER_PATIENCE: Duration = Duration::from_secs(5);
+/// How long the arm may take to brake to rest after a stop.
+const STOP_PATIENCE: Duration = Duration::from_secs(5);
+/// How long the controller may take to take the speed scale (rig time, ns).
+const SETTING_TIMEOUT_NS: u64 = 2_000_000_000;
 
 /// `run`.
 #[derive(Args)]
@@ -267,69 +122,412 @@ pub struct RunArgs {
     /// The plan directory.
     plan: PathBuf,
     /// The serving controller's config (its [link] instance; a mock arm with
-    /// pacing = "virtual" means the virtual clock).
+    /// pacing = "virtual" means the virtual clock and the simulated rig).
     #[arg(long)]
     config: PathBuf,
-    /// Seed of the simulated scene's randomisation (0: the scene as demonstrated).
+    /// The camera.
+    #[cfg_attr(feature = "sim", arg(long, value_enum, default_value_t = CameraChoice::Sim))]
+    #[cfg_attr(not(feature = "sim"), arg(long, value_enum))]
+    camera: CameraChoice,
+    /// The recording a `bag` or `replay` camera plays.
+    #[arg(long)]
+    from: Option<PathBuf>,
+    /// The hand-eye calibration `T_ee_cam` (`hand_eye.json`, or a bare 4×4 JSON matrix):
+    /// needed for `realsense` and `bag`; for `sim` and `replay` it replaces the camera's own.
+    #[arg(long)]
+    hand_eye: Option<PathBuf>,
+    /// With `--camera sim`: mount the simulated camera at this true `T_ee_cam` (the nominal
+    /// mount otherwise), so that the run's calibration can differ from the truth.
+    #[cfg(feature = "sim")]
+    #[arg(long)]
+    sim_hand_eye: Option<PathBuf>,
+    /// With `--camera sim`: seed of the scene's randomisation (0: the scene as demonstrated).
+    #[cfg(feature = "sim")]
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// The live camera's frame rate.
+    #[arg(long, default_value_t = 30.0)]
+    rate_hz: f64,
+    /// Where the evidence goes: report.json, convergence.png, frames/ (default
+    /// runs/<unix time>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Before each motion phase (search, align, execute) say what will move and how far, and
+    /// move only when the operator answers yes on stdin.
+    #[arg(long)]
+    confirm: bool,
+    /// Align every subtask (each from where the last left the arm) and never execute.
+    #[arg(long)]
+    align_only: bool,
+    /// The controller's velocity, acceleration and jerk limits times this for the run
+    /// (0 < F ≤ 1; the controller checks it and never goes above its config).
+    #[arg(long, default_value_t = 1.0)]
+    speed_scale: f64,
     #[command(flatten)]
     sequencer: SequencerArgs,
 }
 
-/// Runs a plan against a serving controller with the simulated camera; true on success.
+/// What the run works with, fixed before it starts.
+struct Session {
+    plan: LoadedPlan,
+    sequencer: SequencerConfig,
+    settings: RunSettings,
+    out: PathBuf,
+    speed_scale: f64,
+    stop: Arc<AtomicBool>,
+    started: Instant,
+}
+
+impl Session {
+    /// The session `args` ask for, on `plan`, ended by `stop`.
+    fn new(args: &RunArgs, plan: LoadedPlan, stop: Arc<AtomicBool>) -> anyhow::Result<Self> {
+        let out = args.out.clone().unwrap_or_else(default_out);
+        let mut sequencer = args.sequencer.config()?;
+        sequencer.execute = !args.align_only;
+        sequencer.save_frames = Some(
+            args.sequencer
+                .save_frames
+                .clone()
+                .unwrap_or_else(|| out.join(FRAMES_DIR)),
+        );
+        Ok(Self {
+            settings: RunSettings {
+                plan: args.plan.display().to_string(),
+                camera: String::new(),
+                hand_eye: args.hand_eye.as_ref().map(|p| p.display().to_string()),
+                hand_eye_checked: false,
+                update: sequencer.update,
+                align_only: args.align_only,
+                confirm: args.confirm,
+                speed_scale: args.speed_scale,
+            },
+            plan,
+            sequencer,
+            out,
+            speed_scale: args.speed_scale,
+            stop,
+            started: Instant::now(),
+        })
+    }
+}
+
+/// Runs a plan against a serving controller; true when every subtask finished (and, with the
+/// simulated camera, the task's check passed).
 pub fn run(args: &RunArgs) -> anyhow::Result<bool> {
+    let scale = args.speed_scale;
+    if !(scale > 0.0 && scale <= 1.0) {
+        anyhow::bail!("--speed-scale {scale}: must lie in (0, 1]");
+    }
     let controller: ControllerConfig = load_toml(&args.config)?;
     let plan = LoadedPlan::load(&args.plan)?;
-    let task = Task::from_name(&plan.plan.task).with_context(|| {
-        format!(
-            "{}: task {:?} has no simulated scene",
-            args.plan.join("plan.json").display(),
-            plan.plan.task
-        )
-    })?;
-    let world = if args.seed == 0 {
-        task.scene()
-    } else {
-        trial_scene(task, &mut SmallRng::seed_from_u64(args.seed))
-    };
+    let stop = stop_on_signal()?;
     let mut link = SidecarLink::connect(&controller.link.instance)?;
     crate::warn_unless_realtime(&link);
-    let state = link.wait_for_controller(Duration::from_secs(10))?;
-    let camera = SimCamera::new(world, &state, args.seed);
+    let state = link
+        .wait_for_controller(CONTROLLER_PATIENCE)
+        .with_context(|| {
+            format!(
+            "{}: no controller serves link instance {:?}: start `rt_controller --config {} serve`",
+            args.config.display(),
+            controller.link.instance,
+            args.config.display()
+        )
+        })?;
+    check_serving(&state, &args.config)?;
+    let session = Session::new(args, plan, stop)?;
     let virtual_clock =
         controller.arm.backend == Backend::Mock && controller.arm.sim.pacing == Pacing::Virtual;
-    let mut rig = if virtual_clock {
-        SimRig::on_virtual_clock(camera, state, args.sequencer.latency())
-    } else {
-        SimRig::on_wall_clock(camera, state)
-    };
-    let sequencer = args.sequencer.config()?;
-    let localizer = sequencer.align.build_localizer()?;
-    let outcomes = run_plan(&plan, &mut rig, &mut link, &sequencer, localizer.as_ref())?;
-    for (k, o) in outcomes.iter().enumerate() {
-        println!(
-            "subtask {k} {}: {} iterations, {}",
-            o.name,
-            o.iterations.len(),
-            o.failure
-                .as_ref()
-                .map_or("done".to_string(), |f| f.to_string())
+    #[cfg(feature = "sim")]
+    if args.camera == CameraChoice::Sim {
+        return sim::run(args, session, &controller, link, state, virtual_clock);
+    }
+    if virtual_clock {
+        anyhow::bail!(
+            "{}: arm.sim.pacing = \"virtual\": a camera that is not simulated needs the controller on the wall clock (pacing = \"wall\")",
+            args.config.display()
         );
     }
-    let camera = rig.sim_camera();
-    let verdict = task.check(camera.world(), camera.physics());
-    let complete =
-        outcomes.len() == plan.plan.subtasks.len() && outcomes.iter().all(|o| o.failure.is_none());
-    println!(
-        "{}: {} ({})",
-        task.name(),
-        if complete && verdict.success {
-            "success"
-        } else {
-            "failed"
-        },
-        verdict.detail
+    let (camera, _) = open_camera(
+        args.camera,
+        args.from.as_deref(),
+        args.hand_eye.as_deref(),
+        args.rate_hz,
+    )?;
+    let mut rig = LiveRig::new(
+        camera,
+        link.history()?,
+        state,
+        controller.tracking.max_age_ms,
     );
-    Ok(complete && verdict.success)
+    if let Some(path) = &args.hand_eye {
+        rig = rig.calibrated(HandEyeFile::load(path)?);
+    }
+    let mut rig = attend(rig, args.confirm, &session.stop);
+    let (outcomes, ended) = drive(&mut rig, &mut link, &session, true)?;
+    let skipped = rig.skipped();
+    finish(&session, &rig, outcomes, skipped, ended, None)
+}
+
+/// The rig, with the operator asked before each motion if `confirm`, ending on `stop`.
+fn attend<C: osil_shared::frame_source::FrameSource>(
+    rig: LiveRig<C>,
+    confirm: bool,
+    stop: &Arc<AtomicBool>,
+) -> LiveRig<C> {
+    let rig = rig.stoppable(stop.clone());
+    if !confirm {
+        return rig;
+    }
+    let operator = TerminalOperator::new(
+        BufReader::new(std::io::stdin()),
+        std::io::stderr(),
+        stop.clone(),
+    );
+    rig.attended(Box::new(operator))
+}
+
+/// A flag that Ctrl-C or SIGTERM sets (the run then brakes the arm and writes its evidence);
+/// a second one ends the process at once (the controller's watchdog then brakes the arm).
+fn stop_on_signal() -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::AcqRel) {
+            std::process::exit(130);
+        }
+    })
+    .context("installing the Ctrl-C / SIGTERM handler")?;
+    Ok(stop)
+}
+
+/// `runs/<unix time>`.
+fn default_out() -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    PathBuf::from("runs").join(secs.to_string())
+}
+
+/// How a run ended early: the error, and whether the operator asked for it.
+struct Ended {
+    error: anyhow::Error,
+    interrupted: bool,
+}
+
+/// Checks the camera and the hand-eye against the plan, sets the speed scale, and runs the
+/// plan on `rig`; on link, camera or operator trouble brakes the arm to rest (waiting for
+/// it on the wall clock when `wall_clock`). Returns the subtasks attempted and how the run
+/// ended early, if it did; a check that fails is an `Err` (nothing moved).
+fn drive<R: Rig>(
+    rig: &mut R,
+    link: &mut SidecarLink,
+    session: &Session,
+    wall_clock: bool,
+) -> anyhow::Result<(Vec<SubtaskOutcome>, Option<Ended>)> {
+    let camera = rig.camera();
+    check_camera(&session.plan, &camera.intrinsics(), &camera.describe())?;
+    let hand_eye_file = session
+        .settings
+        .hand_eye
+        .clone()
+        .unwrap_or_else(|| format!("{}'s own calibration", camera.describe()));
+    if !check_hand_eye(&session.plan, &rig.hand_eye(), Path::new(&hand_eye_file))? {
+        eprintln!(
+            "warning: {} has no hand_eye.json (made before plans kept it): the run's hand-eye is not checked against the demonstration's",
+            session.plan.dir.display()
+        );
+    }
+    if session.speed_scale < 1.0 {
+        let seq = link.speed_scale(session.speed_scale)?;
+        if let Err(f) = await_command(rig, link, seq, &[Phase::Done], SETTING_TIMEOUT_NS)? {
+            anyhow::bail!(
+                "the controller did not take --speed-scale {}: {f:?}",
+                session.speed_scale
+            );
+        }
+    }
+    let localizer = session.sequencer.align.build_localizer()?;
+    let mut outcomes = Vec::new();
+    let result = run_plan_into(
+        &session.plan,
+        rig,
+        link,
+        &session.sequencer,
+        localizer.as_ref(),
+        &mut outcomes,
+    );
+    let ended = result.err().map(|e| Ended {
+        interrupted: session.stop.load(Ordering::Acquire),
+        error: e.into(),
+    });
+    if ended.is_some() {
+        brake(link, wall_clock);
+    }
+    Ok((outcomes, ended))
+}
+
+/// Asks the controller to brake to rest and hold, and on the wall clock waits until it has.
+fn brake(link: &mut SidecarLink, wall_clock: bool) {
+    let stopped = link.stop(0).and_then(|seq| {
+        if wall_clock {
+            link.await_done(seq, STOP_PATIENCE).map(|_| ())
+        } else {
+            Ok(())
+        }
+    });
+    match stopped {
+        Ok(()) => eprintln!("the arm is braked to rest and holding"),
+        Err(e) => eprintln!(
+            "warning: could not brake the arm over the link ({e}); the controller's watchdog brakes it when this process ends"
+        ),
+    }
+}
+
+/// Writes the evidence and says how the run went; `verdict` is the simulated world's task
+/// check. Returns whether it succeeded; an error that ended it is the `Err` (after the
+/// evidence is written), an operator's stop a plain failure.
+fn finish<R: Rig>(
+    session: &Session,
+    rig: &R,
+    outcomes: Vec<SubtaskOutcome>,
+    skipped: SkippedFrames,
+    ended: Option<Ended>,
+    verdict: Option<(bool, String)>,
+) -> anyhow::Result<bool> {
+    let mut settings = session.settings.clone();
+    settings.camera = rig.camera().describe();
+    settings.hand_eye_checked = session.plan.hand_eye.is_some();
+    let mut report = RunReport::new(
+        &session.plan.plan.task,
+        settings,
+        &outcomes,
+        skipped,
+        session.started.elapsed().as_secs_f64(),
+    );
+    let all = session.plan.plan.subtasks.len();
+    report.complete =
+        ended.is_none() && outcomes.len() == all && outcomes.iter().all(|o| o.failure.is_none());
+    report.stopped = ended.as_ref().map(|e| format!("{:#}", e.error));
+    report.verdict = verdict.as_ref().map(|(_, v)| v.clone());
+    report.write(&session.out)?;
+    for (k, o) in outcomes.iter().enumerate() {
+        let unfinished = ended.is_some() && k + 1 == outcomes.len();
+        let how = match &o.failure {
+            Some(f) => f.to_string(),
+            None if unfinished => "not finished".into(),
+            None => "done".into(),
+        };
+        println!(
+            "subtask {k} {}: {} iterations, {how}",
+            o.name,
+            o.iterations.len()
+        );
+    }
+    let success = report.complete && verdict.as_ref().is_none_or(|(ok, _)| *ok);
+    let what = if session.sequencer.execute {
+        ""
+    } else {
+        " (aligned only)"
+    };
+    println!(
+        "{}: {}{what}{}; evidence in {}",
+        session.plan.plan.task,
+        if success { "success" } else { "failed" },
+        verdict.map_or(String::new(), |(_, v)| format!(" ({v})")),
+        session.out.display()
+    );
+    match ended {
+        Some(e) if e.interrupted => {
+            println!("{:#}", e.error);
+            Ok(false)
+        }
+        Some(e) => Err(e.error),
+        None => Ok(success),
+    }
+}
+
+/// `run --camera sim`: the simulated camera looking at the plan's task scene.
+#[cfg(feature = "sim")]
+mod sim {
+    use super::*;
+    use nalgebra::Isometry3;
+    use osil_shared::ipc::RobotState;
+    use osil_sim::camera::wrist_camera;
+    use osil_sim::{trial_scene, SimCamera, Task};
+    use perception_sidecar::eval::judged::SimWorld;
+    use perception_sidecar::eval::lagged_camera::LaggedCamera;
+    use perception_sidecar::eval::sim_rig::SimRig;
+    use rand::rngs::SmallRng;
+    use rand::SeedableRng;
+
+    /// Runs the plan with the simulated camera: on the virtual clock through the simulated
+    /// rig, on the wall clock through the live rig (which does not know the camera is
+    /// simulated); the world's task check is the verdict.
+    pub fn run(
+        args: &RunArgs,
+        session: Session,
+        controller: &ControllerConfig,
+        mut link: SidecarLink,
+        state: RobotState,
+        virtual_clock: bool,
+    ) -> anyhow::Result<bool> {
+        let plan = &session.plan;
+        let task = Task::from_name(&plan.plan.task).with_context(|| {
+            format!(
+                "{}: task {:?} has no simulated scene",
+                plan.dir.join("plan.json").display(),
+                plan.plan.task
+            )
+        })?;
+        let world = if args.seed == 0 {
+            task.scene()
+        } else {
+            trial_scene(task, &mut SmallRng::seed_from_u64(args.seed))
+        };
+        let load = |path: &Option<PathBuf>| -> anyhow::Result<Isometry3<f64>> {
+            Ok(match path {
+                Some(p) => HandEyeFile::load(p)?,
+                None => wrist_camera(),
+            })
+        };
+        let camera = SimCamera::new(world, &state, args.seed).mounted_at(load(&args.sim_hand_eye)?);
+        let calibration = load(&args.hand_eye)?;
+        if virtual_clock {
+            let rig = SimRig::on_virtual_clock(camera, state, args.sequencer.latency());
+            let mut rig = rig.calibrated(calibration);
+            let (outcomes, ended) = drive(&mut rig, &mut link, &session, false)?;
+            let verdict = check(task, &rig, &session);
+            return finish(
+                &session,
+                &rig,
+                outcomes,
+                SkippedFrames::default(),
+                ended,
+                verdict,
+            );
+        }
+        let camera = LaggedCamera::new(camera, args.sequencer.latency().camera_ms);
+        let rig = LiveRig::new(
+            camera,
+            link.history()?,
+            state,
+            controller.tracking.max_age_ms,
+        )
+        .calibrated(calibration);
+        let mut rig = attend(rig, args.confirm, &session.stop);
+        let (outcomes, ended) = drive(&mut rig, &mut link, &session, true)?;
+        let verdict = check(task, &rig, &session);
+        let skipped = rig.skipped();
+        finish(&session, &rig, outcomes, skipped, ended, verdict)
+    }
+
+    /// The task's check on the simulated world (none when nothing was to be executed).
+    fn check(task: Task, rig: &impl SimWorld, session: &Session) -> Option<(bool, String)> {
+        if !session.sequencer.execute {
+            return None;
+        }
+        let camera = rig.sim_camera();
+        let verdict = task.check(camera.world(), camera.physics());
+        Some((verdict.success, verdict.detail))
+    }
 }

@@ -223,6 +223,7 @@ pub fn plan_gemini(
     Ok(PlanDraft {
         plan,
         camera: demo.camera,
+        hand_eye: demo.t_ee_cam,
         keyframes,
         evidence,
     })

@@ -1,0 +1,87 @@
+//! `--camera` of `record`, `run` (and, later, `calibrate`): which frame source, opened from
+//! `--from` and `--hand-eye`. The simulated camera needs a world, which each command makes
+//! its own way, so it is opened by the caller.
+
+use std::path::Path;
+
+use anyhow::Context;
+use osil_shared::demo::HandEyeFile;
+use osil_shared::frame_source::FrameSource;
+use perception_sidecar::camera::bag::BagSource;
+use perception_sidecar::camera::replay::ReplaySource;
+
+/// Where the frames come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CameraChoice {
+    /// The simulated wrist camera at the arm's reported pose.
+    #[cfg(feature = "sim")]
+    Sim,
+    /// The frames of the demo directory `--from`, in order.
+    Replay,
+    /// The frames of the RealSense recording `--from FILE.bag`, in order (with `--hand-eye`).
+    Bag,
+    /// A live RealSense (with `--hand-eye`; a build with `--features realsense`).
+    Realsense,
+}
+
+/// A camera that is not the simulated one: `choice` with its recording `from`, the camera's
+/// pose on the hand from `hand_eye`, at `rate_hz`; and what it is, for `meta.json`.
+pub fn open_camera(
+    choice: CameraChoice,
+    from: Option<&Path>,
+    hand_eye: Option<&Path>,
+    rate_hz: f64,
+) -> anyhow::Result<(Box<dyn FrameSource>, String)> {
+    let needs_hand_eye = |what: &str| {
+        let path = hand_eye.with_context(|| {
+            format!("--camera {what} needs --hand-eye FILE (the camera's pose on the hand)")
+        })?;
+        Ok::<_, anyhow::Error>(HandEyeFile::load(path)?)
+    };
+    Ok(match choice {
+        #[cfg(feature = "sim")]
+        CameraChoice::Sim => anyhow::bail!("the simulated camera is opened by its command"),
+        CameraChoice::Replay => {
+            let from = from.context("--camera replay needs --from DEMO_DIR")?;
+            (
+                Box::new(ReplaySource::open(from)?),
+                format!("recorded: replay of {}", from.display()),
+            )
+        }
+        CameraChoice::Bag => {
+            let from = from.context("--camera bag needs --from FILE.bag")?;
+            let t_ee_cam = needs_hand_eye("bag")?;
+            (
+                Box::new(BagSource::open(from, t_ee_cam)?),
+                format!("recorded: {}", from.display()),
+            )
+        }
+        CameraChoice::Realsense => (
+            live_camera(needs_hand_eye("realsense")?, rate_hz)?,
+            "recorded: live".into(),
+        ),
+    })
+}
+
+/// The live RealSense at 640×480, `rate_hz` fps, mounted at `t_ee_cam`.
+#[cfg(feature = "realsense")]
+fn live_camera(
+    t_ee_cam: nalgebra::Isometry3<f64>,
+    rate_hz: f64,
+) -> anyhow::Result<Box<dyn FrameSource>> {
+    let fps = rate_hz.round() as usize;
+    Ok(Box::new(
+        perception_sidecar::camera::realsense::RealSenseSource::open(640, 480, fps, t_ee_cam)?,
+    ))
+}
+
+/// This build has no RealSense support.
+#[cfg(not(feature = "realsense"))]
+fn live_camera(
+    _t_ee_cam: nalgebra::Isometry3<f64>,
+    _rate_hz: f64,
+) -> anyhow::Result<Box<dyn FrameSource>> {
+    anyhow::bail!(
+        "this build has no live RealSense: build with `cargo build --release --features perception_sidecar/realsense` on a machine with librealsense2 (README, \"Deploying on a real Franka\")"
+    )
+}

@@ -1,0 +1,40 @@
+//! Running the `perception_sidecar` binary from a test: a scratch directory of its own, the
+//! command's output in words, and one test at a time where they run both processes flat out.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+use std::sync::{Mutex, MutexGuard};
+
+use crate::binary;
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// Holds the other tests of this test binary that take it off until dropped: each runs both
+/// processes flat out, and a wall-clock one (1 kHz) must not compete for two cores.
+pub fn serial() -> MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// An empty `osil-<suite>-<name>-<pid>` under the temporary directory (not created).
+pub fn scratch(suite: &str, name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("osil-{suite}-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// Runs `perception_sidecar ARGS` to its end.
+pub fn sidecar(args: &[&str]) -> Output {
+    Command::new(binary("perception_sidecar"))
+        .args(args)
+        .output()
+        .expect("running perception_sidecar")
+}
+
+/// What a command said, stdout then stderr.
+pub fn text(out: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
