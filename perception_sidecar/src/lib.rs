@@ -15,9 +15,11 @@
 //! - [`planner`]: one demonstration → a plan draft (offline, Gemini);
 //! - [`plan_dir`]: the plan directory — write, load, check;
 //! - [`run`]: the rig seam and the sequencer (the paper's Algorithm 1, the ALIGN loop);
+//! - [`calibrate`]: markerless hand-eye calibration on the rig (AX = XB);
 //! - [`eval`] (feature `sim`): the simulated rig, the trials and their report.
 
 pub mod align;
+pub mod calibrate;
 pub mod camera;
 pub mod cloud;
 pub mod controller_process;

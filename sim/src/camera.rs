@@ -5,7 +5,7 @@
 //! The sequencer gets only the rendered frames, through [`FrameSource`] like any camera; the
 //! world's poses stay in here, for scoring.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::frame_source::{CaptureError, FrameSource, TimedFrame};
 use osil_shared::ipc::RobotState;
@@ -23,6 +23,28 @@ pub fn wrist_camera() -> Isometry3<f64> {
         Translation3::new(0.06, 0.0, -0.09),
         UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -16f64.to_radians()),
     )
+}
+
+/// The hand pose `O_T_EE` that puts a camera mounted at `t_ee_cam` `distance` from `target`
+/// (a world point), looking at it from above and from the robot's side, 30° off the vertical
+/// (the image's x toward the robot): how an operator brings the camera to an object.
+pub fn looking_at(
+    target: &Point3<f64>,
+    distance: f64,
+    t_ee_cam: &Isometry3<f64>,
+) -> Isometry3<f64> {
+    let tilt = 30f64.to_radians();
+    // From the target toward the camera: up, and back toward the robot base (−x).
+    let back = Vector3::new(-tilt.sin(), 0.0, tilt.cos());
+    let eye = target + back * distance;
+    // The camera looks along its z at the target, its x toward the robot, its y along world y.
+    let z = -back;
+    let x = Vector3::y().cross(&z).normalize();
+    let y = z.cross(&x);
+    let rotation =
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_basis_unchecked(&[x, y, z]));
+    let t_world_cam = Isometry3::from_parts(Translation3::from(eye.coords), rotation);
+    robot_base().inverse() * t_world_cam * t_ee_cam.inverse()
 }
 
 /// The robot base in the world (`T_world_O`).

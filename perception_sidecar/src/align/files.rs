@@ -144,8 +144,9 @@ fn load_frame(stem: &Path, camera: &CameraIntrinsics) -> Result<RgbdFrame, Align
 }
 
 /// Without a keyframe mask, the keyframe's object is the most central one standing on the
-/// support plane, whichever localiser then finds it in the live view.
-fn central_object(
+/// support plane, whichever localiser then finds it in the live view (`stem` names the
+/// frame in errors).
+pub fn central_object(
     frame: &RgbdFrame,
     stem: &Path,
     camera: &CameraIntrinsics,

@@ -10,11 +10,14 @@ use clap::{Parser, Subcommand};
 mod align;
 #[cfg(feature = "sim")]
 mod args;
+mod calibrate;
 mod camera_arg;
 mod link;
 mod plan;
 mod record;
 mod run;
+#[cfg(feature = "sim")]
+mod sim_camera;
 #[cfg(feature = "sim")]
 mod teach;
 #[cfg(feature = "sim")]
@@ -52,6 +55,11 @@ enum Command {
     /// moves, --confirm / --align-only / --speed-scale for first runs, a smooth stop on
     /// Ctrl-C or SIGTERM, and the evidence in --out (report.json, convergence.png, frames/).
     Run(run::RunArgs),
+    /// Markerless hand-eye calibration against a serving controller: from the pose the arm
+    /// rests at (the camera seeing a static rigid object), visit poses turning the camera
+    /// about it, register each view against the first, solve AX = XB; writes --out in the
+    /// hand_eye.json format, or refuses a poor solution naming what to change.
+    Calibrate(calibrate::CalibrateArgs),
     /// Teach TASK once, plan it, then run randomised trials end to end (rt_controller serve as
     /// a child process, this process as the sidecar with the simulated camera); writes
     /// OUT/report.json, success.png, iterations.png, trajectory.png.
@@ -80,6 +88,7 @@ fn main() -> ExitCode {
         Command::Record(args) => record::run(args).map(|()| true),
         Command::Plan(args) => plan::run(args),
         Command::Run(args) => run::run(args),
+        Command::Calibrate(args) => calibrate::run(args).map(|()| true),
         #[cfg(feature = "sim")]
         Command::Trials(args) => trials::trials(args),
         Command::Link { config, action } => link::run_link(config, action).map(|()| true),

@@ -450,15 +450,13 @@ fn finish<R: Rig>(
 #[cfg(feature = "sim")]
 mod sim {
     use super::*;
-    use nalgebra::Isometry3;
     use osil_shared::ipc::RobotState;
-    use osil_sim::camera::wrist_camera;
-    use osil_sim::{trial_scene, SimCamera, Task};
+    use osil_sim::Task;
     use perception_sidecar::eval::judged::SimWorld;
     use perception_sidecar::eval::lagged_camera::LaggedCamera;
     use perception_sidecar::eval::sim_rig::SimRig;
-    use rand::rngs::SmallRng;
-    use rand::SeedableRng;
+
+    use crate::sim_camera::{hand_eye_or_nominal, mounted_camera};
 
     /// Runs the plan with the simulated camera: on the virtual clock through the simulated
     /// rig, on the wall clock through the live rig (which does not know the camera is
@@ -479,19 +477,8 @@ mod sim {
                 plan.plan.task
             )
         })?;
-        let world = if args.seed == 0 {
-            task.scene()
-        } else {
-            trial_scene(task, &mut SmallRng::seed_from_u64(args.seed))
-        };
-        let load = |path: &Option<PathBuf>| -> anyhow::Result<Isometry3<f64>> {
-            Ok(match path {
-                Some(p) => HandEyeFile::load(p)?,
-                None => wrist_camera(),
-            })
-        };
-        let camera = SimCamera::new(world, &state, args.seed).mounted_at(load(&args.sim_hand_eye)?);
-        let calibration = load(&args.hand_eye)?;
+        let camera = mounted_camera(task, args.seed, &state, args.sim_hand_eye.as_deref())?;
+        let calibration = hand_eye_or_nominal(args.hand_eye.as_deref())?;
         if virtual_clock {
             let rig = SimRig::on_virtual_clock(camera, state, args.sequencer.latency());
             let mut rig = rig.calibrated(calibration);

@@ -1,0 +1,239 @@
+//! `perception_sidecar calibrate`: markerless hand-eye calibration against a serving
+//! controller, from the pose the arm rests at (the camera looking at a static rigid object);
+//! writes `T_ee_cam` in the format of `config/hand_eye_d435.json`.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Args;
+use osil_shared::config::{load_toml, Backend, ControllerConfig, Pacing};
+use osil_shared::demo::{write_json, HandEyeFile};
+use osil_shared::ipc::RobotState;
+use perception_sidecar::align::pipeline::AlignConfig;
+use perception_sidecar::calibrate::poses::VisitPlan;
+use perception_sidecar::calibrate::{calibrate, Calibration, CalibrationConfig};
+use perception_sidecar::link::SidecarLink;
+use perception_sidecar::run::live_rig::LiveRig;
+use perception_sidecar::run::preflight::check_serving;
+
+use crate::camera_arg::{open_camera, CameraChoice};
+
+/// `calibrate`'s arguments.
+#[derive(Args)]
+pub struct CalibrateArgs {
+    /// The serving controller's config (its [link] instance and workspace).
+    #[arg(long)]
+    config: PathBuf,
+    /// The camera.
+    #[cfg_attr(feature = "sim", arg(long, value_enum, default_value_t = CameraChoice::Sim))]
+    #[cfg_attr(not(feature = "sim"), arg(long, value_enum))]
+    camera: CameraChoice,
+    /// The recording a `bag` or `replay` camera plays.
+    #[arg(long)]
+    from: Option<PathBuf>,
+    /// The nominal calibration the visits are planned with (the mount's drawing; needed for
+    /// `realsense` and `bag`, the simulated camera's nominal mount otherwise).
+    #[arg(long)]
+    hand_eye: Option<PathBuf>,
+    /// With `--camera sim`: the true `T_ee_cam` the simulated camera is mounted at.
+    #[cfg(feature = "sim")]
+    #[arg(long)]
+    sim_hand_eye: Option<PathBuf>,
+    /// With `--camera sim`: the scene the camera looks at.
+    #[cfg(feature = "sim")]
+    #[arg(long, default_value = "stack_blocks")]
+    task: String,
+    /// With `--camera sim`: first bring the camera 32 cm from this body of the scene,
+    /// looking at it (as an operator would; the arm is used where it rests otherwise).
+    #[cfg(feature = "sim")]
+    #[arg(long)]
+    start_at: Option<String>,
+    /// With `--camera sim`: seed of the scene's randomisation and the sensor noise.
+    #[cfg(feature = "sim")]
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The live camera's frame rate.
+    #[arg(long, default_value_t = 30.0)]
+    rate_hz: f64,
+    /// Poses to visit besides the first.
+    #[arg(long, default_value_t = VisitPlan::default().poses)]
+    poses: usize,
+    /// The camera's turn about the object (degrees).
+    #[arg(long, default_value_t = VisitPlan::default().rotation_deg)]
+    rotation_deg: f64,
+    /// The translation added to each turn (m).
+    #[arg(long, default_value_t = VisitPlan::default().translation_m)]
+    translation_m: f64,
+    /// Registration settings (TOML, as for `align --config`).
+    #[arg(long)]
+    align_config: Option<PathBuf>,
+    /// Where to write `T_ee_cam` (the `hand_eye.json` format).
+    #[arg(long)]
+    out: PathBuf,
+    /// Print the whole result (every view's residual, the conditioning) as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Calibrates, writes `--out`, and prints the result.
+pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
+    let controller: ControllerConfig = load_toml(&args.config)?;
+    let align: AlignConfig = match &args.align_config {
+        Some(path) => load_toml(path)?,
+        None => AlignConfig::default(),
+    };
+    let config = CalibrationConfig {
+        visits: VisitPlan {
+            poses: args.poses,
+            rotation_deg: args.rotation_deg,
+            translation_m: args.translation_m,
+        },
+        workspace: controller.workspace,
+        align,
+    };
+    let mut link = SidecarLink::connect(&controller.link.instance)?;
+    let state = link
+        .wait_for_controller(Duration::from_secs(5))
+        .with_context(|| {
+            format!(
+                "{}: no controller serves this link: start `rt_controller --config {} serve`",
+                args.config.display(),
+                args.config.display()
+            )
+        })?;
+    check_serving(&state, &args.config)?;
+    let virtual_clock =
+        controller.arm.backend == Backend::Mock && controller.arm.sim.pacing == Pacing::Virtual;
+    let calibration = solve(args, &controller, &config, &mut link, state, virtual_clock)?;
+    write_json(&args.out, &HandEyeFile::new(&calibration.transform()))?;
+    report(args, &calibration)
+}
+
+/// The calibration on the rig `args` ask for.
+fn solve(
+    args: &CalibrateArgs,
+    controller: &ControllerConfig,
+    config: &CalibrationConfig,
+    link: &mut SidecarLink,
+    state: RobotState,
+    virtual_clock: bool,
+) -> anyhow::Result<Calibration> {
+    #[cfg(feature = "sim")]
+    if args.camera == CameraChoice::Sim {
+        use crate::sim_camera::{hand_eye_or_nominal, mounted_camera};
+        use perception_sidecar::eval::lagged_camera::LaggedCamera;
+        use perception_sidecar::eval::sim_rig::{LatencyModel, SimRig};
+        let task = crate::args::task_named(&args.task)?;
+        let camera = mounted_camera(task, args.seed, &state, args.sim_hand_eye.as_deref())?;
+        let nominal = hand_eye_or_nominal(args.hand_eye.as_deref())?;
+        let start = match &args.start_at {
+            Some(name) => Some(sim_start(&camera, name, &nominal)?),
+            None => None,
+        };
+        if virtual_clock {
+            let mut rig = SimRig::on_virtual_clock(camera, state, LatencyModel::default())
+                .calibrated(nominal);
+            move_to_start(&mut rig, link, start)?;
+            return Ok(calibrate(&mut rig, link, config)?);
+        }
+        let camera = LaggedCamera::new(camera, LatencyModel::default().camera_ms);
+        let mut rig = LiveRig::new(
+            camera,
+            link.history()?,
+            state,
+            controller.tracking.max_age_ms,
+        )
+        .calibrated(nominal);
+        move_to_start(&mut rig, link, start)?;
+        return Ok(calibrate(&mut rig, link, config)?);
+    }
+    if virtual_clock {
+        anyhow::bail!(
+            "{}: arm.sim.pacing = \"virtual\": a camera that is not simulated needs the controller on the wall clock",
+            args.config.display()
+        );
+    }
+    let (camera, _) = open_camera(
+        args.camera,
+        args.from.as_deref(),
+        args.hand_eye.as_deref(),
+        args.rate_hz,
+    )?;
+    let mut rig = LiveRig::new(
+        camera,
+        link.history()?,
+        state,
+        controller.tracking.max_age_ms,
+    );
+    Ok(calibrate(&mut rig, link, config)?)
+}
+
+/// Where the simulated operator brings the hand: the camera (as mounted at `nominal`) 32 cm
+/// from the body `name` of `camera`'s world, looking at it.
+#[cfg(feature = "sim")]
+fn sim_start(
+    camera: &osil_sim::SimCamera,
+    name: &str,
+    nominal: &nalgebra::Isometry3<f64>,
+) -> anyhow::Result<nalgebra::Isometry3<f64>> {
+    let world = camera.world();
+    let body = world.body_index(name).with_context(|| {
+        let names: Vec<_> = world.bodies.iter().map(|b| b.name.as_str()).collect();
+        format!("--start-at {name:?}: the scene has {}", names.join(", "))
+    })?;
+    let (centre, _) = world.bodies[body].bounding_sphere();
+    Ok(osil_sim::camera::looking_at(&centre, 0.32, nominal))
+}
+
+/// Moves the arm to `start`, if there is one, and waits until it is there.
+#[cfg(feature = "sim")]
+fn move_to_start(
+    rig: &mut dyn perception_sidecar::run::Rig,
+    link: &mut SidecarLink,
+    start: Option<nalgebra::Isometry3<f64>>,
+) -> anyhow::Result<()> {
+    let Some(pose) = start else { return Ok(()) };
+    let seq = link.goto(0, &pose)?;
+    let phases = [osil_shared::ipc::Phase::Done];
+    if let Err(f) =
+        perception_sidecar::run::rig::await_command(rig, link, seq, &phases, 20_000_000_000)?
+    {
+        anyhow::bail!("moving to the start pose: {f:?}");
+    }
+    Ok(())
+}
+
+/// Prints the views' residuals, the conditioning and the result (or all of it as JSON).
+fn report(args: &CalibrateArgs, c: &Calibration) -> anyhow::Result<()> {
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(c)?);
+        return Ok(());
+    }
+    for v in &c.views {
+        match (&v.residual, &v.unused) {
+            (Some(r), _) => println!(
+                "view {:2}: turned {:5.1}°, fitness {:.2}, residual {:.2} mm / {:.3}°",
+                v.index,
+                v.turn_deg,
+                v.fitness.unwrap_or(0.0),
+                r.mm,
+                r.deg
+            ),
+            (None, Some(why)) => println!("view {:2}: not used: {why}", v.index),
+            (None, None) => println!("view {:2}: the reference", v.index),
+        }
+    }
+    let k = &c.conditioning;
+    println!(
+        "conditioning: largest turn {:.1}°, axis spread {:.2} / {:.2}",
+        k.max_rotation_deg, k.second_axis, k.third_axis
+    );
+    println!(
+        "T_ee_cam {:.1} mm / {:.2}° from the nominal; written to {}",
+        c.from_nominal.mm,
+        c.from_nominal.deg,
+        args.out.display()
+    );
+    Ok(())
+}
