@@ -7,7 +7,7 @@ visits with the nominal calibration, runs `perception_sidecar calibrate --json` 
 `rt_controller serve` on the virtual clock, and prints the result's distance from the truth
 (and the nominal's) as a Markdown table, with the residuals and the conditioning.
 
-    python3 scripts/calibration_table.py [--bin target/release] [--out DIR]
+    python3 scripts/calibration_table.py [--bin target/release] [--out DIR] [--objects TASK:BODY,...] [--calibrate-args "..."]
 
 Exit 1 if any calibration lands farther than 1 mm / 0.2 deg from its truth.
 """
@@ -24,7 +24,7 @@ import time
 OBJECTS = [
     ("stack_blocks", "red_block"),
     ("wipe", "eraser"),
-    ("pick_screwdriver", "screwdriver"),
+    ("press_button", "button"),
 ]
 
 # (translation in mm, rotation axis, rotation in degrees), applied on the nominal's right.
@@ -89,7 +89,10 @@ def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--bin", default="target/release")
     p.add_argument("--out", default=None)
+    p.add_argument("--calibrate-args", default="", help="more arguments for calibrate (e.g. \"--poses 24\")")
+    p.add_argument("--objects", default=None, help="TASK:BODY,... (default: %s)" % ",".join(f"{t}:{b}" for t, b in OBJECTS))
     args = p.parse_args()
+    objects = [tuple(o.split(":")) for o in args.objects.split(",")] if args.objects else OBJECTS
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = args.out or tempfile.mkdtemp(prefix="osil-calibration-")
     os.makedirs(out, exist_ok=True)
@@ -99,7 +102,7 @@ def main():
         truth = matmul(nominal, transform(rotation(axis, deg), [c / 1e3 for c in t_mm]))
         truth_file = os.path.join(out, f"truth_{k}.json")
         json.dump({"version": 1, "T_ee_cam": truth}, open(truth_file, "w"))
-        for task, body in OBJECTS:
+        for task, body in objects:
             instance = f"calib-{os.getpid()}-{k}-{body}"
             config = os.path.join(out, f"{instance}.toml")
             open(config, "w").write(controller_config(repo, instance))
@@ -112,7 +115,7 @@ def main():
                 run = subprocess.run(
                     [os.path.join(args.bin, "perception_sidecar"), "calibrate", "--config", config,
                      "--camera", "sim", "--task", task, "--start-at", body, "--sim-hand-eye", truth_file,
-                     "--out", result, "--json"],
+                     "--out", result, "--json"] + args.calibrate_args.split(),
                     capture_output=True, text=True)
                 seconds = time.time() - started
             finally:

@@ -26,20 +26,17 @@ pub fn wrist_camera() -> Isometry3<f64> {
 }
 
 /// The hand pose `O_T_EE` that puts a camera mounted at `t_ee_cam` `distance` from `target`
-/// (a world point), looking at it from above and from the robot's side, 30° off the vertical
-/// (the image's x toward the robot): how an operator brings the camera to an object.
-pub fn looking_at(
-    target: &Point3<f64>,
-    distance: f64,
-    t_ee_cam: &Isometry3<f64>,
-) -> Isometry3<f64> {
-    let tilt = 30f64.to_radians();
-    // From the target toward the camera: up, and back toward the robot base (−x).
-    let back = Vector3::new(-tilt.sin(), 0.0, tilt.cos());
+/// (a world point), looking at it from above and from the robot's side, 40° off the vertical
+/// and 45° to the left, so that a box shows three faces (its top and two sides): how an
+/// operator brings the camera to an object to calibrate on.
+pub fn looking_at(target: &Point3<f64>, distance: f64, t_ee_cam: &Isometry3<f64>) -> Isometry3<f64> {
+    let (tilt, side) = (40f64.to_radians(), 45f64.to_radians());
+    // From the target toward the camera: up, back toward the robot base (−x), to the left.
+    let back = Vector3::new(-tilt.sin() * side.cos(), tilt.sin() * side.sin(), tilt.cos());
     let eye = target + back * distance;
-    // The camera looks along its z at the target, its x toward the robot, its y along world y.
+    // The camera looks along its z at the target, its x level.
     let z = -back;
-    let x = Vector3::y().cross(&z).normalize();
+    let x = Vector3::z().cross(&z).normalize();
     let y = z.cross(&x);
     let rotation =
         UnitQuaternion::from_rotation_matrix(&Rotation3::from_basis_unchecked(&[x, y, z]));

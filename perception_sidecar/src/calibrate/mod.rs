@@ -49,6 +49,8 @@ pub struct CalibrationConfig {
     pub workspace: WorkspaceBox,
     /// The registration's settings.
     pub align: AlignConfig,
+    /// Keep every view here as `<view>.color.png|.depth.png` (for audit).
+    pub save_frames: Option<PathBuf>,
 }
 
 /// Why a calibration could not be made.
@@ -74,6 +76,9 @@ pub enum CalibrationError {
     /// The motions cannot give `X`.
     #[error(transparent)]
     Solve(#[from] SolveError),
+    /// A view could not be kept.
+    #[error(transparent)]
+    SaveFrame(#[from] osil_shared::file_error::FileError),
     /// A solution that does not explain the views.
     #[error("the solution leaves view {view} {mm:.1} mm / {deg:.2}° off (at most {MAX_RESIDUAL_MM} mm / {MAX_RESIDUAL_DEG}°): the object moved between views, or its shape does not pin its pose — calibrate on another object (one with corners, not a ball)")]
     PoorFit {
@@ -146,6 +151,7 @@ pub fn calibrate(
     let start = await_rest(rig, link, REST_TIMEOUT_NS)?;
     let home = pose_of(&start.o_t_ee_c)?;
     let (first, at0) = rig.capture(link)?;
+    keep(config, 0, &first)?;
     let localizer = config.align.build_localizer()?;
     let reference = Reference::new(&first, &at0, rig, localizer.as_ref(), config)?;
     let targets = visit_poses(
@@ -168,6 +174,7 @@ pub fn calibrate(
     for (i, target_pose) in targets.iter().enumerate() {
         go_to(rig, link, target_pose, i + 1)?;
         let (frame, at) = rig.capture(link)?;
+        keep(config, i + 1, &frame)?;
         let (view, motion) = reference.view(i + 1, &frame, &pose_of(&at.o_t_ee)?, config);
         if let Some(m) = motion {
             motions.push((views.len(), m));
@@ -364,6 +371,20 @@ fn solve_without_outliers(
             used,
         });
     }
+}
+
+/// Keeps view `index` in the configured directory, if there is one.
+fn keep(
+    config: &CalibrationConfig,
+    index: usize,
+    frame: &RgbdFrame,
+) -> Result<(), CalibrationError> {
+    if let Some(dir) = &config.save_frames {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| osil_shared::file_error::FileError::new(dir, e))?;
+        frame.save(&dir.join(index.to_string()))?;
+    }
+    Ok(())
 }
 
 /// Moves to `pose` (view `index`) and waits until the arm rests there.

@@ -31,7 +31,7 @@ impl Default for VisitPlan {
     fn default() -> Self {
         Self {
             poses: 12,
-            rotation_deg: 15.0,
+            rotation_deg: 20.0,
             translation_m: 0.02,
         }
     }
@@ -110,12 +110,13 @@ mod tests {
         let mut axes = Vec::new();
         for pose in &poses {
             let t_o_cam = pose * t_ee_cam;
-            // The object stays near the optical axis (within the 2 cm shift and its turn).
+            // The object stays near the optical axis (within the 2 cm shift and its turn);
+            // each turn is 16–20° (the full turn, or 0.8 of it about a diagonal axis).
             let seen = t_o_cam.inverse() * object;
             assert!(seen.x.hypot(seen.y) < 0.03, "{seen}");
             let turn = (t_o_ee0.inverse() * pose).rotation;
             assert!(
-                (turn.angle().to_degrees() - 13.5).abs() < 2.0,
+                (turn.angle().to_degrees() - 18.0).abs() < 2.5,
                 "{}",
                 turn.angle().to_degrees()
             );

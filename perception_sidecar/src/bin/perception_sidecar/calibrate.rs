@@ -68,6 +68,9 @@ pub struct CalibrateArgs {
     /// Registration settings (TOML, as for `align --config`).
     #[arg(long)]
     align_config: Option<PathBuf>,
+    /// Keep every view in this directory (`<view>.color.png|.depth.png`).
+    #[arg(long)]
+    save_frames: Option<PathBuf>,
     /// Where to write `T_ee_cam` (the `hand_eye.json` format).
     #[arg(long)]
     out: PathBuf,
@@ -91,6 +94,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         },
         workspace: controller.workspace,
         align,
+        save_frames: args.save_frames.clone(),
     };
     let mut link = SidecarLink::connect(&controller.link.instance)?;
     let state = link
