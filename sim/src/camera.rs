@@ -29,10 +29,18 @@ pub fn wrist_camera() -> Isometry3<f64> {
 /// (a world point), looking at it from above and from the robot's side, 40° off the vertical
 /// and 45° to the left, so that a box shows three faces (its top and two sides): how an
 /// operator brings the camera to an object to calibrate on.
-pub fn looking_at(target: &Point3<f64>, distance: f64, t_ee_cam: &Isometry3<f64>) -> Isometry3<f64> {
+pub fn looking_at(
+    target: &Point3<f64>,
+    distance: f64,
+    t_ee_cam: &Isometry3<f64>,
+) -> Isometry3<f64> {
     let (tilt, side) = (40f64.to_radians(), 45f64.to_radians());
     // From the target toward the camera: up, back toward the robot base (−x), to the left.
-    let back = Vector3::new(-tilt.sin() * side.cos(), tilt.sin() * side.sin(), tilt.cos());
+    let back = Vector3::new(
+        -tilt.sin() * side.cos(),
+        tilt.sin() * side.sin(),
+        tilt.cos(),
+    );
     let eye = target + back * distance;
     // The camera looks along its z at the target, its x level.
     let z = -back;
