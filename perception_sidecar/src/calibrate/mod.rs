@@ -14,7 +14,7 @@ use nalgebra::Isometry3;
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::config::WorkspaceBox;
 use osil_shared::frame::RgbdFrame;
-use osil_shared::ipc::{Phase, RobotState};
+use osil_shared::ipc::RobotState;
 use osil_shared::se3::{isometry_from_franka, isometry_to_rows};
 use serde::Serialize;
 
@@ -24,7 +24,7 @@ use crate::align::AlignError;
 use crate::link::SidecarLink;
 use crate::localize::{KeyframeObject, PreparedTarget, TargetLocalizer};
 use crate::models::runtime::ModelError;
-use crate::run::rig::{await_command, await_rest, Rig, RigError};
+use crate::run::rig::{await_rest, move_to, Rig, RigError};
 use poses::{visit_poses, VisitPlan};
 use solve::{residuals, Conditioning, Motion, Residual, SolveError};
 
@@ -394,8 +394,7 @@ fn go_to(
     pose: &Isometry3<f64>,
     index: usize,
 ) -> Result<(), CalibrationError> {
-    let seq = link.goto(0, pose).map_err(RigError::from)?;
-    if let Err(f) = await_command(rig, link, seq, &[Phase::Done], MOVE_TIMEOUT_NS)? {
+    if let Err(f) = move_to(rig, link, 0, pose, MOVE_TIMEOUT_NS)? {
         return Err(CalibrationError::Move {
             pose: index,
             why: format!("{f:?}"),

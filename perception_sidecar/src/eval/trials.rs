@@ -39,7 +39,7 @@ use crate::plan_dir::{LoadedPlan, PlanDirError};
 use crate::planner::offline::plan_offline;
 use crate::planner::PlanError;
 use crate::run::live_rig::LiveRig;
-use crate::run::rig::{await_command, Rig, RigError};
+use crate::run::rig::{await_command, move_to, Rig, RigError};
 use crate::run::SequencerError;
 use crate::run::{run_plan, Iteration, SequencerConfig, SubtaskOutcome, Update};
 
@@ -529,8 +529,7 @@ fn go_home(
             failure,
         });
     }
-    let seq = link.goto(0, pose)?;
-    if let Err(failure) = await_command(rig, link, seq, &[Phase::Done], HOME_TIMEOUT_NS)? {
+    if let Err(failure) = move_to(rig, link, 0, pose, HOME_TIMEOUT_NS)? {
         return Err(TrialsError::Home {
             what: "moving home",
             failure,

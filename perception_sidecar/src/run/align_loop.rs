@@ -24,7 +24,7 @@ use osil_shared::se3::{delta_ee_from_delta_cam, isometry_from_franka, isometry_f
 use super::config::{SequencerConfig, Update};
 use super::operator::{Approval, Extent, Motion};
 use super::outcome::{controller_failure, Failure, Iteration, SubtaskOutcome};
-use super::rig::{await_command, await_rest, Rig, RigError, STEP_NS};
+use super::rig::{await_command, await_rest, move_to, Rig, RigError, STEP_NS};
 use super::SequencerError;
 use crate::align::pipeline::{align_live, Alignment, LiveTarget, PreparedKeyframe, Prior};
 use crate::align::AlignError;
@@ -440,9 +440,8 @@ impl<'p> AlignLoop<'p> {
         if !rig.approve(&motion)?.goes() {
             return Ok(Some(Failure::Declined(motion.to_string())));
         }
-        let seq = link.goto(self.k as u32, pose)?;
         Ok(
-            await_command(rig, link, seq, &[Phase::Done], SEARCH_MOVE_TIMEOUT_NS)?
+            move_to(rig, link, self.k as u32, pose, SEARCH_MOVE_TIMEOUT_NS)?
                 .err()
                 .map(|f| controller_failure("looking for the target", f)),
         )

@@ -127,6 +127,20 @@ pub fn await_command(
     }
 }
 
+/// Sends the arm to `pose` (`O_T_EE`) for `subtask` and lets rig time pass until the
+/// controller reports the move done, a fault about it, or `timeout_ns` went by (as
+/// [`await_command`]).
+pub fn move_to(
+    rig: &mut dyn Rig,
+    link: &mut SidecarLink,
+    subtask: u32,
+    pose: &Isometry3<f64>,
+    timeout_ns: u64,
+) -> Result<Result<Status, CommandFailure>, RigError> {
+    let seq = link.goto(subtask, pose)?;
+    await_command(rig, link, seq, &[Phase::Done], timeout_ns)
+}
+
 /// Lets rig time pass until the arm rests: the commanded pose has not moved over the last
 /// step and the measured pose is within 0.5 mm of it; fails after `timeout_ns`.
 pub fn await_rest(

@@ -198,11 +198,7 @@ fn move_to_start(
     start: Option<nalgebra::Isometry3<f64>>,
 ) -> anyhow::Result<()> {
     let Some(pose) = start else { return Ok(()) };
-    let seq = link.goto(0, &pose)?;
-    let phases = [osil_shared::ipc::Phase::Done];
-    if let Err(f) =
-        perception_sidecar::run::rig::await_command(rig, link, seq, &phases, 20_000_000_000)?
-    {
+    if let Err(f) = perception_sidecar::run::rig::move_to(rig, link, 0, &pose, 20_000_000_000)? {
         anyhow::bail!("moving to the start pose: {f:?}");
     }
     Ok(())

@@ -173,7 +173,6 @@ struct Session {
     sequencer: SequencerConfig,
     settings: RunSettings,
     out: PathBuf,
-    speed_scale: f64,
     stop: Arc<AtomicBool>,
     started: Instant,
 }
@@ -204,7 +203,6 @@ impl Session {
             plan,
             sequencer,
             out,
-            speed_scale: args.speed_scale,
             stop,
             started: Instant::now(),
         })
@@ -337,13 +335,11 @@ fn drive<R: Rig>(
             session.plan.dir.display()
         );
     }
-    if session.speed_scale < 1.0 {
-        let seq = link.speed_scale(session.speed_scale)?;
+    let scale = session.settings.speed_scale;
+    if scale < 1.0 {
+        let seq = link.speed_scale(scale)?;
         if let Err(f) = await_command(rig, link, seq, &[Phase::Done], SETTING_TIMEOUT_NS)? {
-            anyhow::bail!(
-                "the controller did not take --speed-scale {}: {f:?}",
-                session.speed_scale
-            );
+            anyhow::bail!("the controller did not take --speed-scale {scale}: {f:?}");
         }
     }
     let localizer = session.sequencer.align.build_localizer()?;
