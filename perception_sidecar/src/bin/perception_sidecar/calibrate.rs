@@ -17,7 +17,9 @@ use perception_sidecar::link::SidecarLink;
 use perception_sidecar::run::live_rig::LiveRig;
 use perception_sidecar::run::preflight::check_serving;
 
-use crate::camera_arg::{open_camera, CameraChoice};
+use crate::camera_arg::CameraArgs;
+#[cfg(feature = "sim")]
+use crate::camera_arg::CameraChoice;
 
 /// `calibrate`'s arguments.
 #[derive(Args)]
@@ -25,21 +27,8 @@ pub struct CalibrateArgs {
     /// The serving controller's config (its [link] instance and workspace).
     #[arg(long)]
     config: PathBuf,
-    /// The camera.
-    #[cfg_attr(feature = "sim", arg(long, value_enum, default_value_t = CameraChoice::Sim))]
-    #[cfg_attr(not(feature = "sim"), arg(long, value_enum))]
-    camera: CameraChoice,
-    /// The recording a `bag` or `replay` camera plays.
-    #[arg(long)]
-    from: Option<PathBuf>,
-    /// The nominal calibration the visits are planned with (the mount's drawing; needed for
-    /// `realsense` and `bag`, the simulated camera's nominal mount otherwise).
-    #[arg(long)]
-    hand_eye: Option<PathBuf>,
-    /// With `--camera sim`: the true `T_ee_cam` the simulated camera is mounted at.
-    #[cfg(feature = "sim")]
-    #[arg(long)]
-    sim_hand_eye: Option<PathBuf>,
+    #[command(flatten)]
+    source: CameraArgs,
     /// With `--camera sim`: the scene the camera looks at.
     #[cfg(feature = "sim")]
     #[arg(long, default_value = "stack_blocks")]
@@ -49,13 +38,6 @@ pub struct CalibrateArgs {
     #[cfg(feature = "sim")]
     #[arg(long)]
     start_at: Option<String>,
-    /// With `--camera sim`: seed of the scene's randomisation and the sensor noise.
-    #[cfg(feature = "sim")]
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// The live camera's frame rate.
-    #[arg(long, default_value_t = 30.0)]
-    rate_hz: f64,
     /// Poses to visit besides the first.
     #[arg(long, default_value_t = VisitPlan::default().poses)]
     poses: usize,
@@ -124,13 +106,11 @@ fn solve(
     virtual_clock: bool,
 ) -> anyhow::Result<Calibration> {
     #[cfg(feature = "sim")]
-    if args.camera == CameraChoice::Sim {
-        use crate::sim_camera::{hand_eye_or_nominal, mounted_camera};
+    if args.source.camera == CameraChoice::Sim {
         use perception_sidecar::eval::lagged_camera::LaggedCamera;
         use perception_sidecar::eval::sim_rig::{LatencyModel, SimRig};
         let task = crate::args::task_named(&args.task)?;
-        let camera = mounted_camera(task, args.seed, &state, args.sim_hand_eye.as_deref())?;
-        let nominal = hand_eye_or_nominal(args.hand_eye.as_deref())?;
+        let (camera, nominal) = args.source.sim_camera(task, &state)?;
         let start = match &args.start_at {
             Some(name) => Some(sim_start(&camera, name, &nominal)?),
             None => None,
@@ -158,12 +138,7 @@ fn solve(
             args.config.display()
         );
     }
-    let (camera, _) = open_camera(
-        args.camera,
-        args.from.as_deref(),
-        args.hand_eye.as_deref(),
-        args.rate_hz,
-    )?;
+    let (camera, _) = args.source.open()?;
     let mut rig = LiveRig::new(
         camera,
         link.history()?,

@@ -2,7 +2,7 @@
 //! `--from` and `--hand-eye`. The simulated camera needs a world, which each command makes
 //! its own way, so it is opened by the caller.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use osil_shared::demo::HandEyeFile;
@@ -22,6 +22,61 @@ pub enum CameraChoice {
     Bag,
     /// A live RealSense (with `--hand-eye`; a build with `--features realsense`).
     Realsense,
+}
+
+/// The camera options `run` and `calibrate` share.
+#[derive(clap::Args)]
+pub struct CameraArgs {
+    /// The camera.
+    #[cfg_attr(feature = "sim", arg(long, value_enum, default_value_t = CameraChoice::Sim))]
+    #[cfg_attr(not(feature = "sim"), arg(long, value_enum))]
+    pub camera: CameraChoice,
+    /// The recording a `bag` or `replay` camera plays.
+    #[arg(long)]
+    pub from: Option<PathBuf>,
+    /// The hand-eye calibration `T_ee_cam` (`hand_eye.json`, or a bare 4×4 JSON matrix):
+    /// needed for `realsense` and `bag`; for `sim` and `replay` it replaces the camera's own
+    /// (`calibrate` plans its visits with it: the nominal one).
+    #[arg(long)]
+    pub hand_eye: Option<PathBuf>,
+    /// With `--camera sim`: mount the simulated camera at this true `T_ee_cam` (the nominal
+    /// mount otherwise), so that the calibration used can differ from the truth.
+    #[cfg(feature = "sim")]
+    #[arg(long)]
+    pub sim_hand_eye: Option<PathBuf>,
+    /// With `--camera sim`: seed of the scene's randomisation and the sensor noise (0: the
+    /// scene as demonstrated).
+    #[cfg(feature = "sim")]
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// The live camera's frame rate.
+    #[arg(long, default_value_t = 30.0)]
+    pub rate_hz: f64,
+}
+
+impl CameraArgs {
+    /// The camera these options name, when it is not the simulated one.
+    pub fn open(&self) -> anyhow::Result<(Box<dyn FrameSource>, String)> {
+        open_camera(
+            self.camera,
+            self.from.as_deref(),
+            self.hand_eye.as_deref(),
+            self.rate_hz,
+        )
+    }
+
+    /// The simulated camera looking at `task`'s scene with the arm in `state`, mounted at
+    /// `--sim-hand-eye`, and the calibration the command uses (`--hand-eye`, or the nominal).
+    #[cfg(feature = "sim")]
+    pub fn sim_camera(
+        &self,
+        task: osil_sim::Task,
+        state: &osil_shared::ipc::RobotState,
+    ) -> anyhow::Result<(osil_sim::SimCamera, nalgebra::Isometry3<f64>)> {
+        use crate::sim_camera::{hand_eye_or_nominal, mounted_camera};
+        let camera = mounted_camera(task, self.seed, state, self.sim_hand_eye.as_deref())?;
+        Ok((camera, hand_eye_or_nominal(self.hand_eye.as_deref())?))
+    }
 }
 
 /// A camera that is not the simulated one: `choice` with its recording `from`, the camera's

@@ -29,7 +29,9 @@ use perception_sidecar::run::preflight::{check_camera, check_hand_eye, check_ser
 use perception_sidecar::run::rig::await_command;
 use perception_sidecar::run::{run_plan_into, Rig, SequencerConfig, SubtaskOutcome, Update};
 
-use crate::camera_arg::{open_camera, CameraChoice};
+use crate::camera_arg::CameraArgs;
+#[cfg(feature = "sim")]
+use crate::camera_arg::CameraChoice;
 
 /// `--update`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -125,29 +127,8 @@ pub struct RunArgs {
     /// pacing = "virtual" means the virtual clock and the simulated rig).
     #[arg(long)]
     config: PathBuf,
-    /// The camera.
-    #[cfg_attr(feature = "sim", arg(long, value_enum, default_value_t = CameraChoice::Sim))]
-    #[cfg_attr(not(feature = "sim"), arg(long, value_enum))]
-    camera: CameraChoice,
-    /// The recording a `bag` or `replay` camera plays.
-    #[arg(long)]
-    from: Option<PathBuf>,
-    /// The hand-eye calibration `T_ee_cam` (`hand_eye.json`, or a bare 4×4 JSON matrix):
-    /// needed for `realsense` and `bag`; for `sim` and `replay` it replaces the camera's own.
-    #[arg(long)]
-    hand_eye: Option<PathBuf>,
-    /// With `--camera sim`: mount the simulated camera at this true `T_ee_cam` (the nominal
-    /// mount otherwise), so that the run's calibration can differ from the truth.
-    #[cfg(feature = "sim")]
-    #[arg(long)]
-    sim_hand_eye: Option<PathBuf>,
-    /// With `--camera sim`: seed of the scene's randomisation (0: the scene as demonstrated).
-    #[cfg(feature = "sim")]
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// The live camera's frame rate.
-    #[arg(long, default_value_t = 30.0)]
-    rate_hz: f64,
+    #[command(flatten)]
+    source: CameraArgs,
     /// Where the evidence goes: report.json, convergence.png, frames/ (default
     /// runs/<unix time>).
     #[arg(long)]
@@ -193,7 +174,11 @@ impl Session {
             settings: RunSettings {
                 plan: args.plan.display().to_string(),
                 camera: String::new(),
-                hand_eye: args.hand_eye.as_ref().map(|p| p.display().to_string()),
+                hand_eye: args
+                    .source
+                    .hand_eye
+                    .as_ref()
+                    .map(|p| p.display().to_string()),
                 hand_eye_checked: false,
                 update: sequencer.update,
                 align_only: args.align_only,
@@ -236,7 +221,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<bool> {
     let virtual_clock =
         controller.arm.backend == Backend::Mock && controller.arm.sim.pacing == Pacing::Virtual;
     #[cfg(feature = "sim")]
-    if args.camera == CameraChoice::Sim {
+    if args.source.camera == CameraChoice::Sim {
         return sim::run(args, session, &controller, link, state, virtual_clock);
     }
     if virtual_clock {
@@ -245,19 +230,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<bool> {
             args.config.display()
         );
     }
-    let (camera, _) = open_camera(
-        args.camera,
-        args.from.as_deref(),
-        args.hand_eye.as_deref(),
-        args.rate_hz,
-    )?;
+    let (camera, _) = args.source.open()?;
     let mut rig = LiveRig::new(
         camera,
         link.history()?,
         state,
         controller.tracking.max_age_ms,
     );
-    if let Some(path) = &args.hand_eye {
+    if let Some(path) = &args.source.hand_eye {
         rig = rig.calibrated(HandEyeFile::load(path)?);
     }
     let mut rig = attend(rig, args.confirm, &session.stop);
@@ -452,8 +432,6 @@ mod sim {
     use perception_sidecar::eval::lagged_camera::LaggedCamera;
     use perception_sidecar::eval::sim_rig::SimRig;
 
-    use crate::sim_camera::{hand_eye_or_nominal, mounted_camera};
-
     /// Runs the plan with the simulated camera: on the virtual clock through the simulated
     /// rig, on the wall clock through the live rig (which does not know the camera is
     /// simulated); the world's task check is the verdict.
@@ -473,8 +451,7 @@ mod sim {
                 plan.plan.task
             )
         })?;
-        let camera = mounted_camera(task, args.seed, &state, args.sim_hand_eye.as_deref())?;
-        let calibration = hand_eye_or_nominal(args.hand_eye.as_deref())?;
+        let (camera, calibration) = args.source.sim_camera(task, &state)?;
         if virtual_clock {
             let rig = SimRig::on_virtual_clock(camera, state, args.sequencer.latency());
             let mut rig = rig.calibrated(calibration);
