@@ -21,6 +21,14 @@ done
 out=$(target/$profile/rt_controller --config config/mock.toml hold --seconds 0 2>&1 || true)
 echo "$out" | grep -q 'built without the `sim` feature' \
   || { echo "error: the deployment rt_controller did not refuse the mock backend: $out" >&2; exit 1; }
-target/$profile/perception_sidecar --help | grep -qE '^  (trials|teach|run) ' \
+# `run` and `calibrate` are deployment commands (a real camera, a real arm); only their
+# simulated camera goes, as do the commands that exist only in simulation.
+target/$profile/perception_sidecar --help | grep -qE '^  (trials|teach) ' \
   && { echo "error: the deployment perception_sidecar offers simulator commands" >&2; exit 1; }
+for cmd in "run PLAN" "calibrate --out FILE"; do
+  # shellcheck disable=SC2086 # the command and its required argument, split on purpose
+  out=$(target/$profile/perception_sidecar $cmd --config config/mock.toml --camera sim 2>&1 || true)
+  echo "$out" | grep -q "invalid value 'sim'" \
+    || { echo "error: the deployment perception_sidecar ${cmd%% *} accepts --camera sim: $out" >&2; exit 1; }
+done
 echo "deployment binaries: no simulator"

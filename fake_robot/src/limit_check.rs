@@ -1,6 +1,12 @@
 //! The check the Franka applies to every Cartesian command: velocity, acceleration and jerk
 //! by finite differences of consecutive commanded poses, against vector-norm limits.
 //!
+//! The differences are divided differences over the samples' own times (`k!·f[t₀…t_k]`), so
+//! on uneven sampling (a late cycle on a loaded machine: 1, 2, 1 ms) each estimate is still a
+//! weighted mean of the true derivative over its samples' span and never exceeds its peak;
+//! dividing by the latest spacing instead would read a jerk-limited motion as up to twice its
+//! jerk there.
+//!
 //! The simulated Panda raises reflexes from it; the controller's tests use it to prove the
 //! controller never exceeds its configured limits.
 
@@ -58,13 +64,20 @@ struct Derivatives {
     acceleration: Vector3<f64>,
 }
 
+/// The time spans a new sample's acceleration and jerk differences divide by (s).
+struct Spacing {
+    acceleration: f64,
+    jerk: f64,
+}
+
 /// Finite-difference monitor of a command stream (allocation-free).
 #[derive(Debug, Clone)]
 pub struct FiniteDifferenceMonitor {
     limits: CartesianLimits,
     relative_tolerance: f64,
     last_pose: Isometry3<f64>,
-    last_dt: f64,
+    /// The two spacings before the newest one (s), newest first.
+    last_dts: [f64; 2],
     translation: Derivatives,
     rotation: Derivatives,
 }
@@ -76,7 +89,7 @@ impl FiniteDifferenceMonitor {
             limits,
             relative_tolerance,
             last_pose: *pose,
-            last_dt: 0.001,
+            last_dts: [0.001; 2],
             translation: Derivatives::default(),
             rotation: Derivatives::default(),
         }
@@ -89,20 +102,24 @@ impl FiniteDifferenceMonitor {
 
     /// Feeds the next command, `dt` seconds after the previous one.
     pub fn observe(&mut self, pose: &Isometry3<f64>, dt: f64) -> Result<(), LimitViolation> {
-        let spacing = 0.5 * (dt + self.last_dt);
+        // 2·f[t₀,t₁,t₂] = Δv / ((t₂ − t₀)/2); 6·f[t₀…t₃] = Δa / ((t₃ − t₀)/3).
+        let spacing = Spacing {
+            acceleration: (dt + self.last_dts[0]) / 2.0,
+            jerk: (dt + self.last_dts[0] + self.last_dts[1]) / 3.0,
+        };
         let linear = (pose.translation.vector - self.last_pose.translation.vector) / dt;
         let angular = (pose.rotation * self.last_pose.rotation.inverse()).scaled_axis() / dt;
-        let t = Self::advance(&mut self.translation, linear, spacing);
-        let r = Self::advance(&mut self.rotation, angular, spacing);
+        let t = Self::advance(&mut self.translation, linear, &spacing);
+        let r = Self::advance(&mut self.rotation, angular, &spacing);
         self.last_pose = *pose;
-        self.last_dt = dt;
+        self.last_dts = [dt, self.last_dts[0]];
         self.check(MotionPart::Translation, &t, &self.limits.translation)?;
         self.check(MotionPart::Rotation, &r, &self.limits.rotation)
     }
 
-    fn advance(d: &mut Derivatives, velocity: Vector3<f64>, spacing: f64) -> [f64; 3] {
-        let acceleration = (velocity - d.velocity) / spacing;
-        let jerk = (acceleration - d.acceleration) / spacing;
+    fn advance(d: &mut Derivatives, velocity: Vector3<f64>, spacing: &Spacing) -> [f64; 3] {
+        let acceleration = (velocity - d.velocity) / spacing.acceleration;
+        let jerk = (acceleration - d.acceleration) / spacing.jerk;
         d.velocity = velocity;
         d.acceleration = acceleration;
         [velocity.norm(), acceleration.norm(), jerk.norm()]
@@ -186,5 +203,48 @@ mod tests {
             (v.part, v.derivative),
             (MotionPart::Rotation, Derivative::Velocity)
         );
+    }
+
+    /// `x(t)` of a motion from rest under constant jerk `j` for `t ≤ t_switch`, then `−j`.
+    fn bang_bang(j: f64, t_switch: f64, t: f64) -> f64 {
+        let at = |t: f64| j * t.powi(3) / 6.0;
+        if t <= t_switch {
+            return at(t);
+        }
+        let d = t - t_switch;
+        let (v, a) = (j * t_switch.powi(2) / 2.0, j * t_switch);
+        at(t_switch) + v * d + a * d * d / 2.0 - j * d.powi(3) / 6.0
+    }
+
+    /// Samples `bang_bang(j, 50 ms, …)` for 0.1 s at the spacings `dts` (ms), repeated, into
+    /// a fresh monitor with a translation jerk limit of 100 m/s³.
+    fn sample(j: f64, dts: &[f64]) -> Result<(), LimitViolation> {
+        let mut limits = PANDA_LIMITS;
+        limits.translation.jerk = 100.0;
+        let mut m = FiniteDifferenceMonitor::new(&Isometry3::identity(), limits, 1e-6);
+        let mut t = 0.0;
+        for dt in dts.iter().cycle().map(|ms| ms * 1e-3) {
+            t += dt;
+            if t > 0.1 {
+                return Ok(());
+            }
+            m.observe(&Isometry3::translation(bang_bang(j, 0.05, t), 0.0, 0.0), dt)?;
+        }
+        unreachable!("the spacings repeat")
+    }
+
+    #[test]
+    fn late_cycles_do_not_make_a_jerk_limited_motion_look_jerkier() {
+        // A late cycle (2 or 3 ms between samples), also where the jerk turns from +J to −J.
+        for dts in [
+            [1.0, 1.0, 1.0],
+            [1.0, 2.0, 1.0],
+            [1.0, 3.0, 2.0],
+            [2.0, 1.0, 1.0],
+        ] {
+            sample(99.0, &dts).unwrap_or_else(|v| panic!("{dts:?}: {v:?}"));
+            let v = sample(110.0, &dts).unwrap_err();
+            assert_eq!(v.derivative, Derivative::Jerk, "{dts:?}");
+        }
     }
 }
