@@ -330,7 +330,7 @@ fn a_trial_runs_through_the_live_rig_on_the_wall_clock_with_frames_paired_at_the
 fn run_executes_a_plan_directory_against_a_serving_controller() {
     let _one = serial();
     let dir = scratch("run");
-    let (demo, plan) = (dir.join("demo"), dir.join("plan"));
+    let (demo, plan, out) = (dir.join("demo"), dir.join("plan"), dir.join("out"));
     for args in [
         vec![
             "teach",
@@ -357,11 +357,14 @@ fn run_executes_a_plan_directory_against_a_serving_controller() {
         controller.config.to_str().unwrap(),
         "--seed",
         "4",
+        "--out",
+        out.to_str().unwrap(),
     ]);
     let said = text(&run);
     assert!(run.status.success(), "{said}\n{}", controller.log_text());
     assert!(said.contains("press_button: success"), "{said}");
     assert!(said.contains("subtask 0 press "), "{said}");
+    assert!(out.join("report.json").is_file(), "{said}");
 }
 
 #[test]
