@@ -3,7 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use image::{GrayImage, ImageBuffer, Luma, RgbImage};
+use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+use image::{ExtendedColorType, GrayImage, ImageBuffer, ImageEncoder, Luma, RgbImage};
 
 use crate::file_error::FileError;
 
@@ -80,6 +81,27 @@ impl Mask {
     }
 }
 
+/// Writes `bytes` (samples in native byte order, as `image` takes them) as a PNG of `size` with fast
+/// compression and one fixed filter (the encoder's adaptive filtering costs more than the
+/// compression itself and saves little on camera images).
+fn write_png(
+    path: &Path,
+    bytes: &[u8],
+    (width, height): (u32, u32),
+    color: ExtendedColorType,
+) -> Result<(), FileError> {
+    let cannot = |e: &dyn std::fmt::Display| FileError::new(path, format!("cannot write: {e}"));
+    let file = std::fs::File::create(path).map_err(|e| cannot(&e))?;
+    let encoder = PngEncoder::new_with_quality(
+        std::io::BufWriter::new(file),
+        CompressionType::Fast,
+        FilterType::Paeth,
+    );
+    encoder
+        .write_image(bytes, width, height, color)
+        .map_err(|e| cannot(&e))
+}
+
 fn open(path: &Path) -> Result<image::DynamicImage, FileError> {
     if !path.exists() {
         return Err(FileError::new(path, "no such file"));
@@ -126,15 +148,23 @@ impl RgbdFrame {
         Ok(Self { color, depth })
     }
 
-    /// Writes the frame as `<stem>.color.png` + `<stem>.depth.png`.
+    /// Writes the frame as `<stem>.color.png` + `<stem>.depth.png`, with fast compression: a
+    /// recorder keeps up with the camera (30 frames a second) on one core.
     pub fn save(&self, stem: &Path) -> Result<(), FileError> {
         let (c, d) = stem_paths(stem);
-        self.color
-            .save(&c)
-            .map_err(|e| FileError::new(&c, format!("cannot write: {e}")))?;
-        self.depth
-            .save(&d)
-            .map_err(|e| FileError::new(&d, format!("cannot write: {e}")))
+        write_png(
+            &c,
+            self.color.as_raw(),
+            self.dimensions(),
+            ExtendedColorType::Rgb8,
+        )?;
+        let depth_bytes: Vec<u8> = self
+            .depth
+            .as_raw()
+            .iter()
+            .flat_map(|v| v.to_ne_bytes())
+            .collect();
+        write_png(&d, &depth_bytes, self.dimensions(), ExtendedColorType::L16)
     }
 
     /// Image width and height.
@@ -165,4 +195,25 @@ pub fn load_mask(path: &Path, width: u32, height: u32) -> Result<Mask, FileError
         return Err(FileError::new(path, "the mask is empty"));
     }
     Ok(mask)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_saved_frame_loads_back_pixel_for_pixel() {
+        let (w, h) = (37, 23);
+        let color = RgbImage::from_fn(w, h, |u, v| image::Rgb([u as u8, v as u8, (u * v) as u8]));
+        // Depths across the 16-bit range: both bytes of every sample matter.
+        let depth = DepthImage::from_fn(w, h, |u, v| Luma([(u * 1733 + v * 2851) as u16 ^ 0xA5C3]));
+        let frame = RgbdFrame { color, depth };
+        let dir = std::env::temp_dir().join(format!("osil-frame-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        frame.save(&dir.join("0")).unwrap();
+        let back = RgbdFrame::load(&dir.join("0")).unwrap();
+        assert_eq!(back.color, frame.color);
+        assert_eq!(back.depth, frame.depth);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -1,4 +1,4 @@
-//! The wrist camera's frame rate on one core: 640×480 colour + depth + labels of a tabletop
+//! The wrist camera's frame rate, on one thread and on every core: 640×480 colour + depth + labels of a tabletop
 //! with five bodies (blocks, a cup, a capsule and a compound two-part object) under a light
 //! with shadows, from a wrist-like viewpoint that moves a little every frame.
 //! `cargo bench -p osil-sim --bench render [-- --frames N]`
@@ -91,6 +91,31 @@ fn scene() -> World {
     world
 }
 
+/// Per-frame times (ms, sorted) of `frames` renders on `threads` threads, and a checksum of
+/// the labels (the same on any number of threads).
+fn measure(world: &World, frames: usize, threads: usize) -> (Vec<f64>, u64) {
+    let camera = CameraIntrinsics::d435_640x480();
+    let renderer = Renderer::new(&camera);
+    let sensor = DepthModel::default();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool");
+    let mut ms = Vec::with_capacity(frames);
+    let mut checksum = 0u64;
+    for i in 0..frames {
+        let a = i as f64 * 0.01;
+        let eye = Vector3::new(0.05 * a.sin(), -0.25 + 0.02 * a.cos(), 0.35);
+        let pose = look_at(eye, Vector3::new(0.0, 0.0, 0.02));
+        let t = Instant::now();
+        let view = pool.install(|| renderer.render(world, &pose, &sensor, i as u64));
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+        checksum += view.labels.iter().map(|&l| u64::from(l)).sum::<u64>();
+    }
+    ms.sort_by(f64::total_cmp);
+    (ms, checksum)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let frames: usize = args
@@ -99,33 +124,25 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .and_then(|v| v.parse().ok())
         .unwrap_or(300);
-    let camera = CameraIntrinsics::d435_640x480();
-    let renderer = Renderer::new(&camera);
     let world = scene();
-    let sensor = DepthModel::default();
-    let mut ms = Vec::with_capacity(frames);
-    let mut checksum = 0u64;
-    for i in 0..frames {
-        let a = i as f64 * 0.01;
-        let eye = Vector3::new(0.05 * a.sin(), -0.25 + 0.02 * a.cos(), 0.35);
-        let pose = look_at(eye, Vector3::new(0.0, 0.0, 0.02));
-        let t = Instant::now();
-        let view = renderer.render(&world, &pose, &sensor, i as u64);
-        ms.push(t.elapsed().as_secs_f64() * 1e3);
-        checksum += view.labels.iter().map(|&l| u64::from(l)).sum::<u64>();
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    println!("render 640×480 (colour, depth, labels; 5 bodies, shadows), {frames} frames");
+    let mut medians = Vec::new();
+    for threads in [1, cores] {
+        let (ms, checksum) = measure(&world, frames, threads);
+        let q = |p: f64| ms[((ms.len() - 1) as f64 * p).round() as usize];
+        println!(
+            "  {threads} thread(s), per frame ms: p50 {:.2}  p90 {:.2}  p99 {:.2}  max {:.2}   →  {:.0} frames/s at the median (target ≥ 60)  (label checksum {checksum})",
+            q(0.5),
+            q(0.9),
+            q(0.99),
+            ms[ms.len() - 1],
+            1e3 / q(0.5)
+        );
+        medians.push(q(0.5));
     }
-    ms.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let q = |p: f64| ms[((ms.len() - 1) as f64 * p).round() as usize];
     println!(
-        "render 640×480 (colour, depth, labels; 5 bodies, shadows), {frames} frames, one thread"
+        "  {cores} threads against 1: {:.2}× the frame rate",
+        medians[0] / medians[1]
     );
-    println!(
-        "  per frame ms: p50 {:.2}  p90 {:.2}  p99 {:.2}  max {:.2}   →  {:.0} frames/s at the median (target ≥ 60)",
-        q(0.5),
-        q(0.9),
-        q(0.99),
-        ms[ms.len() - 1],
-        1e3 / q(0.5)
-    );
-    println!("  (label checksum {checksum})");
 }

@@ -8,6 +8,7 @@ use osil_shared::camera::CameraIntrinsics;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
+use rayon::prelude::*;
 
 use super::world::{Surface, World};
 use osil_shared::frame::{DepthImage, Mask, RgbdFrame};
@@ -192,9 +193,9 @@ impl Renderer {
     /// Renders `world` seen from a camera at `t_world_cam` (optical frame), with depth
     /// spoilt by `depth` (random draws from `seed`).
     ///
-    /// Long because it is the renderer's per-pixel loop (primary ray, nearest hit, shading with the
-    /// shadow ray, the label, the depth sensor's model), in one body so the per-frame cost stays
-    /// visible and measurable.
+    /// Rows are cast in parallel (rayon, one task per row); every pixel depends only on the
+    /// scene, so the image is the same on any number of threads. The depth model's random
+    /// draws run after, in one pass in pixel order.
     pub fn render(
         &self,
         world: &World,
@@ -205,76 +206,18 @@ impl Renderer {
         let c = &self.camera;
         let (w, h) = (c.width as usize, c.height as usize);
         let parts = self.prepare(world, t_world_cam);
-        let r_wc = t_world_cam.rotation.to_rotation_matrix().into_inner();
-        let origin = t_world_cam.translation.vector;
-        let light = world.light;
         let mut color_bytes = vec![0u8; 3 * w * h];
         let mut z_exact = vec![0.0f64; w * h];
         let mut labels = vec![0u16; w * h];
-        let mut active: Vec<&FramePart> = Vec::with_capacity(parts.len());
-        for v in 0..h {
-            active.clear();
-            active.extend(
-                parts
-                    .iter()
-                    .filter(|p| (p.rect[1]..=p.rect[3]).contains(&(v as i64))),
-            );
-            let dy = (v as f64 - c.cy) / c.fy;
-            // Ray directions with z = 1 (a hit's parameter t is its depth), stepped along the row.
-            let mut d = Vector3::new(-c.cx / c.fx, dy, 1.0);
-            let mut d_world = r_wc * d;
-            let (du, du_world) = (1.0 / c.fx, r_wc.column(0) / c.fx);
-            for u in 0..w {
-                if u > 0 {
-                    d.x += du;
-                    d_world += du_world;
-                }
-                let mut best: Option<Hit> = None;
-                if d_world.z < -1e-12 {
-                    let z = -origin.z / d_world.z;
-                    if z > 0.0 {
-                        // On the plane exactly (rounding would flicker the checker at z = 0).
-                        let p = origin + d_world * z;
-                        best = Some(Hit {
-                            z,
-                            normal: Vector3::z(),
-                            color: world.table.color_at(&Vector3::new(p.x, p.y, 0.0)),
-                            label: 0,
-                        });
-                    }
-                }
-                for part in &active {
-                    if !(part.rect[0]..=part.rect[2]).contains(&(u as i64)) {
-                        continue;
-                    }
-                    let dl = part.cam_dir_to_part * d;
-                    if let Some((z, n)) = part.shape.intersect(&part.origin_in_part, &dl) {
-                        if best.as_ref().is_none_or(|b| z < b.z) {
-                            let local = part.origin_in_part + dl * z;
-                            best = Some(Hit {
-                                z,
-                                normal: part.part_to_world * n,
-                                color: part.surface.color_at(&local),
-                                label: part.body,
-                            });
-                        }
-                    }
-                }
-                let Some(hit) = best else { continue };
-                let i = v * w + u;
-                let p = origin + d_world * hit.z;
-                let lambert = hit.normal.dot(&light.toward).max(0.0);
-                let lit = lambert > 0.0
-                    && !Self::shadowed(&parts, &(p + hit.normal * 1e-4), &light.toward);
-                let shade = light.ambient + (1.0 - light.ambient) * if lit { lambert } else { 0.0 };
-                let rgb = &mut color_bytes[3 * i..3 * i + 3];
-                for (out, x) in rgb.iter_mut().zip(hit.color) {
-                    *out = (f64::from(x) * shade).min(255.0) as u8;
-                }
-                z_exact[i] = hit.z;
-                labels[i] = hit.label;
-            }
-        }
+        color_bytes
+            .par_chunks_mut(3 * w)
+            .zip(z_exact.par_chunks_mut(w))
+            .zip(labels.par_chunks_mut(w))
+            .enumerate()
+            .for_each_init(Vec::new, |active, (v, ((rgb, z), label))| {
+                let row = Row { v, rgb, z, label };
+                self.cast_row(world, &parts, t_world_cam, active, row);
+            });
         let depth_image = spoil_depth(&z_exact, w, h, c.depth_scale, depth, seed);
         let color = RgbImage::from_raw(c.width, c.height, color_bytes)
             .expect("the buffer has 3 bytes per pixel");
@@ -286,6 +229,111 @@ impl Renderer {
             labels,
         }
     }
+
+    /// Casts one image row: per pixel the primary ray, its nearest hit, Lambert shading with
+    /// the shadow ray, the body label and the exact depth (0 where the ray hits nothing).
+    /// `active` is scratch space for the parts whose screen rectangle spans the row.
+    fn cast_row<'p>(
+        &self,
+        world: &World,
+        parts: &'p [FramePart],
+        t_world_cam: &Isometry3<f64>,
+        active: &mut Vec<&'p FramePart>,
+        row: Row<'_>,
+    ) {
+        let c = &self.camera;
+        let r_wc = t_world_cam.rotation.to_rotation_matrix().into_inner();
+        let origin = t_world_cam.translation.vector;
+        let light = world.light;
+        let v = row.v;
+        active.clear();
+        active.extend(
+            parts
+                .iter()
+                .filter(|p| (p.rect[1]..=p.rect[3]).contains(&(v as i64))),
+        );
+        let dy = (v as f64 - c.cy) / c.fy;
+        // Ray directions with z = 1 (a hit's parameter t is its depth), stepped along the row.
+        let mut d = Vector3::new(-c.cx / c.fx, dy, 1.0);
+        let mut d_world = r_wc * d;
+        let (du, du_world) = (1.0 / c.fx, r_wc.column(0) / c.fx);
+        for u in 0..row.z.len() {
+            if u > 0 {
+                d.x += du;
+                d_world += du_world;
+            }
+            let Some(hit) = Self::nearest_hit(world, active, u, &origin, &d, &d_world) else {
+                continue;
+            };
+            let p = origin + d_world * hit.z;
+            let lambert = hit.normal.dot(&light.toward).max(0.0);
+            let lit =
+                lambert > 0.0 && !Self::shadowed(parts, &(p + hit.normal * 1e-4), &light.toward);
+            let shade = light.ambient + (1.0 - light.ambient) * if lit { lambert } else { 0.0 };
+            for (out, x) in row.rgb[3 * u..3 * u + 3].iter_mut().zip(hit.color) {
+                *out = (f64::from(x) * shade).min(255.0) as u8;
+            }
+            row.z[u] = hit.z;
+            row.label[u] = hit.label;
+        }
+    }
+
+    /// The nearest surface pixel `u`'s primary ray meets: the table plane or one of the
+    /// `active` parts. `d` is the ray's direction in the camera frame (z = 1), `d_world` in
+    /// the world frame, from the camera's `origin`.
+    fn nearest_hit(
+        world: &World,
+        active: &[&FramePart],
+        u: usize,
+        origin: &Vector3<f64>,
+        d: &Vector3<f64>,
+        d_world: &Vector3<f64>,
+    ) -> Option<Hit> {
+        let mut best: Option<Hit> = None;
+        if d_world.z < -1e-12 {
+            let z = -origin.z / d_world.z;
+            if z > 0.0 {
+                // On the plane exactly (rounding would flicker the checker at z = 0).
+                let p = origin + d_world * z;
+                best = Some(Hit {
+                    z,
+                    normal: Vector3::z(),
+                    color: world.table.color_at(&Vector3::new(p.x, p.y, 0.0)),
+                    label: 0,
+                });
+            }
+        }
+        for part in active {
+            if !(part.rect[0]..=part.rect[2]).contains(&(u as i64)) {
+                continue;
+            }
+            let dl = part.cam_dir_to_part * d;
+            if let Some((z, n)) = part.shape.intersect(&part.origin_in_part, &dl) {
+                if best.as_ref().is_none_or(|b| z < b.z) {
+                    let local = part.origin_in_part + dl * z;
+                    best = Some(Hit {
+                        z,
+                        normal: part.part_to_world * n,
+                        color: part.surface.color_at(&local),
+                        label: part.body,
+                    });
+                }
+            }
+        }
+        best
+    }
+}
+
+/// One image row's outputs, written by [`Renderer::cast_row`].
+struct Row<'a> {
+    /// The row's index from the top.
+    v: usize,
+    /// RGB, 3 bytes per pixel.
+    rgb: &'a mut [u8],
+    /// Exact depth per pixel (m; 0 = nothing hit).
+    z: &'a mut [f64],
+    /// Body label per pixel (see [`View::labels`]).
+    label: &'a mut [u16],
 }
 
 /// Applies the depth model to exact depths (0 = no surface) and quantises to sensor units.
