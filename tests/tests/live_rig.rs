@@ -1,9 +1,12 @@
 //! The live rig (the one a real arm runs on) against a serving controller on the wall clock:
 //! a frame is paired with the arm's pose at its exposure, not with the newest state; frames
 //! exposed before the arm came to rest, or older than the correction age limit, are passed
-//! over; a camera that stops is a named error. The camera here is a stand-in that stamps its
-//! frames a fixed lag before it hands them over, as a real camera's arrive.
+//! over; a camera that stops is a named error; a RealSense recording played as the camera
+//! (`run --camera bag`) pairs its frames, exposures and poses as they were recorded. The
+//! camera here is mostly a stand-in that stamps its frames a fixed lag before it hands them
+//! over, as a real camera's arrive.
 
+use std::path::Path;
 use std::time::Duration;
 
 use image::{ImageBuffer, RgbImage};
@@ -15,6 +18,7 @@ use osil_shared::frame_source::{CaptureError, FrameSource, TimedFrame};
 use osil_shared::ipc::{Phase, RobotState};
 use osil_tests::controller::{connect, measured, start_controller, ControllerProcess};
 use osil_tests::recorder::StateRecorder;
+use perception_sidecar::camera::bag::{BagRecording, BagSource};
 use perception_sidecar::link::SidecarLink;
 use perception_sidecar::run::live_rig::LiveRig;
 use perception_sidecar::run::rig::{Rig, RigError};
@@ -62,6 +66,11 @@ fn rig(link: &SidecarLink, lag_ms: u64, frames: usize) -> LiveRig<LaggingCamera>
         lag_ns: lag_ms * 1_000_000,
         frames,
     };
+    rig_on(camera, link, lag_ms)
+}
+
+/// The live rig on `camera`, once the link's history reaches `lag_ms` (and a little) back.
+fn rig_on<C: FrameSource>(camera: C, link: &SidecarLink, lag_ms: u64) -> LiveRig<C> {
     let history = link.history().unwrap();
     // The history must reach back past the camera's lag before the first frame (however
     // slowly a busy machine fills it).
@@ -154,4 +163,48 @@ fn a_camera_that_stops_sending_is_a_named_error() {
     assert!(rig.capture(&mut link).is_ok());
     let err = rig.capture(&mut link).unwrap_err();
     assert!(matches!(err, RigError::CameraEnded), "{err}");
+}
+
+#[test]
+fn a_played_recording_pairs_its_frames_exposures_and_poses_as_recorded() {
+    let bag = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../perception_sidecar/tests/fixtures/tiny_d435.bag");
+    let recorded = BagRecording::open(&bag).unwrap();
+    let controller = start_controller(|_| {});
+    let (mut link, recorder) = moving(&controller);
+    let source = BagSource::open(&bag, Isometry3::identity()).unwrap();
+    let mut rig = rig_on(source, &link, 0);
+    let mut taken = Vec::new();
+    for _ in &recorded.frames {
+        taken.push(rig.capture(&mut link).unwrap());
+    }
+    assert!(matches!(rig.capture(&mut link), Err(RigError::CameraEnded)));
+    std::thread::sleep(Duration::from_millis(50));
+    let states = recorder.finish();
+    let first_ns = taken[0].1.time_ns;
+    for ((stamp_s, frame), (got, at)) in recorded.frames.iter().zip(&taken) {
+        // The recorded frame, in the recorded order.
+        assert_eq!(got.color, frame.color);
+        assert_eq!(got.depth, frame.depth);
+        // Exposed as long after the first frame as recorded, and paired with the arm's pose
+        // then (interpolated in the history), not the newest one.
+        let after_ms = (at.time_ns - first_ns) as f64 / 1e6;
+        assert!(
+            (after_ms - stamp_s * 1e3).abs() < 1e-3,
+            "exposed {after_ms:.2} ms after the first, recorded {:.2} ms after",
+            stamp_s * 1e3
+        );
+        let truth = recorded_x_at(&states, at.time_ns);
+        assert!(
+            (at.o_t_ee[12] - truth).abs() < 0.2e-3,
+            "paired pose {:.2} mm off the recorded pose at its exposure",
+            (at.o_t_ee[12] - truth) * 1e3
+        );
+    }
+    let moved = taken.last().unwrap().1.o_t_ee[12] - taken[0].1.o_t_ee[12];
+    assert!(
+        moved.abs() > 2e-3,
+        "the arm moves {:.1} mm over the recording (else the poses prove nothing)",
+        moved * 1e3
+    );
 }
