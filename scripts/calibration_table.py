@@ -7,7 +7,11 @@ visits with the nominal calibration, runs `perception_sidecar calibrate --json` 
 `rt_controller serve` on the virtual clock, and prints the result's distance from the truth
 (and the nominal's) as a Markdown table, with the residuals and the conditioning.
 
-    python3 scripts/calibration_table.py [--bin target/release] [--out DIR] [--objects TASK:BODY,...] [--calibrate-args "..."]
+    python3 scripts/calibration_table.py [--bin target/release] [--out DIR] [--objects TASK:BODY,...] [--calibrate-args "..."] [--seeds 0,1,...]
+
+With --seeds, one table per seed (`calibrate --seed S`: the scene's randomisation and the sensor
+noise) and a summary over all of them: how many land within 1 mm / 0.2 deg, and the median,
+90th percentile and worst distance from the truth.
 
 Exit 1 if any calibration lands farther than 1 mm / 0.2 deg from its truth.
 """
@@ -91,13 +95,34 @@ def main():
     p.add_argument("--out", default=None)
     p.add_argument("--calibrate-args", default="", help="more arguments for calibrate (e.g. \"--poses 24\")")
     p.add_argument("--objects", default=None, help="TASK:BODY,... (default: %s)" % ",".join(f"{t}:{b}" for t, b in OBJECTS))
+    p.add_argument("--seeds", default=None, help="S,S,... : a table per seed and a summary over them")
     args = p.parse_args()
     objects = [tuple(o.split(":")) for o in args.objects.split(",")] if args.objects else OBJECTS
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = args.out or tempfile.mkdtemp(prefix="osil-calibration-")
+    if args.seeds is None:
+        errors = table(args, objects, repo, out, args.calibrate_args)
+    else:
+        errors = []
+        for seed in args.seeds.split(","):
+            print(f"\nseed {seed}:")
+            errors += table(args, objects, repo, os.path.join(out, f"seed{seed}"),
+                            f"--seed {seed} {args.calibrate_args}")
+        within = sum(1 for mm, deg in errors if mm <= 1.0 and deg <= 0.2)
+        q = lambda v, f: sorted(v)[min(len(v) - 1, int(len(v) * f))]
+        mms, degs = [e[0] for e in errors], [e[1] for e in errors]
+        print(f"\nover seeds {args.seeds}: {within}/{len(errors)} within 1 mm / 0.2°; "
+              f"from the truth p50 {q(mms, 0.5):.2f} mm / {q(degs, 0.5):.3f}°, "
+              f"p90 {q(mms, 0.9):.2f} mm / {q(degs, 0.9):.3f}°, worst {max(mms):.2f} mm / {max(degs):.3f}°")
+    return 0 if all(mm <= 1.0 and deg <= 0.2 for mm, deg in errors) else 1
+
+
+def table(args, objects, repo, out, calibrate_args):
+    """Calibrates every object on every truth into `out` and prints the table; each
+    calibration's (mm, deg) from its truth (inf for a refused one)."""
     os.makedirs(out, exist_ok=True)
     nominal = json.load(open(os.path.join(repo, "config/hand_eye_d435.json")))["T_ee_cam"]
-    rows, worst = [], (0.0, 0.0)
+    rows, errors = [], []
     for k, (t_mm, axis, deg) in enumerate(PERTURBATIONS):
         truth = matmul(nominal, transform(rotation(axis, deg), [c / 1e3 for c in t_mm]))
         truth_file = os.path.join(out, f"truth_{k}.json")
@@ -115,7 +140,7 @@ def main():
                 run = subprocess.run(
                     [os.path.join(args.bin, "perception_sidecar"), "calibrate", "--config", config,
                      "--camera", "sim", "--task", task, "--start-at", body, "--sim-hand-eye", truth_file,
-                     "--out", result, "--json"] + args.calibrate_args.split(),
+                     "--out", result, "--json"] + calibrate_args.split(),
                     capture_output=True, text=True)
                 seconds = time.time() - started
             finally:
@@ -123,7 +148,7 @@ def main():
                 ctl.wait()
             if run.returncode != 0:
                 rows.append(f"| {body} | {k} | refused: {run.stderr.strip()[:160]} | | | | |")
-                worst = (math.inf, math.inf)
+                errors.append((math.inf, math.inf))
                 continue
             c = json.loads(run.stdout)
             open(result.replace(".json", ".report.json"), "w").write(run.stdout)
@@ -135,12 +160,13 @@ def main():
             rows.append(
                 f"| {body} | {k} | {nmm:.1f} mm / {ndeg:.2f}° | {cmm:.2f} mm / {cdeg:.3f}° | **{mm:.2f} mm / {deg:.3f}°** "
                 f"| {len(res)} views, median residual {med:.2f} mm | {c['conditioning']['second_axis']:.2f} / {c['conditioning']['third_axis']:.2f} | {seconds:.0f} s |")
-            worst = (max(worst[0], mm), max(worst[1], deg))
+            errors.append((mm, deg))
     print("| object | truth | nominal from truth | closed form from truth | refined from truth | views | axis spread | time |")
     print("|---|---|---|---|---|---|---|---|")
     print("\n".join(rows))
+    worst = (max(e[0] for e in errors), max(e[1] for e in errors))
     print(f"\nworst: {worst[0]:.2f} mm / {worst[1]:.3f}° (outputs in {out})")
-    return 0 if worst[0] <= 1.0 and worst[1] <= 0.2 else 1
+    return errors
 
 
 if __name__ == "__main__":

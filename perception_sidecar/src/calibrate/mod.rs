@@ -3,7 +3,9 @@
 //! poses that turn the camera about it ([`poses`]); each view of the object is registered
 //! against the first with the project's own localiser and GICP ([`crate::align`]), which gives
 //! the camera's motion `B_i`, while the arm's states give the hand's `A_i`; `A·X = X·B` is
-//! solved for `X = T_ee_cam` ([`solve`]). A poor solution is refused, naming what to change.
+//! solved for `X = T_ee_cam` ([`solve`]); every view is then registered again from the
+//! motion that solution predicts, and solved again. A poor solution is refused, naming what
+//! to change.
 
 pub mod poses;
 pub mod solve;
@@ -39,6 +41,8 @@ const MAX_RESIDUAL_DEG: f64 = 1.0;
 /// A view whose residual is three times the median and this much more is an outlier.
 const OUTLIER_FLOOR_MM: f64 = 1.0;
 const OUTLIER_FLOOR_DEG: f64 = 0.2;
+/// Registrations of every view: from the nominal calibration, then from the solution.
+const REGISTRATION_PASSES: usize = 2;
 
 /// How a calibration runs.
 #[derive(Debug, Clone)]
@@ -161,7 +165,7 @@ pub fn calibrate(
         &config.visits,
         &config.workspace,
     );
-    let mut motions = Vec::new();
+    let mut captured = Vec::new();
     let mut views = vec![View {
         index: 0,
         fitness: Some(1.0),
@@ -175,14 +179,11 @@ pub fn calibrate(
         go_to(rig, link, target_pose, i + 1)?;
         let (frame, at) = rig.capture(link)?;
         keep(config, i + 1, &frame)?;
-        let (view, motion) = reference.view(i + 1, &frame, &pose_of(&at.o_t_ee)?, config);
-        if let Some(m) = motion {
-            motions.push((views.len(), m));
-        }
-        views.push(view);
+        captured.push((frame, pose_of(&at.o_t_ee)?));
+        views.push(reference.record(i + 1, &pose_of(&at.o_t_ee)?));
     }
     go_to(rig, link, &home, 0)?;
-    let solution = solve_without_outliers(motions, &mut views)?;
+    let solution = register_and_solve(&reference, &captured, &mut views, config)?;
     let apart = nominal.inverse() * solution.refined;
     Ok(Calibration {
         t_ee_cam: isometry_to_rows(&solution.refined),
@@ -194,6 +195,33 @@ pub fn calibrate(
         conditioning: Conditioning::of(&solution.used),
         views,
     })
+}
+
+/// Registers every `captured` view (its frame and hand pose; `views[k + 1]` is view `k`'s
+/// record) and solves for `X`: from the nominal calibration's guess (with the robust stage's
+/// scan of turned starts), then again from the first solution's prediction alone — a view
+/// that settled in a nearby wrong minimum of its registration the first time now starts at
+/// the one the other views agree on.
+fn register_and_solve(
+    reference: &Reference,
+    captured: &[(RgbdFrame, Isometry3<f64>)],
+    views: &mut [View],
+    config: &CalibrationConfig,
+) -> Result<Solution, CalibrationError> {
+    let mut solution: Option<Solution> = None;
+    for pass in 0..REGISTRATION_PASSES {
+        let start = solution.as_ref().map_or(reference.nominal, |s| s.refined);
+        let mut motions = Vec::new();
+        for (k, (frame, t_o_ee)) in captured.iter().enumerate() {
+            let view = &mut views[k + 1];
+            *view = reference.record(k + 1, t_o_ee);
+            if let Some(m) = reference.register_view(view, frame, &start, pass > 0, config) {
+                motions.push((k + 1, m));
+            }
+        }
+        solution = Some(solve_without_outliers(motions, views)?);
+    }
+    Ok(solution.expect("at least one pass"))
 }
 
 /// The first view: the object every other view is registered against, and the hand's pose.
@@ -238,17 +266,10 @@ impl<'l> Reference<'l> {
         })
     }
 
-    /// View `index`: `frame`, exposed with the hand at `t_o_ee`; its record, and its motion
-    /// if the object was registered in it.
-    fn view(
-        &self,
-        index: usize,
-        frame: &RgbdFrame,
-        t_o_ee: &Isometry3<f64>,
-        config: &CalibrationConfig,
-    ) -> (View, Option<Motion>) {
+    /// View `index`, exposed with the hand at `t_o_ee`, before it is registered.
+    fn record(&self, index: usize, t_o_ee: &Isometry3<f64>) -> View {
         let a = self.t_o_ee0.inverse() * t_o_ee;
-        let mut view = View {
+        View {
             index,
             fitness: None,
             turn_deg: a.rotation.angle().to_degrees(),
@@ -256,28 +277,44 @@ impl<'l> Reference<'l> {
             camera_motion: None,
             residual: None,
             unused: None,
-        };
-        // The nominal calibration's guess of the camera's motion: a start for the
-        // registration, which converges to the data from it.
+        }
+    }
+
+    /// Registers `view`'s `frame` against the first, starting from the camera motion that
+    /// the hand's and `x`, a hand-eye transform, predict; `predicted_only` keeps to that
+    /// start (no scan of turned starts: `x` is a solution the other views agree on). Writes
+    /// what it found into `view`; its motion if the object was registered.
+    fn register_view(
+        &self,
+        view: &mut View,
+        frame: &RgbdFrame,
+        x: &Isometry3<f64>,
+        predicted_only: bool,
+        config: &CalibrationConfig,
+    ) -> Option<Motion> {
+        let a = osil_shared::se3::isometry_from_rows(&view.hand_motion)
+            .expect("a hand motion is rigid");
         let prior = Prior {
-            live_to_keyframe: Some(self.nominal.inverse() * a * self.nominal),
+            live_to_keyframe: Some(x.inverse() * a * x),
             up: None,
         };
+        let mut align = config.align.clone();
+        align.robust.enabled &= !predicted_only;
         match self.register(
             frame,
             &prior,
-            config,
-            &PathBuf::from(format!("view {index}")),
+            &align,
+            &PathBuf::from(format!("view {}", view.index)),
         ) {
             Ok((delta_cam, fitness)) => {
                 let b = delta_cam.inverse();
                 view.fitness = Some(fitness);
                 view.camera_motion = Some(isometry_to_rows(&b));
-                (view, Some(Motion { a, b }))
+                Some(Motion { a, b })
             }
             Err(why) => {
                 view.unused = Some(why);
-                (view, None)
+                None
             }
         }
     }
@@ -288,7 +325,7 @@ impl<'l> Reference<'l> {
         &self,
         frame: &RgbdFrame,
         prior: &Prior,
-        config: &CalibrationConfig,
+        align: &AlignConfig,
         what: &Path,
     ) -> Result<(Isometry3<f64>, f64), String> {
         let object = self
@@ -305,7 +342,7 @@ impl<'l> Reference<'l> {
             &self.camera,
             target,
             prior,
-            &config.align,
+            align,
             what,
         )
         .map_err(|e| e.to_string())?;
