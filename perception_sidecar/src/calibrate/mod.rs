@@ -166,24 +166,14 @@ pub fn calibrate(
         &config.workspace,
     );
     let mut captured = Vec::new();
-    let mut views = vec![View {
-        index: 0,
-        fitness: Some(1.0),
-        turn_deg: 0.0,
-        hand_motion: isometry_to_rows(&Isometry3::identity()),
-        camera_motion: Some(isometry_to_rows(&Isometry3::identity())),
-        residual: None,
-        unused: None,
-    }];
     for (i, target_pose) in targets.iter().enumerate() {
         go_to(rig, link, target_pose, i + 1)?;
         let (frame, at) = rig.capture(link)?;
         keep(config, i + 1, &frame)?;
         captured.push((frame, pose_of(&at.o_t_ee)?));
-        views.push(reference.record(i + 1, &pose_of(&at.o_t_ee)?));
     }
     go_to(rig, link, &home, 0)?;
-    let solution = register_and_solve(&reference, &captured, &mut views, config)?;
+    let (solution, views) = register_and_solve(&reference, &captured, config)?;
     let apart = nominal.inverse() * solution.refined;
     Ok(Calibration {
         t_ee_cam: isometry_to_rows(&solution.refined),
@@ -197,31 +187,42 @@ pub fn calibrate(
     })
 }
 
-/// Registers every `captured` view (its frame and hand pose; `views[k + 1]` is view `k`'s
-/// record) and solves for `X`: from the nominal calibration's guess (with the robust stage's
-/// scan of turned starts), then again from the first solution's prediction alone — a view
-/// that settled in a nearby wrong minimum of its registration the first time now starts at
-/// the one the other views agree on.
+/// Registers every `captured` view (its frame and hand pose; view `k + 1`) and solves for
+/// `X`: from the nominal calibration's guess (with the robust stage's scan of turned starts),
+/// then again from the first solution's prediction alone — a view that settled in a nearby
+/// wrong minimum of its registration the first time now starts at the one the other views
+/// agree on. The last pass's solution and every view's record, the reference first.
 fn register_and_solve(
     reference: &Reference,
     captured: &[(RgbdFrame, Isometry3<f64>)],
-    views: &mut [View],
     config: &CalibrationConfig,
-) -> Result<Solution, CalibrationError> {
-    let mut solution: Option<Solution> = None;
+) -> Result<(Solution, Vec<View>), CalibrationError> {
+    let mut x = reference.nominal;
+    let mut last = None;
     for pass in 0..REGISTRATION_PASSES {
-        let start = solution.as_ref().map_or(reference.nominal, |s| s.refined);
+        let mut views = vec![View {
+            index: 0,
+            fitness: Some(1.0),
+            turn_deg: 0.0,
+            hand_motion: isometry_to_rows(&Isometry3::identity()),
+            camera_motion: Some(isometry_to_rows(&Isometry3::identity())),
+            residual: None,
+            unused: None,
+        }];
         let mut motions = Vec::new();
-        for (k, (frame, t_o_ee)) in captured.iter().enumerate() {
-            let view = &mut views[k + 1];
-            *view = reference.record(k + 1, t_o_ee);
-            if let Some(m) = reference.register_view(view, frame, &start, pass > 0, config) {
-                motions.push((k + 1, m));
+        for (frame, t_o_ee) in captured {
+            let index = views.len();
+            let (view, motion) = reference.view(index, frame, t_o_ee, &x, pass > 0, config);
+            if let Some(m) = motion {
+                motions.push((index, m));
             }
+            views.push(view);
         }
-        solution = Some(solve_without_outliers(motions, views)?);
+        let solution = solve_without_outliers(motions, &mut views)?;
+        x = solution.refined;
+        last = Some((solution, views));
     }
-    Ok(solution.expect("at least one pass"))
+    Ok(last.expect("at least one pass"))
 }
 
 /// The first view: the object every other view is registered against, and the hand's pose.
@@ -266,10 +267,21 @@ impl<'l> Reference<'l> {
         })
     }
 
-    /// View `index`, exposed with the hand at `t_o_ee`, before it is registered.
-    fn record(&self, index: usize, t_o_ee: &Isometry3<f64>) -> View {
+    /// View `index`: `frame`, exposed with the hand at `t_o_ee`, registered against the first
+    /// from the camera motion that the hand's and `x`, a hand-eye transform, predict;
+    /// `predicted_only` keeps to that start (no scan of turned starts: `x` is a solution the
+    /// other views agree on). Its record, and its motion if the object was registered.
+    fn view(
+        &self,
+        index: usize,
+        frame: &RgbdFrame,
+        t_o_ee: &Isometry3<f64>,
+        x: &Isometry3<f64>,
+        predicted_only: bool,
+        config: &CalibrationConfig,
+    ) -> (View, Option<Motion>) {
         let a = self.t_o_ee0.inverse() * t_o_ee;
-        View {
+        let mut view = View {
             index,
             fitness: None,
             turn_deg: a.rotation.angle().to_degrees(),
@@ -277,23 +289,7 @@ impl<'l> Reference<'l> {
             camera_motion: None,
             residual: None,
             unused: None,
-        }
-    }
-
-    /// Registers `view`'s `frame` against the first, starting from the camera motion that
-    /// the hand's and `x`, a hand-eye transform, predict; `predicted_only` keeps to that
-    /// start (no scan of turned starts: `x` is a solution the other views agree on). Writes
-    /// what it found into `view`; its motion if the object was registered.
-    fn register_view(
-        &self,
-        view: &mut View,
-        frame: &RgbdFrame,
-        x: &Isometry3<f64>,
-        predicted_only: bool,
-        config: &CalibrationConfig,
-    ) -> Option<Motion> {
-        let a = osil_shared::se3::isometry_from_rows(&view.hand_motion)
-            .expect("a hand motion is rigid");
+        };
         let prior = Prior {
             live_to_keyframe: Some(x.inverse() * a * x),
             up: None,
@@ -304,17 +300,17 @@ impl<'l> Reference<'l> {
             frame,
             &prior,
             &align,
-            &PathBuf::from(format!("view {}", view.index)),
+            &PathBuf::from(format!("view {index}")),
         ) {
             Ok((delta_cam, fitness)) => {
                 let b = delta_cam.inverse();
                 view.fitness = Some(fitness);
                 view.camera_motion = Some(isometry_to_rows(&b));
-                Some(Motion { a, b })
+                (view, Some(Motion { a, b }))
             }
             Err(why) => {
                 view.unused = Some(why);
-                None
+                (view, None)
             }
         }
     }
