@@ -107,6 +107,17 @@ fn recorded_x_at(states: &[RobotState], time_ns: u64) -> f64 {
     a.o_t_ee[12] + f * (b.o_t_ee[12] - a.o_t_ee[12])
 }
 
+/// `at`, the state a frame was paired with, is the recorded arm at its exposure (within
+/// 0.2 mm along the motion's x).
+fn assert_paired_at_exposure(states: &[RobotState], at: &RobotState) {
+    let truth = recorded_x_at(states, at.time_ns);
+    assert!(
+        (at.o_t_ee[12] - truth).abs() < 0.2e-3,
+        "paired pose {:.2} mm off the recorded pose at its exposure",
+        (at.o_t_ee[12] - truth) * 1e3
+    );
+}
+
 #[test]
 fn a_frame_is_paired_with_the_pose_at_its_exposure_not_the_newest_state() {
     let controller = start_controller(|_| {});
@@ -128,12 +139,7 @@ fn a_frame_is_paired_with_the_pose_at_its_exposure_not_the_newest_state() {
         "the arm moves {:.1} mm between exposure and hand-over (else this test proves nothing)",
         moved * 1e3
     );
-    let truth = recorded_x_at(&states, at.time_ns);
-    assert!(
-        (at.o_t_ee[12] - truth).abs() < 0.2e-3,
-        "paired pose {:.2} mm off the recorded pose at its exposure",
-        (at.o_t_ee[12] - truth) * 1e3
-    );
+    assert_paired_at_exposure(&states, &at);
 }
 
 #[test]
@@ -194,12 +200,7 @@ fn a_played_recording_pairs_its_frames_exposures_and_poses_as_recorded() {
             "exposed {after_ms:.2} ms after the first, recorded {:.2} ms after",
             stamp_s * 1e3
         );
-        let truth = recorded_x_at(&states, at.time_ns);
-        assert!(
-            (at.o_t_ee[12] - truth).abs() < 0.2e-3,
-            "paired pose {:.2} mm off the recorded pose at its exposure",
-            (at.o_t_ee[12] - truth) * 1e3
-        );
+        assert_paired_at_exposure(&states, at);
     }
     let moved = taken.last().unwrap().1.o_t_ee[12] - taken[0].1.o_t_ee[12];
     assert!(
