@@ -81,9 +81,9 @@ impl Mask {
     }
 }
 
-/// Writes `bytes` (samples in native byte order, as `image` takes them) as a PNG of `size` with fast
-/// compression and one fixed filter (the encoder's adaptive filtering costs more than the
-/// compression itself and saves little on camera images).
+/// Writes `bytes` (samples in native byte order, as `image` takes them) as a PNG of `size`
+/// with fast compression and one fixed filter (the encoder's adaptive filtering costs more
+/// than the compression itself and saves little on camera images).
 fn write_png(
     path: &Path,
     bytes: &[u8],
@@ -158,13 +158,8 @@ impl RgbdFrame {
             self.dimensions(),
             ExtendedColorType::Rgb8,
         )?;
-        let depth_bytes: Vec<u8> = self
-            .depth
-            .as_raw()
-            .iter()
-            .flat_map(|v| v.to_ne_bytes())
-            .collect();
-        write_png(&d, &depth_bytes, self.dimensions(), ExtendedColorType::L16)
+        let depth_bytes: &[u8] = bytemuck::cast_slice(self.depth.as_raw());
+        write_png(&d, depth_bytes, self.dimensions(), ExtendedColorType::L16)
     }
 
     /// Image width and height.

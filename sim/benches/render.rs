@@ -1,6 +1,7 @@
-//! The wrist camera's frame rate, on one thread and on every core: 640×480 colour + depth + labels of a tabletop
-//! with five bodies (blocks, a cup, a capsule and a compound two-part object) under a light
-//! with shadows, from a wrist-like viewpoint that moves a little every frame.
+//! The wrist camera's frame rate, on one thread and on every core: 640×480 colour + depth +
+//! labels of a tabletop with five bodies (blocks, a cup, a capsule and a compound two-part
+//! object) under a light with shadows, from a wrist-like viewpoint that moves a little every
+//! frame.
 //! `cargo bench -p osil-sim --bench render [-- --frames N]`
 
 use std::time::Instant;
