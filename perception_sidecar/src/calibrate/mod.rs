@@ -4,9 +4,11 @@
 //! against the first with the project's own localiser and GICP ([`crate::align`]), which gives
 //! the camera's motion `B_i`, while the arm's states give the hand's `A_i`; `A·X = X·B` is
 //! solved for `X = T_ee_cam` ([`solve`]); every view is then registered again from the
-//! motion that solution predicts, and solved again. A poor solution is refused, naming what
-//! to change.
+//! motion that solution predicts, and solved again; last, every pair of the views it kept is
+//! registered ([`pairs`]) and the solution refined over all of them. A poor solution is
+//! refused, naming what to change.
 
+pub mod pairs;
 pub mod poses;
 pub mod solve;
 
@@ -15,7 +17,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::Isometry3;
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::config::WorkspaceBox;
-use osil_shared::frame::RgbdFrame;
+use osil_shared::frame::{Mask, RgbdFrame};
 use osil_shared::ipc::RobotState;
 use osil_shared::se3::{isometry_from_franka, isometry_to_rows};
 use serde::Serialize;
@@ -27,6 +29,7 @@ use crate::link::SidecarLink;
 use crate::localize::{KeyframeObject, PreparedTarget, TargetLocalizer};
 use crate::models::runtime::ModelError;
 use crate::run::rig::{await_rest, move_to, Rig, RigError};
+use pairs::{register_pairs, PairView};
 use poses::{visit_poses, VisitPlan};
 use solve::{residuals, Conditioning, Motion, Residual, SolveError};
 
@@ -129,6 +132,10 @@ pub struct Calibration {
     pub t_ee_cam: [[f64; 4]; 4],
     /// Park and Martin's closed form, row-major.
     pub closed_form: [[f64; 4]; 4],
+    /// The refinement over the views' motions from the first view alone, row-major.
+    pub from_first_view: [[f64; 4]; 4],
+    /// The pairs of views registered against each other for the final refinement.
+    pub pairs: PairCount,
     /// How far the solution lies from the nominal calibration.
     pub from_nominal: Residual,
     /// How well the motions determine it.
@@ -173,11 +180,25 @@ pub fn calibrate(
         captured.push((frame, pose_of(&at.o_t_ee)?));
     }
     go_to(rig, link, &home, 0)?;
-    let (solution, views) = register_and_solve(&reference, &captured, config)?;
-    let apart = nominal.inverse() * solution.refined;
+    let (solution, mut views) = register_and_solve(&reference, &captured, config)?;
+    let joint = refine_over_pairs(
+        &reference,
+        &first,
+        &captured,
+        &views,
+        &solution.refined,
+        config,
+    );
+    let used = views.iter_mut().filter(|v| v.residual.is_some());
+    for (view, r) in used.zip(residuals(&solution.used, &joint.x)) {
+        view.residual = Some(r);
+    }
+    let apart = nominal.inverse() * joint.x;
     Ok(Calibration {
-        t_ee_cam: isometry_to_rows(&solution.refined),
+        t_ee_cam: isometry_to_rows(&joint.x),
         closed_form: isometry_to_rows(&solution.closed),
+        from_first_view: isometry_to_rows(&solution.refined),
+        pairs: joint.pairs,
         from_nominal: Residual {
             mm: apart.translation.vector.norm() * 1e3,
             deg: apart.rotation.angle().to_degrees(),
@@ -225,8 +246,90 @@ fn register_and_solve(
     Ok(last.expect("at least one pass"))
 }
 
+/// How many pairs of views the final refinement registered.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PairCount {
+    /// Registered and used.
+    pub used: usize,
+    /// That could not be registered.
+    pub failed: usize,
+    /// Registered, but left out as disagreeing with the rest.
+    pub left_out: usize,
+}
+
+/// The final refinement: `X` and the pairs it rests on.
+struct Joint {
+    x: Isometry3<f64>,
+    pairs: PairCount,
+}
+
+/// Every pair of the views the solution `x` kept (the first and those with a residual)
+/// registered against each other from `x`'s prediction, and `x` refined over all the pairs;
+/// `x` as it is when too few pairs register.
+fn refine_over_pairs(
+    reference: &Reference,
+    first: &RgbdFrame,
+    captured: &[(RgbdFrame, Isometry3<f64>)],
+    views: &[View],
+    x: &Isometry3<f64>,
+    config: &CalibrationConfig,
+) -> Joint {
+    let mut kept = Vec::new();
+    for view in views
+        .iter()
+        .filter(|v| v.index == 0 || v.residual.is_some())
+    {
+        let (frame, a, mask) = if view.index == 0 {
+            (first, Isometry3::identity(), reference.mask.clone())
+        } else {
+            let (frame, t_o_ee) = &captured[view.index - 1];
+            let Ok(mask) = reference.target.localize(frame, &reference.camera) else {
+                continue;
+            };
+            (frame, reference.t_o_ee0.inverse() * t_o_ee, mask)
+        };
+        let what = PathBuf::from(format!("view {}", view.index));
+        let Ok(keyframe) =
+            PreparedKeyframe::new(frame, &reference.camera, &mask, &config.align, &what)
+        else {
+            continue;
+        };
+        kept.push(PairView {
+            frame,
+            mask,
+            keyframe,
+            a,
+        });
+    }
+    let (motions, failed) = register_pairs(&kept, &reference.camera, x, &config.align);
+    let floor = Residual {
+        mm: OUTLIER_FLOOR_MM,
+        deg: OUTLIER_FLOOR_DEG,
+    };
+    if motions.len() < solve::MIN_MOTIONS {
+        return Joint {
+            x: *x,
+            pairs: PairCount {
+                used: 0,
+                failed,
+                left_out: motions.len(),
+            },
+        };
+    }
+    let (refined, left_out) = solve::refine_measured(&motions, x, floor);
+    Joint {
+        x: refined,
+        pairs: PairCount {
+            used: motions.len() - left_out,
+            failed,
+            left_out,
+        },
+    }
+}
+
 /// The first view: the object every other view is registered against, and the hand's pose.
 struct Reference<'l> {
+    mask: Mask,
     keyframe: PreparedKeyframe,
     target: Box<dyn PreparedTarget + 'l>,
     camera: CameraIntrinsics,
@@ -259,6 +362,7 @@ impl<'l> Reference<'l> {
             })
             .map_err(|e| CalibrationError::Localizer(e.to_string()))?;
         Ok(Self {
+            mask,
             keyframe,
             target,
             camera,

@@ -143,15 +143,22 @@ pub fn refine(motions: &[Motion], x: &Isometry3<f64>) -> Isometry3<f64> {
             });
         }
     }
+    refine_pairs(&pairs, x)
+}
+
+/// `x` refined by Gauss–Newton so that every pair's `A·X = X·B` holds as well as it can: the
+/// pairs as given, each its own measurement (a view registered against another, or composed
+/// from two views' motions).
+pub fn refine_pairs(pairs: &[Motion], x: &Isometry3<f64>) -> Isometry3<f64> {
     let mut x = *x;
     for _ in 0..REFINE_ITERATIONS {
-        let r = stacked_residual(&pairs, &x);
+        let r = stacked_residual(pairs, &x);
         let mut jacobian = DMatrix::zeros(r.len(), 6);
         let h = 1e-7;
         for k in 0..6 {
             let mut step = Vector6::zeros();
             step[k] = h;
-            let moved = stacked_residual(&pairs, &(x * exp(&step)));
+            let moved = stacked_residual(pairs, &(x * exp(&step)));
             jacobian.set_column(k, &((moved - &r) / h));
         }
         let Ok(delta) = jacobian.svd(true, true).solve(&(-&r), 1e-12) else {
@@ -164,6 +171,38 @@ pub fn refine(motions: &[Motion], x: &Isometry3<f64>) -> Isometry3<f64> {
         }
     }
     x
+}
+
+/// `x` refined over `pairs` measured directly, then again without the pairs whose residual
+/// lies beyond three times the median and `floor` (a registration that settled in a wrong
+/// minimum); the solution and how many pairs it left out.
+pub fn refine_measured(
+    pairs: &[Motion],
+    x: &Isometry3<f64>,
+    floor: Residual,
+) -> (Isometry3<f64>, usize) {
+    let first = refine_pairs(pairs, x);
+    let found = residuals(pairs, &first);
+    let median = |f: &dyn Fn(&Residual) -> f64| {
+        let mut v: Vec<f64> = found.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    let (mm, deg) = (
+        3.0 * median(&|r| r.mm) + floor.mm,
+        3.0 * median(&|r| r.deg) + floor.deg,
+    );
+    let kept: Vec<Motion> = pairs
+        .iter()
+        .zip(&found)
+        .filter(|(_, r)| r.mm <= mm && r.deg <= deg)
+        .map(|(p, _)| *p)
+        .collect();
+    let left_out = pairs.len() - kept.len();
+    if left_out == 0 || kept.len() < MIN_MOTIONS {
+        return (first, 0);
+    }
+    (refine_pairs(&kept, &first), left_out)
 }
 
 /// `A·X` against `X·B` for each motion.
