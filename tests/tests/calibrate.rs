@@ -1,6 +1,6 @@
 //! `perception_sidecar calibrate` against `rt_controller serve` (mock arm, virtual clock) with
 //! the simulated camera mounted at a truth 11 mm / 3° from the nominal mount: the result lands
-//! near the truth and is written in the `hand_eye.json` format; a motion set that cannot
+//! near the truth and is written as easy_handeye saves one; a motion set that cannot
 //! determine the transform is refused naming what to change, and nothing is written.
 
 use std::path::Path;
@@ -46,12 +46,20 @@ fn calibration_finds_a_camera_mounted_off_the_nominal_and_refuses_a_poor_motion_
     write_json(&truth_file, &HandEyeFile::new(&truth)).unwrap();
     let controller = start_controller(|t| set(t, &["arm", "sim"], "pacing", "virtual".into()));
 
-    let out = dir.join("hand_eye.json");
+    // Written as easy_handeye saves a calibration, for ROS tools (a `.json` name gets the
+    // hand_eye.json format).
+    let out = dir.join("hand_eye.yaml");
     let (code, said) = calibrate(&controller.config, &truth_file, &out, &[]);
     assert_eq!(code, 0, "{said}\n{}", controller.log_text());
     assert!(
         said.contains("conditioning") && said.contains("residual"),
         "{said}"
+    );
+    let yaml = std::fs::read_to_string(&out).unwrap();
+    assert!(
+        yaml.contains("robot_effector_frame: panda_hand_tcp")
+            && yaml.contains("tracking_base_frame: camera_color_optical_frame"),
+        "{yaml}"
     );
     let found = HandEyeFile::load(&out).unwrap();
     let off = found.inverse() * truth;
@@ -61,7 +69,7 @@ fn calibration_finds_a_camera_mounted_off_the_nominal_and_refuses_a_poor_motion_
     );
     // The nominal is 11.2 mm / 3.0° from the truth.
     assert!(
-        mm < 2.0 && deg < 0.3,
+        mm < 1.0 && deg < 0.2,
         "{mm:.2} mm / {deg:.3}° from the truth\n{said}"
     );
 

@@ -11,6 +11,7 @@ use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use osil_shared::config::{load_toml, ControllerConfig};
+use osil_shared::demo::ros_hand_eye::{easy_handeye_yaml, franka_flange_to_ee};
 use osil_shared::demo::{read_trajectory, write_json, HandEyeFile};
 use osil_shared::ipc::{ControllerMode, RobotState};
 use osil_shared::se3::translation_distance;
@@ -96,7 +97,21 @@ fn a_run_on_the_live_rig_does_the_task_and_leaves_its_evidence() {
     let plan = &planned().plan;
     let controller = start_controller(|_| {});
     let out = scratch("run", "evidence");
-    let (code, said) = run(&controller.config, plan, &out, &["--seed", "4"], "");
+    // The plan's own calibration, as easy_handeye saves one made to the flange.
+    std::fs::create_dir_all(&out).unwrap();
+    let yaml = out.join("easy_handeye_eye_on_hand.yaml");
+    let t_ee_cam = HandEyeFile::load(&plan.join("hand_eye.json")).unwrap();
+    std::fs::write(
+        &yaml,
+        easy_handeye_yaml(
+            &(franka_flange_to_ee() * t_ee_cam),
+            "panda_link8",
+            "camera_color_optical_frame",
+        ),
+    )
+    .unwrap();
+    let extra = ["--seed", "4", "--hand-eye", yaml.to_str().unwrap()];
+    let (code, said) = run(&controller.config, plan, &out, &extra, "");
     assert_eq!(code, 0, "{said}\n{}", controller.log_text());
     assert!(said.contains("press_button: success"), "{said}");
     let r = report(&out);
@@ -164,8 +179,19 @@ fn a_run_refuses_a_plan_for_another_camera_or_mount_and_nothing_moves() {
     let plan_hand_eye = HandEyeFile::load(&planned.plan.join("hand_eye.json")).unwrap();
     let moved = nalgebra::Translation3::new(0.01, 0.0, 0.0) * plan_hand_eye;
     write_json(&shifted, &HandEyeFile::new(&moved)).unwrap();
+    // easy_handeye's YAML, calibrated to the camera's body frame, not its optical frame.
+    let body_frame = dir.join("body_frame.yaml");
+    std::fs::write(
+        &body_frame,
+        easy_handeye_yaml(&plan_hand_eye, "panda_hand_tcp", "camera_link"),
+    )
+    .unwrap();
     for (file, words) in [
         (&missing, vec!["missing.json"]),
+        (
+            &body_frame,
+            vec!["body_frame.yaml", "camera_link", "optical"],
+        ),
         (&not_rigid, vec!["not_rigid.json", "T_ee_cam"]),
         (&shifted, vec!["shifted.json", "hand_eye.json", "10.0 mm"]),
     ] {

@@ -32,11 +32,15 @@ impl HandEyeFile {
         }
     }
 
-    /// Reads `T_ee_cam` from `path` — this format, or a bare row-major 4×4 matrix as other
-    /// calibration tools write it — rejecting other versions and non-rigid matrices.
+    /// Reads `T_ee_cam` from `path` — this format, a bare row-major 4×4 matrix as other
+    /// calibration tools write it, or (`.yaml`, `.yml`) a ROS tool's calibration
+    /// ([`super::ros_hand_eye`]) — rejecting other versions and non-rigid matrices.
     pub fn load(path: &Path) -> Result<Isometry3<f64>, FileError> {
         let text = crate::bounded::read_text(path, crate::bounded::MAX_SMALL_FILE_BYTES)
             .map_err(|e| FileError::new(path, e))?;
+        if super::ros_hand_eye::is_yaml(path) {
+            return super::ros_hand_eye::parse(&text).map_err(|e| FileError::new(path, e));
+        }
         if let Ok(rows) = serde_json::from_str::<[[f64; 4]; 4]>(&text) {
             return isometry_from_rows(&rows)
                 .map_err(|e| FileError::new(path, format!("the 4×4 T_ee_cam: {e}")));

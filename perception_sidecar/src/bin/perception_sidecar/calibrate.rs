@@ -2,13 +2,16 @@
 //! controller, from the pose the arm rests at (the camera looking at a static rigid object);
 //! writes `T_ee_cam` in the format of `config/hand_eye_d435.json`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::Context;
 use clap::Args;
+use nalgebra::Isometry3;
 use osil_shared::config::{load_toml, Backend, ControllerConfig, Pacing};
+use osil_shared::demo::ros_hand_eye::{easy_handeye_yaml, is_yaml};
 use osil_shared::demo::{write_json, HandEyeFile};
+use osil_shared::file_error::FileError;
 use osil_shared::ipc::RobotState;
 use perception_sidecar::align::pipeline::AlignConfig;
 use perception_sidecar::calibrate::poses::VisitPlan;
@@ -53,7 +56,8 @@ pub struct CalibrateArgs {
     /// Keep every view in this directory (`<view>.color.png|.depth.png`).
     #[arg(long)]
     save_frames: Option<PathBuf>,
-    /// Where to write `T_ee_cam` (the `hand_eye.json` format).
+    /// Where to write `T_ee_cam`: the `hand_eye.json` format, or easy_handeye's YAML for a
+    /// `.yaml` name (to `panda_hand_tcp` and `camera_color_optical_frame`).
     #[arg(long)]
     out: PathBuf,
     /// Print the whole result (every view's residual, the conditioning) as JSON.
@@ -92,8 +96,21 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let virtual_clock =
         controller.arm.backend == Backend::Mock && controller.arm.sim.pacing == Pacing::Virtual;
     let calibration = solve(args, &controller, &config, &mut link, state, virtual_clock)?;
-    write_json(&args.out, &HandEyeFile::new(&calibration.transform()))?;
+    write_calibration(&args.out, &calibration.transform())?;
     report(args, &calibration)
+}
+
+/// Writes `t_ee_cam` to `path`: as easy_handeye saves it for a `.yaml` or `.yml` (to the
+/// Franka's TCP and the colour optical frame, for ROS tools), in the `hand_eye.json` format
+/// otherwise.
+fn write_calibration(path: &Path, t_ee_cam: &Isometry3<f64>) -> anyhow::Result<()> {
+    if is_yaml(path) {
+        let text = easy_handeye_yaml(t_ee_cam, "panda_hand_tcp", "camera_color_optical_frame");
+        std::fs::write(path, text).map_err(|e| FileError::new(path, e))?;
+    } else {
+        write_json(path, &HandEyeFile::new(t_ee_cam))?;
+    }
+    Ok(())
 }
 
 /// The calibration on the rig `args` ask for.
