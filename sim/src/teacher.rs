@@ -198,8 +198,14 @@ pub struct TeacherDir {
 }
 
 impl TeacherDir {
-    /// Starts the recording of `task` (seed `seed`) in `out`, refusing one already there.
-    pub fn create(out: &Path, task: Task, seed: u64) -> Result<Self, DemoError> {
+    /// Starts the recording of `task` (seed `seed`) in `out` with `hand_eye` as its
+    /// calibration, refusing one already there.
+    pub fn create(
+        out: &Path,
+        task: Task,
+        seed: u64,
+        hand_eye: &Isometry3<f64>,
+    ) -> Result<Self, DemoError> {
         let meta = DemoMeta {
             version: DEMO_VERSION,
             robot: "sim-panda".into(),
@@ -208,7 +214,7 @@ impl TeacherDir {
             software: format!("osil {}", env!("CARGO_PKG_VERSION")),
             source: format!("teacher: {} (seed {seed})", task.name()),
         };
-        let writer = DemoWriter::create(out, &teacher_camera(), &wrist_camera(), &meta)?;
+        let writer = DemoWriter::create(out, &teacher_camera(), hand_eye, &meta)?;
         let masks = out.join(TRUTH_MASKS_DIR);
         std::fs::create_dir_all(&masks).map_err(|e| FileError::new(&masks, e))?;
         Ok(Self { writer, masks })
@@ -247,18 +253,50 @@ pub fn demonstrate(
     out: &Path,
     seed: u64,
 ) -> Result<(GroundTruth, Verdict), DemoError> {
-    let mut dir = TeacherDir::create(out, task, seed)?;
-    let (truth, verdict) = perform(task, world, seed, &mut dir)?;
+    demonstrate_mounted(task, world, out, seed, &Mount::nominal())
+}
+
+/// Where the teacher's camera is on the hand, and what the recording says it is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mount {
+    /// The camera's true `T_ee_cam`: what the frames are rendered through.
+    pub truth: Isometry3<f64>,
+    /// The calibration the recording carries (`hand_eye.json`): a user's estimate of the truth.
+    pub calibration: Isometry3<f64>,
+}
+
+impl Mount {
+    /// The nominal wrist mount, known exactly.
+    pub fn nominal() -> Self {
+        Self {
+            truth: wrist_camera(),
+            calibration: wrist_camera(),
+        }
+    }
+}
+
+/// [`demonstrate`] with the camera at `mount.truth`, the recording carrying
+/// `mount.calibration`.
+pub fn demonstrate_mounted(
+    task: Task,
+    world: &World,
+    out: &Path,
+    seed: u64,
+    mount: &Mount,
+) -> Result<(GroundTruth, Verdict), DemoError> {
+    let mut dir = TeacherDir::create(out, task, seed, &mount.calibration)?;
+    let (truth, verdict) = perform(task, world, seed, &mount.truth, &mut dir)?;
     write_json(&out.join("ground_truth.json"), &truth)?;
     Ok((truth, verdict))
 }
 
 /// Performs `task` in `world` like a person (randomness from `seed`), recording every frame
-/// into `sink`; returns the ground truth and the task's verdict on the world left behind.
+/// of the camera mounted at `t_ee_cam` into `sink`; returns the ground truth and the task's verdict on the world left behind.
 pub fn perform(
     task: Task,
     world: &World,
     seed: u64,
+    t_ee_cam: &Isometry3<f64>,
     sink: &mut dyn TeacherSink,
 ) -> Result<(GroundTruth, Verdict), DemoError> {
     let camera = teacher_camera();
@@ -280,7 +318,7 @@ pub fn perform(
     let mut recorder = FrameRecorder {
         renderer: Renderer::new(&camera),
         sensor: DepthModel::default(),
-        t_ee_cam: wrist_camera(),
+        t_ee_cam: *t_ee_cam,
         t_o_world: robot_base().inverse(),
         seed,
         frames: 0,

@@ -6,6 +6,9 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use nalgebra::{Translation3, UnitQuaternion, Vector3};
+use osil_shared::demo::{write_json, HandEyeFile};
+use osil_sim::camera::wrist_camera;
 use osil_tests::binary;
 use osil_tests::cli::{serial, sidecar, text};
 use osil_tests::controller::{mock_config, set, start_controller};
@@ -323,6 +326,45 @@ fn a_trial_runs_through_the_live_rig_on_the_wall_clock_with_frames_paired_at_the
     assert!(
         p50 >= lag,
         "photon → motion p50 {p50} ms < the camera's {lag} ms lag"
+    );
+    // The camera stamps its frames on the system clock; mapped onto the controller's clock
+    // they land at their true exposure, well within a frame period.
+    let clock = &report["latency"]["camera_clock_error_us"];
+    assert!(clock["count"].as_u64().unwrap() > 0, "{clock}");
+    assert!(clock["p99"].as_f64().unwrap() < 1_000.0, "{clock}");
+}
+
+#[test]
+fn a_trial_with_the_camera_off_its_calibration_still_aligns_and_reports_how_far_off() {
+    let _one = serial();
+    let out = scratch("mounted");
+    std::fs::create_dir_all(&out).unwrap();
+    // The camera truly 11 mm / 3° off the nominal mount; the trial maps ΔT_cam through the
+    // nominal (the demonstration is taught with the true mount and records the nominal).
+    let truth = wrist_camera()
+        * Translation3::new(0.010, -0.004, 0.003)
+        * UnitQuaternion::from_scaled_axis(
+            Vector3::new(1.0, 1.0, 0.0).normalize() * 3f64.to_radians(),
+        );
+    let (truth_file, nominal_file) = (out.join("truth.json"), out.join("nominal.json"));
+    write_json(&truth_file, &HandEyeFile::new(&truth)).unwrap();
+    write_json(&nominal_file, &HandEyeFile::new(&wrist_camera())).unwrap();
+    let extra = [
+        "--sim-hand-eye",
+        truth_file.to_str().unwrap(),
+        "--hand-eye",
+        nominal_file.to_str().unwrap(),
+    ];
+    let report = trials("press_button", "1", "2", &out, &extra);
+    assert_successful(&report, "press_button", 1);
+    let off = report["hand_eye"]["calibration_error_mm"].as_f64().unwrap();
+    assert!((off - 11.2).abs() < 0.1, "{off} mm");
+    let recorded = HandEyeFile::load(&out.join("demo").join("hand_eye.json")).unwrap();
+    assert!(
+        (recorded.to_homogeneous() - wrist_camera().to_homogeneous())
+            .abs()
+            .max()
+            < 1e-9
     );
 }
 

@@ -19,6 +19,12 @@ use crate::run::rig::{Rig, RigError};
 pub trait SimWorld {
     /// The simulated camera and its world.
     fn sim_camera(&self) -> &SimCamera;
+    /// How far each frame's exposure, as the camera's own clock stamped it and the rig's
+    /// mapping put it on the controller's clock, lay from the true exposure (|µs|); empty
+    /// where frames carry the controller's clock already.
+    fn camera_clock_errors_us(&self) -> Vec<f64> {
+        Vec::new()
+    }
 }
 
 /// One point of a traced TCP path.

@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use osil_sim::teacher::Mount;
 use osil_sim::Task;
 use serde::Serialize;
 
@@ -80,6 +81,9 @@ pub struct TrialsOptions {
     pub sequencer: SequencerConfig,
     /// Latencies modelled on the virtual clock.
     pub latency: LatencyModel,
+    /// Where the simulated camera truly is on the hand (for teaching and trials), and the
+    /// calibration the demonstration records and the runs map `ΔT_cam` through.
+    pub mount: Mount,
     /// Show a progress bar.
     pub progress: bool,
 }

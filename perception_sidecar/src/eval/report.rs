@@ -7,6 +7,8 @@ use std::path::Path;
 use osil_shared::figure::register_font;
 use osil_shared::file_error::FileError;
 use osil_shared::ipc::ControllerMode;
+use osil_shared::se3::isometry_to_rows;
+use osil_sim::teacher::Mount;
 use plotters::prelude::*;
 use serde::Serialize;
 
@@ -170,6 +172,52 @@ pub struct LatencyProfile {
     /// Correction sent → first cycle commanding toward it, as the controller measured it
     /// (its `latency.json`, µs; wall clock only).
     pub correction_to_command_us: Option<serde_json::Value>,
+    /// How far a live frame's exposure, its camera's system-clock stamp mapped onto the
+    /// controller's clock, lay from its true exposure (|µs|; the live rig only).
+    pub camera_clock_error_us: Option<Percentiles>,
+}
+
+/// Where the camera truly was on the hand and how far the calibration the runs mapped
+/// `ΔT_cam` through lay from it.
+#[derive(Debug, Clone, Serialize)]
+pub struct HandEyeReport {
+    /// The true `T_ee_cam`, row-major.
+    pub truth: [[f64; 4]; 4],
+    /// The calibration used, row-major.
+    pub calibration: [[f64; 4]; 4],
+    /// The calibration's distance from the truth (mm).
+    pub calibration_error_mm: f64,
+    /// … (degrees).
+    pub calibration_error_deg: f64,
+}
+
+impl HandEyeReport {
+    /// The report of `mount`.
+    pub fn of(mount: &Mount) -> Self {
+        let off = mount.truth.inverse() * mount.calibration;
+        Self {
+            truth: isometry_to_rows(&mount.truth),
+            calibration: isometry_to_rows(&mount.calibration),
+            calibration_error_mm: off.translation.vector.norm() * 1e3,
+            calibration_error_deg: off.rotation.angle().to_degrees(),
+        }
+    }
+}
+
+/// What the trials of every demonstration gave.
+#[derive(Debug, Default)]
+pub struct Collected {
+    /// Every trial.
+    pub trials: Vec<TrialReport>,
+    /// The demonstrations the planner refused.
+    pub refused: Vec<RefusedDemo>,
+    /// Every alignment iteration.
+    pub iterations: Vec<Iteration>,
+    /// How far every live frame's mapped exposure lay from its true one (|µs|; the live rig
+    /// only).
+    pub camera_clock_error_us: Vec<f64>,
+    /// The TCP path of the first trial.
+    pub trace: Vec<TraceSample>,
 }
 
 /// `report.json`.
@@ -193,6 +241,8 @@ pub struct Report {
     pub arm: ArmChoice,
     /// The rig the sequencer ran on: `"sim"` or `"live"`.
     pub rig: RigChoice,
+    /// The camera's true mount and the calibration the runs used.
+    pub hand_eye: HandEyeReport,
     /// The planner.
     pub planner: PlannerChoice,
     /// Which localiser found the targets in live frames.
@@ -253,12 +303,15 @@ pub fn read_correction_to_command(path: &Path) -> Option<serde_json::Value> {
 pub fn assemble(
     options: &TrialsOptions,
     gain: f64,
-    trials: Vec<TrialReport>,
-    refused: &[RefusedDemo],
-    iterations: &[Iteration],
+    collected: &Collected,
     correction_to_command_us: Option<serde_json::Value>,
     wall_s: f64,
 ) -> Report {
+    let (trials, refused, iterations) = (
+        collected.trials.clone(),
+        &collected.refused,
+        &collected.iterations,
+    );
     let subtasks: Vec<&SubtaskReport> = trials.iter().flat_map(|t| &t.subtasks).collect();
     let mean = |v: &[f64]| {
         if v.is_empty() {
@@ -284,6 +337,7 @@ pub fn assemble(
         max_final_error_deg: errors_deg.iter().copied().fold(0.0, f64::max),
         arm: options.arm,
         rig: options.rig,
+        hand_eye: HandEyeReport::of(&options.mount),
         planner: options.planner,
         localizer: options.sequencer.align.localizer.kind,
         update: options.sequencer.update,
@@ -300,6 +354,8 @@ pub fn assemble(
             stages_ms: StageLatency::of(iterations),
             photon_to_motion_ms: photon_to_motion(iterations),
             correction_to_command_us,
+            camera_clock_error_us: (!collected.camera_clock_error_us.is_empty())
+                .then(|| Percentiles::of(&collected.camera_clock_error_us)),
         },
         trials,
         demos,

@@ -16,7 +16,7 @@ use osil_shared::se3::isometry_from_rows;
 use osil_sim::camera::robot_base;
 use osil_sim::ground_truth::{plan_from_ground_truth, read_truth, GroundTruthError};
 use osil_sim::score::{AlignmentTruth, TrialScorer};
-use osil_sim::teacher::demonstrate;
+use osil_sim::teacher::demonstrate_mounted;
 use osil_sim::{trial_scene, SimCamera};
 use rand::rngs::SmallRng;
 use rand::SeedableRng;
@@ -25,8 +25,8 @@ use super::judged::{Judged, SimWorld, TraceSample};
 use super::lagged_camera::LaggedCamera;
 use super::options::{ArmChoice, ClockChoice, PlannerChoice, RigChoice, TrialsOptions};
 use super::report::{
-    assemble, read_correction_to_command, subtask_report, write_figures, RefusedDemo, Report,
-    TrialReport,
+    assemble, read_correction_to_command, subtask_report, write_figures, Collected, RefusedDemo,
+    Report, TrialReport,
 };
 use super::sim_rig::SimRig;
 use crate::controller_process::{
@@ -144,12 +144,17 @@ fn prepare(options: &TrialsOptions, seed: u64) -> Result<(PathBuf, PathBuf), Tri
             std::fs::remove_dir_all(dir).map_err(|e| FileError::new(dir, e))?;
         }
     }
-    demonstrate(options.task, &options.task.scene(), &demo, seed).map_err(|source| {
-        TrialsError::Teach {
-            task: options.task.name(),
-            dir: demo.clone(),
-            source,
-        }
+    demonstrate_mounted(
+        options.task,
+        &options.task.scene(),
+        &demo,
+        seed,
+        &options.mount,
+    )
+    .map_err(|source| TrialsError::Teach {
+        task: options.task.name(),
+        dir: demo.clone(),
+        source,
     })?;
     let draft = match options.planner {
         PlannerChoice::GroundTruth => plan_from_ground_truth(&demo)?,
@@ -326,30 +331,12 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
         .then(|| read_correction_to_command(&profile_dir.join("latency.json")))
         .flatten();
     let wall_s = started.elapsed().as_secs_f64();
-    let report = assemble(
-        options,
-        gain,
-        collected.trials,
-        &collected.refused,
-        &collected.iterations,
-        correction_to_command_us,
-        wall_s,
-    );
+    let report = assemble(options, gain, &collected, correction_to_command_us, wall_s);
     let path = options.out.join("report.json");
     let json = serde_json::to_string_pretty(&report).expect("the report always serialises");
     std::fs::write(&path, json).map_err(|e| FileError::new(&path, e))?;
     write_figures(&options.out, &report, &collected.trace)?;
     Ok(report)
-}
-
-/// What the trials of every demonstration gave.
-#[derive(Default)]
-struct Collected {
-    trials: Vec<TrialReport>,
-    refused: Vec<RefusedDemo>,
-    iterations: Vec<Iteration>,
-    /// The TCP path of the first trial.
-    trace: Vec<TraceSample>,
 }
 
 /// The trials on the demonstration taught with `seed` (planned into `setup`).
@@ -363,12 +350,15 @@ fn run_demo(
 ) -> Result<(), TrialsError> {
     for index in 0..options.trials {
         let first = collected.trials.is_empty();
-        let (trial, iterations, trace) = run_trial(index, seed, setup, link, options, first)?;
-        collected.iterations.extend(iterations);
+        let run = run_trial(index, seed, setup, link, options, first)?;
+        collected.iterations.extend(run.iterations);
+        collected
+            .camera_clock_error_us
+            .extend(run.camera_clock_error_us);
         if first {
-            collected.trace = trace;
+            collected.trace = run.trace;
         }
-        collected.trials.push(trial);
+        collected.trials.push(run.report);
         let successes = collected.trials.iter().filter(|t| t.success).count();
         bar.set_message(format!("{successes}/{} succeeded", collected.trials.len()));
         bar.inc(1);
@@ -402,12 +392,12 @@ fn run_trial(
     link: &mut SidecarLink,
     options: &TrialsOptions,
     trace: bool,
-) -> Result<(TrialReport, Vec<Iteration>, Vec<TraceSample>), TrialsError> {
+) -> Result<TrialRun, TrialsError> {
     let trial_seed = demo_seed.wrapping_mul(1_000).wrapping_add(index as u64);
     let mut rng = SmallRng::seed_from_u64(trial_seed);
     let world = trial_scene(options.task, &mut rng);
     let state = link.latest_state().ok_or(RigError::NoState)?;
-    let camera = SimCamera::new(world, &state, trial_seed);
+    let camera = SimCamera::new(world, &state, trial_seed).mounted_at(options.mount.truth);
     let scorer = TrialScorer::new(setup.truths.clone());
     let trial = Trial {
         index,
@@ -420,12 +410,14 @@ fn run_trial(
             let rig = match options.clock {
                 ClockChoice::Virtual => SimRig::on_virtual_clock(camera, state, options.latency),
                 ClockChoice::Wall => SimRig::on_wall_clock(camera, state),
-            };
+            }
+            .calibrated(options.mount.calibration);
             trial.run(Judged::new(rig, scorer, trace), link)
         }
         RigChoice::Live => {
             let camera = LaggedCamera::new(camera, options.latency.camera_ms);
-            let rig = LiveRig::new(camera, link.history()?, state, setup.max_age_ms);
+            let rig = LiveRig::new(camera, link.history()?, state, setup.max_age_ms)
+                .calibrated(options.mount.calibration);
             trial.run(Judged::new(rig, scorer, trace), link)
         }
     }
@@ -446,7 +438,7 @@ impl Trial<'_> {
         self,
         mut rig: Judged<R>,
         link: &mut SidecarLink,
-    ) -> Result<(TrialReport, Vec<Iteration>, Vec<TraceSample>), TrialsError> {
+    ) -> Result<TrialRun, TrialsError> {
         let (setup, options) = (self.setup, self.options);
         let wall = Instant::now();
         let t0 = rig.now_ns();
@@ -480,8 +472,21 @@ impl Trial<'_> {
             time_s: (rig.now_ns() - t0) as f64 / 1e9,
             wall_s: wall.elapsed().as_secs_f64(),
         };
-        Ok((trial, iterations, rig.take_trace()))
+        Ok(TrialRun {
+            report: trial,
+            iterations,
+            camera_clock_error_us: rig.rig().camera_clock_errors_us(),
+            trace: rig.take_trace(),
+        })
     }
+}
+
+/// What one trial gave.
+struct TrialRun {
+    report: TrialReport,
+    iterations: Vec<Iteration>,
+    camera_clock_error_us: Vec<f64>,
+    trace: Vec<TraceSample>,
 }
 
 /// The sequencer's settings for trial `index`: the options' own, its frames saved under

@@ -3,12 +3,15 @@
 use std::path::{Path, PathBuf};
 
 use clap::Args;
+use osil_shared::demo::HandEyeFile;
+use osil_sim::teacher::Mount;
 use perception_sidecar::eval::options::{ArmChoice, ClockChoice, RigChoice, TrialsOptions};
 use perception_sidecar::eval::report::Report;
 use perception_sidecar::eval::trials::run_trials;
 
 use crate::args::{task_named, ArmArg, ClockArg, PlannerArg, RigArg};
 use crate::run::SequencerArgs;
+use crate::sim_camera::hand_eye_or_nominal;
 
 /// `trials`.
 #[derive(Args)]
@@ -47,6 +50,15 @@ pub struct TrialsArgs {
     /// config/fake-franka.toml).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Mount the simulated camera on the hand at this true `T_ee_cam` (`hand_eye.json`, or a
+    /// bare 4×4 JSON matrix) for the demonstration and the trials (the nominal mount
+    /// otherwise).
+    #[arg(long, value_name = "FILE")]
+    sim_hand_eye: Option<PathBuf>,
+    /// The calibration the demonstration records and the trials map `ΔT_cam` through (e.g.
+    /// `calibrate`'s result; the true mount, known exactly, otherwise).
+    #[arg(long, value_name = "FILE")]
+    hand_eye: Option<PathBuf>,
     /// Exit with 1 when fewer trials than this fraction succeed.
     #[arg(long, default_value_t = 0.0)]
     min_success: f64,
@@ -85,11 +97,23 @@ pub fn trials(args: &TrialsArgs) -> anyhow::Result<bool> {
         controller_config,
         sequencer: args.sequencer.config()?,
         latency: args.sequencer.latency(),
+        mount: mount(args)?,
         progress: true,
     };
     let report = run_trials(&options)?;
     print_report(&report, args.trials, &args.out);
     Ok(report.success_rate >= args.min_success)
+}
+
+/// The camera's true mount (`--sim-hand-eye`) and the calibration (`--hand-eye`, the truth
+/// when not given).
+fn mount(args: &TrialsArgs) -> anyhow::Result<Mount> {
+    let truth = hand_eye_or_nominal(args.sim_hand_eye.as_deref())?;
+    let calibration = match &args.hand_eye {
+        Some(path) => HandEyeFile::load(path)?,
+        None => truth,
+    };
+    Ok(Mount { truth, calibration })
 }
 
 /// The trials the success rate is over, in words: a refused demonstration's `per_demo` trials
