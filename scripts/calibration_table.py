@@ -5,7 +5,8 @@ For each object (a scene and a body in it) and each true mount (each at least 1 
 from the nominal one), mounts the simulated camera at the truth (`--sim-hand-eye`), plans the
 visits with the nominal calibration, runs `perception_sidecar calibrate --json` against a mock
 `rt_controller serve` on the virtual clock, and prints the result's distance from the truth
-(and the nominal's) as a Markdown table, with the residuals and the conditioning.
+(and the nominal's, the closed form's and the refinement's over the motions from the first
+view alone) as a Markdown table, with the residuals and the conditioning.
 
     python3 scripts/calibration_table.py [--bin target/release] [--out DIR] [--objects TASK:BODY,...] [--calibrate-args "..."] [--seeds 0,1,...]
 
@@ -147,7 +148,7 @@ def table(args, objects, repo, out, calibrate_args):
                 ctl.terminate()
                 ctl.wait()
             if run.returncode != 0:
-                rows.append(f"| {body} | {k} | refused: {run.stderr.strip()[:160]} | | | | |")
+                rows.append(f"| {body} | {k} | refused: {run.stderr.strip()[:160]} | | | | | |")
                 errors.append((math.inf, math.inf))
                 continue
             c = json.loads(run.stdout)
@@ -155,14 +156,15 @@ def table(args, objects, repo, out, calibrate_args):
             mm, deg = apart(c["T_ee_cam"], truth)
             nmm, ndeg = apart(nominal, truth)
             cmm, cdeg = apart(c["closed_form"], truth)
+            fmm, fdeg = apart(c["from_first_view"], truth)
             res = [v["residual"] for v in c["views"] if v.get("residual")]
             med = sorted(r["mm"] for r in res)[len(res) // 2] if res else float("nan")
             rows.append(
-                f"| {body} | {k} | {nmm:.1f} mm / {ndeg:.2f}° | {cmm:.2f} mm / {cdeg:.3f}° | **{mm:.2f} mm / {deg:.3f}°** "
+                f"| {body} | {k} | {nmm:.1f} mm / {ndeg:.2f}° | {cmm:.2f} mm / {cdeg:.3f}° | {fmm:.2f} mm / {fdeg:.3f}° | **{mm:.2f} mm / {deg:.3f}°** "
                 f"| {len(res)} views, median residual {med:.2f} mm | {c['conditioning']['second_axis']:.2f} / {c['conditioning']['third_axis']:.2f} | {seconds:.0f} s |")
             errors.append((mm, deg))
-    print("| object | truth | nominal from truth | closed form from truth | refined from truth | views | axis spread | time |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| object | truth | nominal from truth | closed form from truth | refined on the first view's motions | refined over all pairs | views | axis spread | time |")
+    print("|---|---|---|---|---|---|---|---|---|")
     print("\n".join(rows))
     worst = (max(e[0] for e in errors), max(e[1] for e in errors))
     print(f"\nworst: {worst[0]:.2f} mm / {worst[1]:.3f}° (outputs in {out})")

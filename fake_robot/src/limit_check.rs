@@ -117,6 +117,20 @@ impl FiniteDifferenceMonitor {
         self.check(MotionPart::Rotation, &r, &self.limits.rotation)
     }
 
+    /// The command stream's newest twist `[v; ω]` (base frame; m/s, rad/s) and its rate of
+    /// change — what the robot reports as `O_dP_EE_c` and `O_ddP_EE_c` — zero at rest.
+    pub fn twist(&self) -> ([f64; 6], [f64; 6]) {
+        let six = |linear: &Vector3<f64>, angular: &Vector3<f64>| {
+            [
+                linear.x, linear.y, linear.z, angular.x, angular.y, angular.z,
+            ]
+        };
+        (
+            six(&self.translation.velocity, &self.rotation.velocity),
+            six(&self.translation.acceleration, &self.rotation.acceleration),
+        )
+    }
+
     fn advance(d: &mut Derivatives, velocity: Vector3<f64>, spacing: &Spacing) -> [f64; 3] {
         let acceleration = (velocity - d.velocity) / spacing.acceleration;
         let jerk = (acceleration - d.acceleration) / spacing.jerk;

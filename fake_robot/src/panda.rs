@@ -120,6 +120,16 @@ impl SimPanda {
         self.commanded
     }
 
+    /// The commanded twist and its rate of change (`O_dP_EE_c`, `O_ddP_EE_c`), from the
+    /// commands accepted in this motion; zero when no motion runs.
+    pub fn commanded_twist(&self) -> ([f64; 6], [f64; 6]) {
+        if self.in_motion {
+            self.monitor.twist()
+        } else {
+            ([0.0; 6], [0.0; 6])
+        }
+    }
+
     /// Simulated time since the arm started (s).
     pub fn time_s(&self) -> f64 {
         self.time_s
@@ -275,6 +285,41 @@ mod tests {
             sim.tick(Some(&target)).unwrap();
         }
         assert!((sim.measured().translation.x - target.translation.x).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_commanded_twist_is_reported_as_the_robot_reports_it_and_zero_after_the_motion() {
+        let mut sim = SimPanda::new(&SimArmConfig::default());
+        let start = sim.commanded();
+        sim.begin_motion().unwrap();
+        assert_eq!(sim.commanded_twist(), ([0.0; 6], [0.0; 6]));
+        // Accelerating at 2 m/s² along x and 1 rad/s² about z (every Panda limit kept).
+        let (a, alpha) = (2.0, 1.0);
+        for k in 1..=20 {
+            let t = k as f64 * CYCLE_S;
+            let turn = nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(
+                0.0,
+                0.0,
+                0.5 * alpha * t * t,
+            ));
+            let pose = Isometry3::from_parts(
+                (start.translation.vector + nalgebra::Vector3::x() * 0.5 * a * t * t).into(),
+                turn * start.rotation,
+            );
+            sim.tick(Some(&pose)).unwrap();
+        }
+        let (twist, rate) = sim.commanded_twist();
+        // The last step's mean velocity (the middle of the last cycle) and the acceleration.
+        let mid = 19.5 * CYCLE_S;
+        assert!((twist[0] - a * mid).abs() < 1e-9, "{twist:?}");
+        assert!((twist[5] - alpha * mid).abs() < 1e-9, "{twist:?}");
+        assert!(twist[1].abs() < 1e-9 && twist[3].abs() < 1e-9);
+        assert!(
+            (rate[0] - a).abs() < 1e-6 && (rate[5] - alpha).abs() < 1e-6,
+            "{rate:?}"
+        );
+        sim.end_motion();
+        assert_eq!(sim.commanded_twist(), ([0.0; 6], [0.0; 6]));
     }
 
     #[test]

@@ -23,6 +23,23 @@ pub fn realtime_ns() -> i128 {
     i128::from(ts.tv_sec) * 1_000_000_000 + i128::from(ts.tv_nsec)
 }
 
+/// A `CLOCK_REALTIME` reading and the `CLOCK_MONOTONIC` moment it was taken at: of
+/// five readings each bracketed by two monotonic ones, the tightest (a preemption
+/// between the reads widens a bracket); `(monotonic ns, realtime ns, half the bracket ns)`.
+pub fn paired_reading() -> (u64, i128, u64) {
+    let (mut best, mut pair) = (u64::MAX, (0, 0));
+    for _ in 0..READINGS {
+        let before = now_ns();
+        let real = realtime_ns();
+        let after = now_ns();
+        if after - before < best {
+            best = after - before;
+            pair = (before + (after - before) / 2, real);
+        }
+    }
+    (pair.0, pair.1, best / 2)
+}
+
 /// How often the system clock's offset from `CLOCK_MONOTONIC` is measured again.
 const REMEASURE_NS: u64 = 1_000_000_000;
 /// Readings per measurement; the tightest bracket wins.
@@ -51,17 +68,8 @@ impl SystemToMonotonic {
     }
 
     fn measure(&mut self) {
-        let (mut best, mut offset, mut at) = (u64::MAX, 0i128, 0u64);
-        for _ in 0..READINGS {
-            let before = now_ns();
-            let real = realtime_ns();
-            let after = now_ns();
-            if after - before < best {
-                best = after - before;
-                at = before + (after - before) / 2;
-                offset = i128::from(at) - real;
-            }
-        }
+        let (at, real, uncertainty) = paired_reading();
+        let offset = i128::from(at) - real;
         if let Some((previous, previous_at)) = self.last {
             let dt_s = (at - previous_at) as f64 / 1e9;
             if dt_s > 0.0 {
@@ -69,7 +77,7 @@ impl SystemToMonotonic {
             }
         }
         self.last = Some((offset, at));
-        self.uncertainty_ns = best / 2;
+        self.uncertainty_ns = uncertainty;
     }
 
     /// The monotonic time of a system-clock stamp (ns), the offset measured again first if

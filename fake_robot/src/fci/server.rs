@@ -24,6 +24,8 @@ use osil_shared::reflex::Reflex;
 use crate::panda::SimPanda;
 
 const PERIOD_NS: u64 = 1_000_000;
+/// The 1 kHz beat's SCHED_FIFO priority, above a client controller's (80 by default).
+const BEAT_PRIORITY: i32 = 90;
 /// Round-trip samples kept until someone reads them.
 const ROUND_TRIP_CAPACITY: usize = 1 << 17;
 /// Send times remembered per message id (a command older than this is not timed).
@@ -432,6 +434,9 @@ fn stream_udp(
     round_trips: &ArrayQueue<u64>,
 ) {
     let _ = udp.set_nonblocking(true);
+    // The robot's controller is never late: where the machine grants SCHED_FIFO, so is the
+    // fake's beat (elsewhere it runs as it can, and says nothing).
+    let _ = osil_shared::sched::set_fifo(BEAT_PRIORITY);
     let mut buf = [0u8; 2048];
     let mut deadline = now_ns() + PERIOD_NS;
     while !stop.load(Ordering::Acquire) {
@@ -538,11 +543,16 @@ fn step_arm(s: &mut Shared) {
                     s.finish_move(move_status::SUCCESS);
                     s.state.robot_mode = robot_mode::IDLE;
                 }
-                s.state.O_dP_EE_c = c.motion.O_dP_EE_c;
             }
         }
     }
     s.state.O_T_EE = isometry_to_franka(&s.sim.measured());
     s.state.O_T_EE_c = isometry_to_franka(&s.sim.commanded());
     s.state.O_T_EE_d = s.state.O_T_EE_c;
+    // As the robot reports them: the twist of the commanded poses and its rate of change
+    // (libfranka's rate limiter starts each cycle from these).
+    let (twist, rate) = s.sim.commanded_twist();
+    s.state.O_dP_EE_c = twist;
+    s.state.O_ddP_EE_c = rate;
+    s.state.O_dP_EE_d = twist;
 }

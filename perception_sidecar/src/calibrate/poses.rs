@@ -30,7 +30,7 @@ pub struct VisitPlan {
 impl Default for VisitPlan {
     fn default() -> Self {
         Self {
-            poses: 12,
+            poses: 24,
             rotation_deg: 20.0,
             translation_m: 0.02,
         }
@@ -39,7 +39,10 @@ impl Default for VisitPlan {
 
 /// The `O_T_EE` poses to visit from `t_o_ee0`, the camera turning about `pivot` (the object's
 /// centre in the first camera frame) as if mounted at `t_ee_cam` (the nominal calibration);
-/// those outside `workspace` are left out.
+/// those outside `workspace` are left out. The first 12 turn each way about each axis; the
+/// next 12 turn as they do, their shift turned a quarter about the view, so that no pose is
+/// visited twice (a smaller turn instead weakens the translation: 71 against 72 of 72 seeded
+/// calibrations within 1 mm with 0.7 of the turn).
 pub fn visit_poses(
     t_o_ee0: &Isometry3<f64>,
     t_ee_cam: &Isometry3<f64>,
@@ -50,6 +53,7 @@ pub fn visit_poses(
     (0..plan.poses)
         .map(|i| {
             let (axis, share) = AXES[i % AXES.len()];
+            let later = (i / (2 * AXES.len())) % 2 == 1;
             let sign = if (i / AXES.len()).is_multiple_of(2) {
                 1.0
             } else {
@@ -67,6 +71,11 @@ pub fn visit_poses(
                 across.normalize()
             } else {
                 Vector3::x()
+            };
+            let shift = if later {
+                Vector3::z().cross(&shift)
+            } else {
+                shift
             };
             let motion_cam = Translation3::from(shift * plan.translation_m * sign) * about_pivot;
             t_o_ee0 * t_ee_cam * motion_cam * t_ee_cam.inverse()
@@ -104,7 +113,7 @@ mod tests {
             &VisitPlan::default(),
             &workspace,
         );
-        assert_eq!(poses.len(), 12);
+        assert_eq!(poses.len(), 24);
         let t_o_cam0 = t_o_ee0 * t_ee_cam;
         let object = t_o_cam0 * pivot;
         let mut axes = Vec::new();
@@ -115,11 +124,8 @@ mod tests {
             let seen = t_o_cam.inverse() * object;
             assert!(seen.x.hypot(seen.y) < 0.03, "{seen}");
             let turn = (t_o_ee0.inverse() * pose).rotation;
-            assert!(
-                (turn.angle().to_degrees() - 18.0).abs() < 2.5,
-                "{}",
-                turn.angle().to_degrees()
-            );
+            let deg = turn.angle().to_degrees();
+            assert!((15.5..=20.5).contains(&deg), "{deg}");
             axes.push(turn.axis().unwrap().into_inner());
         }
         let spread = axes
@@ -127,10 +133,19 @@ mod tests {
             .map(|a| a.cross(&axes[0]).norm())
             .fold(0.0, f64::max);
         assert!(spread > 0.9, "the turns share one axis");
+        for (i, a) in poses.iter().enumerate() {
+            for b in &poses[i + 1..] {
+                let apart = a.inverse() * b;
+                assert!(
+                    apart.translation.vector.norm() > 1e-3 || apart.rotation.angle() > 1e-3,
+                    "a pose visited twice"
+                );
+            }
+        }
         let tight = WorkspaceBox {
             min: [0.44, -0.5, 0.05],
             max: [0.8, 0.5, 0.8],
         };
-        assert!(visit_poses(&t_o_ee0, &t_ee_cam, &pivot, &VisitPlan::default(), &tight).len() < 12);
+        assert!(visit_poses(&t_o_ee0, &t_ee_cam, &pivot, &VisitPlan::default(), &tight).len() < 24);
     }
 }

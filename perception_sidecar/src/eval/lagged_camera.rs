@@ -10,7 +10,7 @@ use std::collections::VecDeque;
 
 use nalgebra::Isometry3;
 use osil_shared::camera::CameraIntrinsics;
-use osil_shared::clock::{now_ns, realtime_ns, SystemToMonotonic};
+use osil_shared::clock::{paired_reading, SystemToMonotonic};
 use osil_shared::frame_source::{CaptureError, FrameSource, TimedFrame};
 use osil_shared::ipc::RobotState;
 use osil_sim::SimCamera;
@@ -50,8 +50,9 @@ impl LaggedCamera {
     /// `exposure_ns` (the controller's clock) as the camera's clock stamps it: the system
     /// clock's reading at that moment, to the microsecond, mapped back.
     fn stamped(&mut self, exposure_ns: u64) -> u64 {
-        let ago_ns = i128::from(now_ns()) - i128::from(exposure_ns);
-        let stamp_ns = (realtime_ns() - ago_ns) / 1_000 * 1_000;
+        let (now, real, _) = paired_reading();
+        let ago_ns = i128::from(now) - i128::from(exposure_ns);
+        let stamp_ns = (real - ago_ns) / 1_000 * 1_000;
         let mapped = self.clock.to_monotonic(stamp_ns);
         self.clock_errors_us
             .push((mapped as f64 - exposure_ns as f64).abs() / 1e3);
