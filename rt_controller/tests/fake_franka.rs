@@ -225,3 +225,26 @@ fn hostile_clients_do_not_keep_a_proper_client_from_the_fake() {
     assert_eq!((stats.motions, stats.reflexes), (1, 0), "{stats:?}");
     assert_eq!(fake.robot_mode(), robot_mode::IDLE);
 }
+
+/// A torque motion (libfranka's `control_torques`: an external controller beside a zero joint
+/// velocity generator) ends in a reflex on the fake, which simulates Cartesian motion only;
+/// however it ends, the state must stop reporting the external controller, or every later
+/// motion is refused: libfranka-rs panicked "Attempted to start multiple motions!" in our own
+/// controller's next move.
+#[test]
+fn a_torque_motion_leaves_no_controller_running_for_the_next_motion() {
+    use franka::{Robot, RobotState, Torques};
+    let _serial = serial();
+    let config = franka_config_for("127.0.0.20");
+    let fake = FakeFranka::start("127.0.0.20", 5, &config.arm.sim).unwrap();
+    {
+        let mut robot = Robot::new("127.0.0.20", franka::RealtimeConfig::Ignore, None).unwrap();
+        let zero = |_: &RobotState, _: &std::time::Duration| Torques::new([0.0; 7]);
+        assert!(robot.control_torques(zero, None, None).is_err());
+        robot.automatic_error_recovery().unwrap();
+    }
+    let outcome = run(&config, 0.03, 0.0).unwrap();
+    assert!(outcome.error.is_none(), "{:?}", outcome.error);
+    let target = Isometry3::translation(0.03, 0.0, 0.0) * common::start_pose(&config);
+    assert!(translation_distance(&wait_for_settled_pose(&fake), &target) < 1e-5);
+}

@@ -78,11 +78,15 @@ impl Shared {
         self.respond(&StatusResponse { header, status });
     }
 
+    /// Ends the motion, however it ends (finished, stopped, a reflex, the client gone): its
+    /// status to the client, and neither its motion generator nor its controller reported
+    /// running any more (a client takes a running controller for a motion not yet over).
     fn finish_move(&mut self, status: u8) {
         if let Some(id) = self.move_command_id.take() {
             self.status_response(command::MOVE, id, status);
         }
         self.state.motion_generator_mode = wire::MOTION_GENERATOR_IDLE;
+        self.state.controller_mode = wire::CONTROLLER_JOINT_IMPEDANCE;
     }
 
     fn raise_reflex(&mut self, reflex: Reflex) {
@@ -305,12 +309,12 @@ fn serve_client(
         handle_request(&header, &body, &mut lock(shared));
     }
     let mut s = lock(shared);
+    // The client is gone: nothing to answer, and no motion or controller of its left running.
     s.owner = None;
     s.client_udp = None;
     if s.sim.in_motion() {
         s.sim.end_motion();
-        s.move_command_id = None;
-        s.state.motion_generator_mode = wire::MOTION_GENERATOR_IDLE;
+        s.finish_move(move_status::PREEMPTED);
         s.state.robot_mode = robot_mode::IDLE;
     }
 }

@@ -58,6 +58,9 @@ pub mod robot_mode {
 
 /// `MotionGeneratorMode::Idle` in the state.
 pub const MOTION_GENERATOR_IDLE: u8 = 0;
+/// `RobotState::controller_mode` of the robot's own joint impedance controller, which runs
+/// whenever no motion asked for another (an external controller only during its motion).
+pub const CONTROLLER_JOINT_IMPEDANCE: u8 = 0;
 
 /// Every TCP message starts with this header; `size` counts the whole message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
