@@ -474,12 +474,7 @@ fn solve_without_outliers(
         for ((view, _), r) in motions.iter().zip(&found) {
             views[*view].residual = Some(*r);
         }
-        let median = |f: &dyn Fn(&Residual) -> f64| {
-            let mut v: Vec<f64> = found.iter().map(f).collect();
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        };
-        let (mm, deg) = (median(&|r| r.mm), median(&|r| r.deg));
+        let Residual { mm, deg } = solve::median_residual(&found);
         let score = |r: &Residual| (r.mm / mm.max(1e-9)).max(r.deg / deg.max(1e-9));
         let worst = (0..found.len())
             .max_by(|&a, &b| score(&found[a]).total_cmp(&score(&found[b])))

@@ -183,15 +183,8 @@ pub fn refine_measured(
 ) -> (Isometry3<f64>, usize) {
     let first = refine_pairs(pairs, x);
     let found = residuals(pairs, &first);
-    let median = |f: &dyn Fn(&Residual) -> f64| {
-        let mut v: Vec<f64> = found.iter().map(f).collect();
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied().unwrap_or(0.0)
-    };
-    let (mm, deg) = (
-        3.0 * median(&|r| r.mm) + floor.mm,
-        3.0 * median(&|r| r.deg) + floor.deg,
-    );
+    let median = median_residual(&found);
+    let (mm, deg) = (3.0 * median.mm + floor.mm, 3.0 * median.deg + floor.deg);
     let kept: Vec<Motion> = pairs
         .iter()
         .zip(&found)
@@ -203,6 +196,19 @@ pub fn refine_measured(
         return (first, 0);
     }
     (refine_pairs(&kept, &first), left_out)
+}
+
+/// The median translation and, on its own, the median rotation of `found` (zero when empty).
+pub fn median_residual(found: &[Residual]) -> Residual {
+    let median = |f: fn(&Residual) -> f64| {
+        let mut v: Vec<f64> = found.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    Residual {
+        mm: median(|r| r.mm),
+        deg: median(|r| r.deg),
+    }
 }
 
 /// `A·X` against `X·B` for each motion.
