@@ -1,10 +1,11 @@
 //! The robot osil's controller is tested against when there is none.
 //!
-//! - [`panda`]: the Panda at Cartesian level — the measured pose follows the commanded one with
-//!   a first-order lag, every command is checked as the robot checks it ([`limit_check`]) and
-//!   raises the robot's reflexes, faults are injected from a seed; [`hand`] is its gripper.
+//! - [`panda`]: the simulated Panda — at Cartesian level for the mock arm, with its seven joints
+//!   for the fake Franka; the measured pose follows the commanded one with a first-order lag,
+//!   every command is checked as the robot checks it ([`limit_check`]) and raises the robot's
+//!   reflexes, faults are injected from a seed; [`hand`] is its gripper.
 //! - [`fci`]: the wire-level fake Franka, a loopback server speaking the Franka Control
-//!   Interface protocol of libfranka-rs 0.9 over the simulated Panda, so the controller's
+//!   Interface protocol of libfranka-rs 0.9 (the arm, and the Hand) over the simulated Panda, so the controller's
 //!   deployment path (libfranka-rs) runs on a machine without a robot.
 //! - [`scripted_demo`]: a human-like pick-and-place demonstration for the controller's tests
 //!   and its main job.

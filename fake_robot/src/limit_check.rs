@@ -1,5 +1,7 @@
-//! The check the Franka applies to every Cartesian command: velocity, acceleration and jerk
-//! by finite differences of consecutive commanded poses, against vector-norm limits.
+//! The checks the Franka applies to every command: for a Cartesian one, velocity,
+//! acceleration and jerk by finite differences of consecutive commanded poses, against
+//! vector-norm limits ([`FiniteDifferenceMonitor`]); for joints, position, velocity,
+//! acceleration and jerk of each joint against its own limits ([`JointMonitor`]).
 //!
 //! The differences are divided differences over the samples' own times (`k!·f[t₀…t_k]`), so
 //! on uneven sampling (a late cycle on a loaded machine: 1, 2, 1 ms) each estimate is still a
@@ -10,7 +12,8 @@
 //! The simulated Panda raises reflexes from it; the controller's tests use it to prove the
 //! controller never exceeds its configured limits.
 
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::{Isometry3, SVector, Vector3};
+use osil_shared::kinematics::{Joints, DDDQ_MAX, DDQ_MAX, DQ_MAX, Q_MAX, Q_MIN};
 use osil_shared::limits::{CartesianLimits, KinematicBounds};
 use osil_shared::reflex::Reflex;
 
@@ -58,10 +61,20 @@ impl LimitViolation {
     }
 }
 
-#[derive(Debug, Clone, Copy, Default)]
-struct Derivatives {
-    velocity: Vector3<f64>,
-    acceleration: Vector3<f64>,
+/// The newest velocity and acceleration of an `N`-dimensional command stream.
+#[derive(Debug, Clone, Copy)]
+struct Derivatives<const N: usize> {
+    velocity: SVector<f64, N>,
+    acceleration: SVector<f64, N>,
+}
+
+impl<const N: usize> Default for Derivatives<N> {
+    fn default() -> Self {
+        Self {
+            velocity: SVector::zeros(),
+            acceleration: SVector::zeros(),
+        }
+    }
 }
 
 /// The time spans a new sample's acceleration and jerk differences divide by (s).
@@ -70,16 +83,55 @@ struct Spacing {
     jerk: f64,
 }
 
+/// The spacings of the samples seen, for the divided differences of the next one.
+#[derive(Debug, Clone, Copy)]
+struct Timeline {
+    /// The two spacings before the newest one (s), newest first.
+    last_dts: [f64; 2],
+}
+
+impl Timeline {
+    fn at_rest() -> Self {
+        Self {
+            last_dts: [0.001; 2],
+        }
+    }
+
+    /// 2·f[t₀,t₁,t₂] = Δv / ((t₂ − t₀)/2); 6·f[t₀…t₃] = Δa / ((t₃ − t₀)/3).
+    fn next(&mut self, dt: f64) -> Spacing {
+        let spacing = Spacing {
+            acceleration: (dt + self.last_dts[0]) / 2.0,
+            jerk: (dt + self.last_dts[0] + self.last_dts[1]) / 3.0,
+        };
+        self.last_dts = [dt, self.last_dts[0]];
+        spacing
+    }
+}
+
+impl<const N: usize> Derivatives<N> {
+    /// Takes the newest `velocity`; the acceleration and jerk it implies.
+    fn advance(
+        &mut self,
+        velocity: SVector<f64, N>,
+        spacing: &Spacing,
+    ) -> (SVector<f64, N>, SVector<f64, N>) {
+        let acceleration = (velocity - self.velocity) / spacing.acceleration;
+        let jerk = (acceleration - self.acceleration) / spacing.jerk;
+        self.velocity = velocity;
+        self.acceleration = acceleration;
+        (acceleration, jerk)
+    }
+}
+
 /// Finite-difference monitor of a command stream (allocation-free).
 #[derive(Debug, Clone)]
 pub struct FiniteDifferenceMonitor {
     limits: CartesianLimits,
     relative_tolerance: f64,
     last_pose: Isometry3<f64>,
-    /// The two spacings before the newest one (s), newest first.
-    last_dts: [f64; 2],
-    translation: Derivatives,
-    rotation: Derivatives,
+    timeline: Timeline,
+    translation: Derivatives<3>,
+    rotation: Derivatives<3>,
 }
 
 impl FiniteDifferenceMonitor {
@@ -89,7 +141,7 @@ impl FiniteDifferenceMonitor {
             limits,
             relative_tolerance,
             last_pose: *pose,
-            last_dts: [0.001; 2],
+            timeline: Timeline::at_rest(),
             translation: Derivatives::default(),
             rotation: Derivatives::default(),
         }
@@ -102,17 +154,12 @@ impl FiniteDifferenceMonitor {
 
     /// Feeds the next command, `dt` seconds after the previous one.
     pub fn observe(&mut self, pose: &Isometry3<f64>, dt: f64) -> Result<(), LimitViolation> {
-        // 2·f[t₀,t₁,t₂] = Δv / ((t₂ − t₀)/2); 6·f[t₀…t₃] = Δa / ((t₃ − t₀)/3).
-        let spacing = Spacing {
-            acceleration: (dt + self.last_dts[0]) / 2.0,
-            jerk: (dt + self.last_dts[0] + self.last_dts[1]) / 3.0,
-        };
+        let spacing = self.timeline.next(dt);
         let linear = (pose.translation.vector - self.last_pose.translation.vector) / dt;
         let angular = (pose.rotation * self.last_pose.rotation.inverse()).scaled_axis() / dt;
         let t = Self::advance(&mut self.translation, linear, &spacing);
         let r = Self::advance(&mut self.rotation, angular, &spacing);
         self.last_pose = *pose;
-        self.last_dts = [dt, self.last_dts[0]];
         self.check(MotionPart::Translation, &t, &self.limits.translation)?;
         self.check(MotionPart::Rotation, &r, &self.limits.rotation)
     }
@@ -131,11 +178,8 @@ impl FiniteDifferenceMonitor {
         )
     }
 
-    fn advance(d: &mut Derivatives, velocity: Vector3<f64>, spacing: &Spacing) -> [f64; 3] {
-        let acceleration = (velocity - d.velocity) / spacing.acceleration;
-        let jerk = (acceleration - d.acceleration) / spacing.jerk;
-        d.velocity = velocity;
-        d.acceleration = acceleration;
+    fn advance(d: &mut Derivatives<3>, velocity: Vector3<f64>, spacing: &Spacing) -> [f64; 3] {
+        let (acceleration, jerk) = d.advance(velocity, spacing);
         [velocity.norm(), acceleration.norm(), jerk.norm()]
     }
 
@@ -162,6 +206,124 @@ impl FiniteDifferenceMonitor {
             }
         }
         Ok(())
+    }
+}
+
+/// What a joint command broke.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointLimitViolation {
+    /// The joint (0-based).
+    pub joint: usize,
+    /// The derivative over its limit; `None`: the position left its range.
+    pub derivative: Option<Derivative>,
+    /// The value (rad, rad/s, …).
+    pub value: f64,
+}
+
+/// Which motion generator a joint check serves: the reflexes differ.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JointSource {
+    /// A joint position or velocity motion.
+    JointMotion,
+    /// The joints of a Cartesian motion (its inverse kinematics).
+    CartesianMotion,
+}
+
+impl JointLimitViolation {
+    /// The reflex the robot raises for it, in a motion of `source`.
+    pub fn reflex(&self, source: JointSource) -> Reflex {
+        use Derivative::*;
+        match (source, self.derivative) {
+            (JointSource::JointMotion, None) => Reflex::JointMotionGeneratorPositionLimitsViolation,
+            (JointSource::JointMotion, Some(Velocity)) => {
+                Reflex::JointMotionGeneratorVelocityLimitsViolation
+            }
+            (JointSource::JointMotion, Some(Acceleration)) => {
+                Reflex::JointMotionGeneratorVelocityDiscontinuity
+            }
+            (JointSource::JointMotion, Some(Jerk)) => {
+                Reflex::JointMotionGeneratorAccelerationDiscontinuity
+            }
+            (JointSource::CartesianMotion, None) => {
+                Reflex::CartesianMotionGeneratorJointPositionLimitsViolation
+            }
+            (JointSource::CartesianMotion, Some(Velocity)) => {
+                Reflex::CartesianMotionGeneratorJointVelocityLimitsViolation
+            }
+            (JointSource::CartesianMotion, Some(Acceleration)) => {
+                Reflex::CartesianMotionGeneratorJointVelocityDiscontinuity
+            }
+            (JointSource::CartesianMotion, Some(Jerk)) => {
+                Reflex::CartesianMotionGeneratorJointAccelerationDiscontinuity
+            }
+        }
+    }
+}
+
+/// Per-joint finite-difference monitor of commanded joint positions against the Panda's
+/// joint limits (allocation-free), on the same divided differences as the Cartesian one.
+#[derive(Debug, Clone)]
+pub struct JointMonitor {
+    relative_tolerance: f64,
+    last_q: SVector<f64, 7>,
+    timeline: Timeline,
+    joints: Derivatives<7>,
+}
+
+impl JointMonitor {
+    /// A monitor at rest at `q`; values above `limit·(1+relative_tolerance)` are violations.
+    pub fn new(q: &Joints, relative_tolerance: f64) -> Self {
+        Self {
+            relative_tolerance,
+            last_q: SVector::from(*q),
+            timeline: Timeline::at_rest(),
+            joints: Derivatives::default(),
+        }
+    }
+
+    /// Feeds the next commanded joints, `dt` seconds after the previous ones.
+    pub fn observe(&mut self, q: &Joints, dt: f64) -> Result<(), JointLimitViolation> {
+        let spacing = self.timeline.next(dt);
+        let q = SVector::from(*q);
+        let velocity = (q - self.last_q) / dt;
+        let (acceleration, jerk) = self.joints.advance(velocity, &spacing);
+        self.last_q = q;
+        let over = |value: f64, limit: f64| {
+            value.is_nan() || value.abs() > limit * (1.0 + self.relative_tolerance)
+        };
+        for joint in 0..7 {
+            let position = q[joint];
+            if position.is_nan() || position < Q_MIN[joint] || position > Q_MAX[joint] {
+                return Err(JointLimitViolation {
+                    joint,
+                    derivative: None,
+                    value: position,
+                });
+            }
+            let checks = [
+                (Derivative::Velocity, velocity[joint], DQ_MAX[joint]),
+                (
+                    Derivative::Acceleration,
+                    acceleration[joint],
+                    DDQ_MAX[joint],
+                ),
+                (Derivative::Jerk, jerk[joint], DDDQ_MAX[joint]),
+            ];
+            if let Some((derivative, value, _)) = checks.into_iter().find(|(_, v, l)| over(*v, *l))
+            {
+                return Err(JointLimitViolation {
+                    joint,
+                    derivative: Some(derivative),
+                    value,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The newest commanded joint velocities and accelerations (`dq_d`, `ddq_d`).
+    pub fn rates(&self) -> (Joints, Joints) {
+        (self.joints.velocity.into(), self.joints.acceleration.into())
     }
 }
 
@@ -245,6 +407,35 @@ mod tests {
             m.observe(&Isometry3::translation(bang_bang(j, 0.05, t), 0.0, 0.0), dt)?;
         }
         unreachable!("the spacings repeat")
+    }
+
+    #[test]
+    fn joints_are_held_to_their_own_limits() {
+        let ready = osil_shared::kinematics::READY;
+        let step = |dq: f64| {
+            let mut q = ready;
+            q[4] += dq;
+            JointMonitor::new(&ready, 1e-6).observe(&q, 0.001)
+        };
+        // Joint 5: 1 µrad in a cycle is within every limit; 10 µrad is a jerk of 10⁴ rad/s³
+        // (its limit 7500); 3 mrad is 3 rad/s (its limit 2.61).
+        assert!(step(1e-6).is_ok());
+        let v = step(1e-5).unwrap_err();
+        assert_eq!((v.joint, v.derivative), (4, Some(Derivative::Jerk)));
+        assert_eq!(
+            step(3e-3).unwrap_err().derivative,
+            Some(Derivative::Velocity)
+        );
+        let mut past = ready;
+        past[3] = 0.0; // joint 4's upper limit is −0.0698
+        let v = JointMonitor::new(&past, 1e-6)
+            .observe(&past, 0.001)
+            .unwrap_err();
+        assert_eq!((v.joint, v.derivative), (3, None));
+        assert_eq!(
+            v.reflex(JointSource::JointMotion),
+            Reflex::JointMotionGeneratorPositionLimitsViolation
+        );
     }
 
     #[test]

@@ -1,12 +1,18 @@
-//! The simulated Panda at Cartesian level, behind both the `mock` backend and the fake Franka:
-//! the measured pose follows the commanded one with a first-order lag, the hand moves at a
-//! bounded speed, and every command is checked like the real robot checks it.
+//! The simulated Panda, behind both the `mock` backend and the fake Franka, in one of two
+//! [`Model`]s. With its joints (the fake Franka, the robot as it is): the seven joints follow
+//! the commanded ones with a first-order lag and the measured pose is their forward
+//! kinematics; a Cartesian command becomes joints by inverse kinematics with the elbow held,
+//! as the robot's Cartesian motion generator does it, and is checked per joint too. At
+//! Cartesian level (the mock arm): the measured pose follows the commanded one with the same
+//! lag, and only the Cartesian limits hold. The hand moves at a bounded speed, and every
+//! command is checked like the real robot checks it.
 
 use std::sync::Arc;
 use std::time::Duration;
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use osil_shared::config::{FaultConfig, SimArmConfig};
+use osil_shared::kinematics::{self, Joints};
 use osil_shared::limits::PANDA_LIMITS;
 use osil_shared::se3::isometry_from_rows;
 use rand::rngs::SmallRng;
@@ -16,7 +22,7 @@ use osil_shared::limits::CYCLE_S;
 use osil_shared::reflex::Reflex;
 
 use crate::hand::SimGripper;
-use crate::limit_check::FiniteDifferenceMonitor;
+use crate::limit_check::{FiniteDifferenceMonitor, JointMonitor, JointSource};
 
 /// Lost commands in a row after which the Franka stops (communication_constraints_violation).
 pub const MAX_LOST_IN_A_ROW: u32 = 20;
@@ -66,13 +72,62 @@ impl FaultInjector {
     }
 }
 
+/// How much of the Panda is simulated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Model {
+    /// The TCP only: the Cartesian limits, no joints (the mock arm; its poses need not be
+    /// reachable with a held elbow).
+    Cartesian,
+    /// The seven joints under the TCP: inverse kinematics, joint limits and their reflexes,
+    /// joint motions (the fake Franka).
+    Joints,
+}
+
+/// One cycle's command, of the kind its motion's generator takes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum MotionCommand {
+    /// Joint positions (rad).
+    JointPosition(Joints),
+    /// Joint velocities (rad/s).
+    JointVelocity(Joints),
+    /// An end-effector pose, and the elbow (joint 3's angle) if the client commands it.
+    CartesianPose(Isometry3<f64>, Option<f64>),
+    /// An end-effector twist `[v; ω]` (base frame), and the elbow if commanded.
+    CartesianVelocity([f64; 6], Option<f64>),
+}
+
+/// The joints as the robot reports them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointState {
+    /// Measured positions `q`.
+    pub q: Joints,
+    /// Desired (commanded) positions `q_d`.
+    pub q_d: Joints,
+    /// Measured velocities `dq`.
+    pub dq: Joints,
+    /// Desired velocities `dq_d`.
+    pub dq_d: Joints,
+    /// Desired accelerations `ddq_d`.
+    pub ddq_d: Joints,
+}
+
 /// The simulated arm.
 #[derive(Debug)]
 pub struct SimPanda {
+    model: Model,
     commanded: Isometry3<f64>,
     measured: Isometry3<f64>,
+    /// Measured and commanded joints, and the measured joint velocities.
+    q: Joints,
+    q_c: Joints,
+    dq: Joints,
+    /// `F_T_EE`: the Franka Hand's TCP.
+    flange_to_tcp: Isometry3<f64>,
+    /// Joint 3's angle, held by the Cartesian motion generator's inverse kinematics.
+    elbow: f64,
     lag_s: f64,
     monitor: FiniteDifferenceMonitor,
+    joint_monitor: JointMonitor,
     time_s: f64,
     motion_time_s: f64,
     in_motion: bool,
@@ -85,15 +140,36 @@ pub struct SimPanda {
 }
 
 impl SimPanda {
-    /// A simulated arm at rest at the configured initial pose.
+    /// A simulated arm at Cartesian level at rest at the configured initial pose.
     pub fn new(config: &SimArmConfig) -> Self {
+        Self::of(Model::Cartesian, config)
+    }
+
+    /// A simulated arm with its joints at rest at the configured initial pose (the joints
+    /// solved from the ready pose; the config loader checked that the Panda reaches it).
+    pub fn with_joints(config: &SimArmConfig) -> Self {
+        Self::of(Model::Joints, config)
+    }
+
+    fn of(model: Model, config: &SimArmConfig) -> Self {
         let start =
             isometry_from_rows(&config.initial_pose).expect("validated by the config loader");
+        let q = kinematics::start_joints(&start).expect("validated by the config loader");
+        let flange_to_tcp = kinematics::flange_to_hand_tcp();
+        // The pose the joints put the TCP at (equal to `start` within the solver's 1e-11).
+        let start = kinematics::forward(&q, &flange_to_tcp);
         Self {
+            model,
             commanded: start,
             measured: start,
+            q,
+            q_c: q,
+            dq: [0.0; 7],
+            flange_to_tcp,
+            elbow: q[2],
             lag_s: config.measured_lag_s,
             monitor: FiniteDifferenceMonitor::new(&start, PANDA_LIMITS, CHECK_TOLERANCE),
+            joint_monitor: JointMonitor::new(&q, CHECK_TOLERANCE),
             time_s: 0.0,
             motion_time_s: 0.0,
             in_motion: false,
@@ -108,6 +184,28 @@ impl SimPanda {
             ),
             faults: FaultInjector::new(&config.faults),
         }
+    }
+
+    /// The joints: measured and desired positions, velocities, desired accelerations (at
+    /// Cartesian level, the start's joints at rest).
+    pub fn joints(&self) -> JointState {
+        let (dq_d, ddq_d) = if self.in_motion {
+            self.joint_monitor.rates()
+        } else {
+            ([0.0; 7], [0.0; 7])
+        };
+        JointState {
+            q: self.q,
+            q_d: self.q_c,
+            dq: self.dq,
+            dq_d,
+            ddq_d,
+        }
+    }
+
+    /// The TCP's transform from the flange, `F_T_EE` (the Franka Hand's).
+    pub fn flange_to_tcp(&self) -> Isometry3<f64> {
+        self.flange_to_tcp
     }
 
     /// The measured pose `O_T_EE`.
@@ -150,12 +248,15 @@ impl SimPanda {
         &mut self.faults
     }
 
-    /// Starts a motion; refused while a reflex is active.
+    /// Starts a motion, at rest where the arm is commanded (each cycle's [`MotionCommand`]
+    /// says which generator it runs); refused while a reflex is active.
     pub fn begin_motion(&mut self) -> Result<(), Reflex> {
         if let Some(r) = self.reflex {
             return Err(r);
         }
         self.monitor.reset(&self.commanded);
+        self.joint_monitor = JointMonitor::new(&self.q_c, CHECK_TOLERANCE);
+        self.elbow = self.q_c[2];
         self.in_motion = true;
         self.motion_time_s = 0.0;
         self.last_stamp = None;
@@ -184,17 +285,17 @@ impl SimPanda {
         self.in_motion = false;
     }
 
-    /// One millisecond of simulated time with this cycle's command (`None`: it was lost).
+    /// One millisecond of simulated time with this cycle's pose command (`None`: it was lost).
     pub fn tick(&mut self, command: Option<&Isometry3<f64>>) -> Result<(), Reflex> {
         let stamp = self.ticks + 1;
-        self.tick_stamped(command.map(|pose| (pose, stamp)))
+        self.tick_stamped(command.map(|pose| (MotionCommand::CartesianPose(*pose, None), stamp)))
     }
 
     /// One millisecond of simulated time with the newest command received, stamped with the
     /// control cycle it was computed for (the fake Franka's message id). Velocities are taken
     /// over the stamps' spacing, so a command that arrives a cycle late is judged by the time
     /// it was meant for; a command not newer than the last one is ignored.
-    pub fn tick_stamped(&mut self, command: Option<(&Isometry3<f64>, u64)>) -> Result<(), Reflex> {
+    pub fn tick_stamped(&mut self, command: Option<(MotionCommand, u64)>) -> Result<(), Reflex> {
         self.ticks += 1;
         self.time_s += CYCLE_S;
         self.gripper.step(CYCLE_S);
@@ -219,49 +320,118 @@ impl SimPanda {
         Ok(())
     }
 
-    fn accept(&mut self, command: Option<(&Isometry3<f64>, u64)>) -> Result<(), Reflex> {
+    fn accept(&mut self, command: Option<(MotionCommand, u64)>) -> Result<(), Reflex> {
         if self.faults.reflex_due(self.motion_time_s) {
             return Err(Reflex::CartesianReflex);
         }
-        let Some((pose, stamp)) = command else {
+        let Some((command, stamp)) = command else {
             self.lost_in_a_row += 1;
             if self.lost_in_a_row >= MAX_LOST_IN_A_ROW {
                 return Err(Reflex::CommunicationConstraintsViolation);
             }
             return Ok(());
         };
-        let finite = pose
-            .translation
-            .vector
-            .iter()
-            .chain(pose.rotation.coords.iter())
-            .all(|x| x.is_finite());
-        if !finite {
-            return Err(Reflex::CartesianPositionMotionGeneratorInvalidFrame);
-        }
         let cycles = self.last_stamp.map_or(1, |last| stamp - last);
-        self.monitor
-            .observe(pose, cycles as f64 * CYCLE_S)
-            .map_err(|v| v.reflex())?;
-        self.commanded = *pose;
+        let dt = cycles as f64 * CYCLE_S;
+        match command {
+            MotionCommand::CartesianPose(pose, elbow) => self.accept_pose(&pose, elbow, dt)?,
+            MotionCommand::CartesianVelocity(twist, elbow) => {
+                let pose = integrate(&self.commanded, &twist, dt);
+                self.accept_pose(&pose, elbow, dt)?
+            }
+            MotionCommand::JointPosition(q) => self.accept_joints(&q, dt)?,
+            MotionCommand::JointVelocity(dq) => {
+                let q = std::array::from_fn(|i| self.q_c[i] + dq[i] * dt);
+                self.accept_joints(&q, dt)?
+            }
+        }
         self.last_stamp = Some(stamp);
         self.lost_in_a_row = 0;
         Ok(())
     }
 
-    fn follow(&mut self, alpha: f64) {
-        let translation = self
-            .measured
+    /// A Cartesian command: checked in Cartesian space, then turned into joints with the elbow
+    /// held (or as commanded) and checked per joint.
+    fn accept_pose(
+        &mut self,
+        pose: &Isometry3<f64>,
+        elbow: Option<f64>,
+        dt: f64,
+    ) -> Result<(), Reflex> {
+        let finite = pose
             .translation
             .vector
-            .lerp(&self.commanded.translation.vector, alpha);
-        let rotation = self
-            .measured
-            .rotation
-            .try_slerp(&self.commanded.rotation, alpha, 1e-12)
-            .unwrap_or(self.commanded.rotation);
-        self.measured = Isometry3::from_parts(translation.into(), rotation);
+            .iter()
+            .chain(pose.rotation.coords.iter())
+            .chain(elbow.iter())
+            .all(|x| x.is_finite());
+        if !finite {
+            return Err(Reflex::CartesianPositionMotionGeneratorInvalidFrame);
+        }
+        self.monitor.observe(pose, dt).map_err(|v| v.reflex())?;
+        if self.model == Model::Cartesian {
+            self.commanded = *pose;
+            return Ok(());
+        }
+        let elbow = elbow.unwrap_or(self.elbow);
+        let q = kinematics::inverse(pose, elbow, &self.q_c, &self.flange_to_tcp)
+            .map_err(|_| Reflex::CartesianMotionGeneratorJointPositionLimitsViolation)?;
+        self.joint_monitor
+            .observe(&q, dt)
+            .map_err(|v| v.reflex(JointSource::CartesianMotion))?;
+        self.elbow = elbow;
+        self.commanded = *pose;
+        self.q_c = q;
+        Ok(())
     }
+
+    /// A joint command: checked per joint; the commanded pose is its forward kinematics.
+    fn accept_joints(&mut self, q: &Joints, dt: f64) -> Result<(), Reflex> {
+        self.joint_monitor
+            .observe(q, dt)
+            .map_err(|v| v.reflex(JointSource::JointMotion))?;
+        self.q_c = *q;
+        self.commanded = kinematics::forward(q, &self.flange_to_tcp);
+        // The Cartesian differences only report the twist here (the robot does not hold a
+        // joint motion to the Cartesian limits).
+        let _ = self.monitor.observe(&self.commanded, dt);
+        Ok(())
+    }
+
+    /// The joints follow their command with the first-order lag and the measured pose is where
+    /// they put the TCP; at Cartesian level the pose follows its command so.
+    fn follow(&mut self, alpha: f64) {
+        if self.model == Model::Cartesian {
+            let translation = self
+                .measured
+                .translation
+                .vector
+                .lerp(&self.commanded.translation.vector, alpha);
+            let rotation = self
+                .measured
+                .rotation
+                .try_slerp(&self.commanded.rotation, alpha, 1e-12)
+                .unwrap_or(self.commanded.rotation);
+            self.measured = Isometry3::from_parts(translation.into(), rotation);
+            return;
+        }
+        for ((q, dq), q_c) in self.q.iter_mut().zip(&mut self.dq).zip(&self.q_c) {
+            let step = alpha * (q_c - *q);
+            *q += step;
+            *dq = step / CYCLE_S;
+        }
+        self.measured = kinematics::forward(&self.q, &self.flange_to_tcp);
+    }
+}
+
+/// `pose` moved by `twist` (base frame) for `dt` seconds.
+fn integrate(pose: &Isometry3<f64>, twist: &[f64; 6], dt: f64) -> Isometry3<f64> {
+    let v = Vector3::new(twist[0], twist[1], twist[2]) * dt;
+    let w = Vector3::new(twist[3], twist[4], twist[5]) * dt;
+    Isometry3::from_parts(
+        Translation3::from(pose.translation.vector + v),
+        UnitQuaternion::from_scaled_axis(w) * pose.rotation,
+    )
 }
 
 #[cfg(test)]
@@ -336,6 +506,96 @@ mod tests {
         assert!(sim.begin_motion().is_ok());
     }
 
+    /// A smooth rest-to-rest profile from 0 to 1 over `n` cycles (cosine).
+    fn smooth(k: u64, n: u64) -> f64 {
+        0.5 - 0.5 * (std::f64::consts::PI * (k.min(n) as f64) / n as f64).cos()
+    }
+
+    #[test]
+    fn the_joints_put_the_tcp_where_the_pose_says_throughout_a_cartesian_motion() {
+        let mut sim = SimPanda::with_joints(&SimArmConfig::default());
+        let start = sim.commanded();
+        let f = sim.flange_to_tcp();
+        sim.begin_motion().unwrap();
+        let n = 1500;
+        for k in 1..=n + 100 {
+            let u = smooth(k, n);
+            let pose = Isometry3::from_parts(
+                (start.translation.vector + Vector3::new(0.15, -0.1, -0.2) * u).into(),
+                UnitQuaternion::from_scaled_axis(Vector3::z() * 0.5 * u) * start.rotation,
+            );
+            sim.tick(Some(&pose)).unwrap();
+            let j = sim.joints();
+            let fk = kinematics::forward(&j.q, &f);
+            assert!((fk.translation.vector - sim.measured().translation.vector).norm() < 1e-12);
+            let fk_d = kinematics::forward(&j.q_d, &f);
+            assert!((fk_d.translation.vector - pose.translation.vector).norm() < 1e-10);
+            assert!(fk_d.rotation.angle_to(&pose.rotation) < 1e-10);
+            assert_eq!(j.q_d[2], 0.0, "the elbow is held");
+        }
+        let j = sim.joints();
+        assert!(j.dq.iter().all(|v| v.abs() < 1e-6), "at rest: {:?}", j.dq);
+    }
+
+    #[test]
+    fn a_joint_motion_moves_the_pose_by_forward_kinematics_and_a_cartesian_one_follows() {
+        let mut sim = SimPanda::with_joints(&SimArmConfig::default());
+        let q0 = sim.joints().q;
+        sim.begin_motion().unwrap();
+        let n = 1000;
+        let mut stamp = 0;
+        for k in 1..=n + 200 {
+            let mut q = q0;
+            q[0] += 0.4 * smooth(k, n);
+            q[3] -= 0.3 * smooth(k, n);
+            stamp += 1;
+            sim.tick_stamped(Some((MotionCommand::JointPosition(q), stamp)))
+                .unwrap();
+        }
+        sim.end_motion();
+        let j = sim.joints();
+        assert!((j.q[0] - (q0[0] + 0.4)).abs() < 1e-9 && (j.q[3] - (q0[3] - 0.3)).abs() < 1e-9);
+        let fk = kinematics::forward(&j.q, &sim.flange_to_tcp());
+        assert!((fk.translation.vector - sim.measured().translation.vector).norm() < 1e-12);
+        // A Cartesian motion from there starts at rest where the joints are.
+        sim.begin_motion().unwrap();
+        let start = sim.commanded();
+        for k in 1..=500 {
+            let pose = Isometry3::translation(0.0, 0.0, 0.05 * smooth(k, 400)) * start;
+            sim.tick(Some(&pose)).unwrap();
+        }
+        assert!((sim.measured().translation.z - (start.translation.z + 0.05)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn joint_limits_raise_the_robots_reflexes() {
+        let mut sim = SimPanda::with_joints(&SimArmConfig::default());
+        let mut q = sim.joints().q;
+        q[3] = 0.0; // joint 4's upper limit is −0.0698
+        sim.begin_motion().unwrap();
+        assert_eq!(
+            sim.tick_stamped(Some((MotionCommand::JointPosition(q), 1))),
+            Err(Reflex::JointMotionGeneratorPositionLimitsViolation)
+        );
+        sim.recover();
+        // An elbow past joint 3's limit, commanded with an unchanged pose.
+        sim.begin_motion().unwrap();
+        let pose = sim.commanded();
+        assert_eq!(
+            sim.tick_stamped(Some((MotionCommand::CartesianPose(pose, Some(3.0)), 1))),
+            Err(Reflex::CartesianMotionGeneratorJointPositionLimitsViolation)
+        );
+        sim.recover();
+        // A joint velocity jump.
+        sim.begin_motion().unwrap();
+        let mut dq = [0.0; 7];
+        dq[6] = 3.0;
+        assert_eq!(
+            sim.tick_stamped(Some((MotionCommand::JointVelocity(dq), 1))),
+            Err(Reflex::JointMotionGeneratorVelocityLimitsViolation)
+        );
+    }
+
     #[test]
     fn twenty_lost_commands_stop_the_arm() {
         let mut sim = SimPanda::new(&SimArmConfig::default());
@@ -371,7 +631,8 @@ mod tests {
             // earlier than their arrival.
             let delay = u64::from((3..6).contains(&(tick % 7)));
             stamp = tick + 1 - delay;
-            sim.tick_stamped(Some((&at(stamp), stamp))).unwrap();
+            sim.tick_stamped(Some((MotionCommand::CartesianPose(at(stamp), None), stamp)))
+                .unwrap();
         }
         assert!(stamp > 390);
         // Judged by arrival instead, the late commands would look like velocity jumps.

@@ -76,12 +76,16 @@ enum Command {
     /// and the gripper width on the link for `perception_sidecar record`; no command the link
     /// carries can move it.
     Record,
-    /// Serve the wire-level fake Franka (FCI protocol of libfranka-rs 0.9) until Ctrl-C.
+    /// Serve the wire-level fake Franka (the arm on TCP 1337, the Hand on 1338) until Ctrl-C.
     #[cfg(feature = "sim")]
     FakeFranka {
-        /// Loopback address to bind (TCP port 1337).
+        /// Loopback address to bind.
         #[arg(long, default_value = "127.0.0.1")]
         bind: String,
+        /// FCI protocol: 5 (Panda, libfranka 0.9) or 10 (FR3 on system ≥ 5.9, libfranka
+        /// 0.18–0.21); default `[arm.fake_franka] protocol` of the config.
+        #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(["5", "10"]))]
+        protocol: Option<String>,
     },
     /// Validate the configuration and print it.
     CheckConfig,
@@ -183,17 +187,27 @@ fn judge(outcome: &RunOutcome, stop_ends_job: bool) -> bool {
 }
 
 #[cfg(feature = "sim")]
-fn serve_fake(config: &ControllerConfig, bind: &str) -> anyhow::Result<()> {
+fn serve_fake(config: &ControllerConfig, bind: &str, protocol: Option<u16>) -> anyhow::Result<()> {
     use osil_fake_robot::fci::FakeFranka;
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let flag = stop.clone();
     ctrlc::set_handler(move || flag.store(true, Ordering::Release))
         .context("installing the Ctrl-C handler")?;
-    let fake = FakeFranka::start(bind, config.arm.fake_franka.server_version, &config.arm.sim)
-        .with_context(|| format!("binding {bind}:1337"))?;
+    let fake_config = osil_shared::config::FakeFrankaConfig {
+        bind: bind.into(),
+        server_version: protocol.unwrap_or(config.arm.fake_franka.server_version),
+        ..config.arm.fake_franka.clone()
+    };
+    let fake = FakeFranka::start_with(&fake_config, &config.arm.sim)
+        .with_context(|| format!("binding {bind}:1337 and :1338"))?;
     println!(
-        "fake Franka (protocol {}) on {}:1337; Ctrl-C to stop",
-        config.arm.fake_franka.server_version,
+        "fake Franka (protocol {}{}) on {}:1337, its Hand on :1338; Ctrl-C to stop",
+        fake_config.server_version,
+        if fake_config.lockstep {
+            ", lock-step"
+        } else {
+            ""
+        },
         fake.address()
     );
     while !stop.load(Ordering::Acquire) {
@@ -244,8 +258,9 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             return Ok(true);
         }
         #[cfg(feature = "sim")]
-        Command::FakeFranka { bind } => {
-            serve_fake(&config, &bind)?;
+        Command::FakeFranka { bind, protocol } => {
+            let protocol = protocol.map(|p| p.parse().expect("clap allows only 5 and 10"));
+            serve_fake(&config, &bind, protocol)?;
             return Ok(true);
         }
         Command::Serve { echo } => return serve_link(&config, &options, echo),

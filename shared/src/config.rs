@@ -211,10 +211,19 @@ fn default_cutoff() -> f64 {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FakeFrankaConfig {
-    /// Loopback address the fake binds (port 1337 TCP, as libfranka-rs expects).
+    /// Loopback address the fake binds (the arm on TCP 1337, the Hand on 1338, as libfranka
+    /// expects).
     pub bind: String,
-    /// Protocol version the fake announces (libfranka-rs 0.9 speaks 5).
+    /// FCI protocol version the fake speaks: 5 (Panda, libfranka 0.9 and libfranka-rs 0.9) or
+    /// 10 (FR3 on system ≥ 5.9, libfranka 0.18–0.21). Also spelled `protocol`.
+    #[serde(alias = "protocol")]
     pub server_version: u16,
+    /// Lock-step: during a motion the fake sends its next state only once the client answered
+    /// the last (or 50 ms passed: then the command counts as lost), so a client descheduled on
+    /// a busy, non-real-time machine slows the simulated robot down instead of breaking the
+    /// 1 kHz contract. Off (the default), the fake keeps the robot's pace and a late client
+    /// meets the robot's reflexes, as on a real arm.
+    pub lockstep: bool,
 }
 
 impl Default for FakeFrankaConfig {
@@ -222,6 +231,7 @@ impl Default for FakeFrankaConfig {
         Self {
             bind: "127.0.0.1".into(),
             server_version: 5,
+            lockstep: false,
         }
     }
 }
@@ -238,7 +248,7 @@ pub struct ArmConfig {
     /// Real arm settings; required when `backend = "franka"`.
     pub franka: Option<FrankaConfig>,
     /// Fake Franka settings.
-    #[serde(default)]
+    #[serde(default, alias = "fake")]
     pub fake_franka: FakeFrankaConfig,
 }
 
@@ -479,29 +489,51 @@ impl ArmConfig {
             )
             .map_err(|e| e.within("franka"))?;
         }
+        self.fake_franka
+            .check()
+            .map_err(|e| e.within("fake_franka"))?;
         self.sim.check(workspace).map_err(|e| e.within("sim"))
     }
 }
 
+impl FakeFrankaConfig {
+    /// A protocol generation the fake speaks.
+    fn check(&self) -> Result<(), FieldError> {
+        let protocol = self.server_version;
+        require("server_version", matches!(protocol, 5 | 10), || {
+            format!("the fake Franka speaks FCI protocol 5 or 10, not {protocol}")
+        })
+    }
+}
+
 impl SimArmConfig {
+    /// The start pose: rigid, inside the workspace, reachable by the Panda.
+    fn check_initial_pose(&self, workspace: &WorkspaceBox) -> Result<(), FieldError> {
+        let Ok(start) = crate::se3::isometry_from_rows(&self.initial_pose) else {
+            return Err(FieldError::new("initial_pose", "is not a rigid transform"));
+        };
+        let p = start.translation.vector;
+        if !workspace.contains(&[p.x, p.y, p.z]) {
+            let problem = format!(
+                "translation {:?} lies outside the workspace",
+                [p.x, p.y, p.z]
+            );
+            return Err(FieldError::new("initial_pose", problem));
+        }
+        if let Err(e) = crate::kinematics::start_joints(&start) {
+            let problem = format!("the Panda cannot reach it from its ready pose: {e}");
+            return Err(FieldError::new("initial_pose", problem));
+        }
+        Ok(())
+    }
+
     /// Lag, start pose, hand and fault probabilities within what the simulation models.
     fn check(&self, workspace: &WorkspaceBox) -> Result<(), FieldError> {
         let lag = self.measured_lag_s;
         require("measured_lag_s", (0.0..1.0).contains(&lag), || {
             format!("must be in [0, 1) s, got {lag}")
         })?;
-        if crate::se3::isometry_from_rows(&self.initial_pose).is_err() {
-            return Err(FieldError::new("initial_pose", "is not a rigid transform"));
-        }
-        let p = [
-            self.initial_pose[0][3],
-            self.initial_pose[1][3],
-            self.initial_pose[2][3],
-        ];
-        if !workspace.contains(&p) {
-            let problem = format!("translation {p:?} lies outside the workspace");
-            return Err(FieldError::new("initial_pose", problem));
-        }
+        self.check_initial_pose(workspace)?;
         use crate::field::in_range;
         in_range(
             "gripper_max_width_m",
@@ -653,6 +685,21 @@ max = [0.8, 0.6, 0.8]
         let e = parse(&text).unwrap_err().to_string();
         assert!(e.contains("field `limits.translation.velocity`"), "{e}");
         assert!(e.contains("1.7"), "{e}");
+    }
+
+    #[test]
+    fn a_start_the_panda_cannot_reach_and_an_unknown_protocol_are_named() {
+        // Inside the workspace box, but 1 m from the shoulder: out of the Panda's reach.
+        let far = "[arm.sim]\ninitial_pose = [[1.0, 0.0, 0.0, 0.8], [0.0, -1.0, 0.0, 0.6], [0.0, 0.0, -1.0, 0.05], [0.0, 0.0, 0.0, 1.0]]\n";
+        let e = parse(&format!("{GOOD}{far}")).unwrap_err().to_string();
+        assert!(e.contains("field `arm.sim.initial_pose`"), "{e}");
+        assert!(e.contains("cannot reach"), "{e}");
+        let e = parse(&format!("{GOOD}[arm.fake]\nprotocol = 7\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("field `arm.fake_franka.server_version`"), "{e}");
+        let c = parse(&format!("{GOOD}[arm.fake]\nprotocol = 10\n")).unwrap();
+        assert_eq!(c.arm.fake_franka.server_version, 10);
     }
 
     #[test]

@@ -3,7 +3,7 @@
 //!
 //! - conventions: [`se3`] (SE(3) on nalgebra, Franka's column-major matrices, `ΔT_ee`),
 //!   [`clock`] (the one clock every message is stamped with), [`limits`] and [`reflex`] (the
-//!   Panda's Cartesian limits and reflex names);
+//!   Panda's Cartesian limits and reflex names), [`kinematics`] (the Panda's joints);
 //! - configuration: [`config`], loaded from TOML with errors naming the file and the field
 //!   ([`field`]); the error of a file at fault ([`file_error`]); files read whole only up to
 //!   their format's size ([`bounded`]);
@@ -30,6 +30,7 @@ pub mod file_error;
 pub mod frame;
 pub mod frame_source;
 pub mod ipc;
+pub mod kinematics;
 pub mod limits;
 pub mod plan;
 pub mod reflex;

@@ -13,13 +13,32 @@ pub enum Reflex {
     CartesianMotionGeneratorAccelerationDiscontinuity,
     /// The commanded pose is not a valid transformation.
     CartesianPositionMotionGeneratorInvalidFrame,
+    /// The commanded pose needs joints past their limits (or has no joint solution).
+    CartesianMotionGeneratorJointPositionLimitsViolation,
+    /// The commanded pose moves a joint faster than its limit.
+    CartesianMotionGeneratorJointVelocityLimitsViolation,
+    /// The commanded pose changes a joint's velocity faster than its acceleration limit.
+    CartesianMotionGeneratorJointVelocityDiscontinuity,
+    /// The commanded pose changes a joint's acceleration faster than its jerk limit.
+    CartesianMotionGeneratorJointAccelerationDiscontinuity,
+    /// A commanded joint position past its limit.
+    JointMotionGeneratorPositionLimitsViolation,
+    /// A commanded joint velocity above its limit.
+    JointMotionGeneratorVelocityLimitsViolation,
+    /// Commanded joint velocity jumps (acceleration above the limit).
+    JointMotionGeneratorVelocityDiscontinuity,
+    /// Commanded joint acceleration jumps (jerk above the limit).
+    JointMotionGeneratorAccelerationDiscontinuity,
+    /// The commanded torques change faster than the robot allows.
+    ControllerTorqueDiscontinuity,
     /// Too many commands lost in a row.
     CommunicationConstraintsViolation,
     /// The TCP left the configured Cartesian box.
     CartesianPositionLimitsViolation,
 }
 
-const ALL: [(Reflex, usize, &str); 7] = [
+/// Each reflex with its index in libfranka's `Errors` and its libfranka (CamelCase) name.
+const ALL: [(Reflex, usize, &str); 16] = [
     (Reflex::CartesianReflex, 7, "CartesianReflex"),
     (
         Reflex::CartesianMotionGeneratorVelocityLimitsViolation,
@@ -42,6 +61,51 @@ const ALL: [(Reflex, usize, &str); 7] = [
         "CartesianPositionMotionGeneratorInvalidFrame",
     ),
     (
+        Reflex::CartesianMotionGeneratorJointPositionLimitsViolation,
+        27,
+        "CartesianMotionGeneratorJointPositionLimitsViolation",
+    ),
+    (
+        Reflex::CartesianMotionGeneratorJointVelocityLimitsViolation,
+        28,
+        "CartesianMotionGeneratorJointVelocityLimitsViolation",
+    ),
+    (
+        Reflex::CartesianMotionGeneratorJointVelocityDiscontinuity,
+        29,
+        "CartesianMotionGeneratorJointVelocityDiscontinuity",
+    ),
+    (
+        Reflex::CartesianMotionGeneratorJointAccelerationDiscontinuity,
+        30,
+        "CartesianMotionGeneratorJointAccelerationDiscontinuity",
+    ),
+    (
+        Reflex::JointMotionGeneratorPositionLimitsViolation,
+        12,
+        "JointMotionGeneratorPositionLimitsViolation",
+    ),
+    (
+        Reflex::JointMotionGeneratorVelocityLimitsViolation,
+        13,
+        "JointMotionGeneratorVelocityLimitsViolation",
+    ),
+    (
+        Reflex::JointMotionGeneratorVelocityDiscontinuity,
+        14,
+        "JointMotionGeneratorVelocityDiscontinuity",
+    ),
+    (
+        Reflex::JointMotionGeneratorAccelerationDiscontinuity,
+        15,
+        "JointMotionGeneratorAccelerationDiscontinuity",
+    ),
+    (
+        Reflex::ControllerTorqueDiscontinuity,
+        32,
+        "ControllerTorqueDiscontinuity",
+    ),
+    (
         Reflex::CommunicationConstraintsViolation,
         25,
         "CommunicationConstraintsViolation",
@@ -56,23 +120,17 @@ const ALL: [(Reflex, usize, &str); 7] = [
 impl Reflex {
     /// Franka's snake_case name, e.g. `cartesian_motion_generator_velocity_discontinuity`.
     pub fn name(self) -> &'static str {
-        match self {
-            Reflex::CartesianReflex => "cartesian_reflex",
-            Reflex::CartesianMotionGeneratorVelocityLimitsViolation => {
-                "cartesian_motion_generator_velocity_limits_violation"
-            }
-            Reflex::CartesianMotionGeneratorVelocityDiscontinuity => {
-                "cartesian_motion_generator_velocity_discontinuity"
-            }
-            Reflex::CartesianMotionGeneratorAccelerationDiscontinuity => {
-                "cartesian_motion_generator_acceleration_discontinuity"
-            }
-            Reflex::CartesianPositionMotionGeneratorInvalidFrame => {
-                "cartesian_position_motion_generator_invalid_frame"
-            }
-            Reflex::CommunicationConstraintsViolation => "communication_constraints_violation",
-            Reflex::CartesianPositionLimitsViolation => "cartesian_position_limits_violation",
-        }
+        static NAMES: std::sync::OnceLock<Vec<(Reflex, String)>> = std::sync::OnceLock::new();
+        let names = NAMES.get_or_init(|| {
+            ALL.iter()
+                .map(|(r, _, camel)| (*r, snake_case(camel)))
+                .collect()
+        });
+        names
+            .iter()
+            .find(|(r, _)| *r == self)
+            .map(|(_, name)| name.as_str())
+            .expect("every reflex is listed")
     }
 
     /// Index of this reason in the robot state's error arrays (libfranka's `FrankaError`).
@@ -97,9 +155,38 @@ impl Reflex {
     }
 }
 
+/// `CartesianReflex` → `cartesian_reflex`, as libfranka prints its errors.
+fn snake_case(camel: &str) -> String {
+    let mut out = String::with_capacity(camel.len() + 8);
+    for (i, c) in camel.chars().enumerate() {
+        if c.is_ascii_uppercase() {
+            if i > 0 {
+                out.push('_');
+            }
+            out.push(c.to_ascii_lowercase());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn snake_case_names_are_libfrankas() {
+        assert_eq!(Reflex::CartesianReflex.name(), "cartesian_reflex");
+        assert_eq!(
+            Reflex::CartesianPositionMotionGeneratorInvalidFrame.name(),
+            "cartesian_position_motion_generator_invalid_frame"
+        );
+        assert_eq!(
+            Reflex::CommunicationConstraintsViolation.name(),
+            "communication_constraints_violation"
+        );
+    }
 
     #[test]
     fn names_round_trip_through_the_wire_index_and_libfranka_text() {

@@ -277,6 +277,9 @@ fn a_trial_runs_on_the_fake_franka_through_libfranka_on_the_wall_clock() {
         "bind",
         "127.0.0.43".into(),
     );
+    // The tests share a busy machine: in lock-step a descheduled controller slows the fake
+    // robot down instead of losing 20 commands in a row (which the fake still counts).
+    set(&mut table, &["arm", "fake_franka"], "lockstep", true.into());
     let config = out.join("fake-franka.toml");
     std::fs::write(&config, toml::to_string(&table).unwrap()).unwrap();
     let run = sidecar(&[

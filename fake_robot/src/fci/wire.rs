@@ -62,6 +62,9 @@ pub const MOTION_GENERATOR_IDLE: u8 = 0;
 /// whenever no motion asked for another (an external controller only during its motion).
 pub const CONTROLLER_JOINT_IMPEDANCE: u8 = 0;
 
+/// `MoveControllerMode::ExternalController`: the client's torques drive the arm.
+pub const CONTROLLER_EXTERNAL: u32 = 2;
+
 /// Every TCP message starts with this header; `size` counts the whole message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CommandHeader {
@@ -210,8 +213,10 @@ pub struct RobotStateWire {
 }
 
 impl RobotStateWire {
-    /// An idle state at `pose` (column-major `O_T_EE`), everything else neutral.
-    pub fn idle_at(pose: [f64; 16]) -> Self {
+    /// An idle state at `pose` (column-major `O_T_EE`) with the TCP `F_T_EE` (column-major;
+    /// the nominal end effector `F_T_NE`, `NE_T_EE` identity), at rest under gravity (the base
+    /// acceleration `O_ddP_O` as measured at rest), everything else neutral.
+    pub fn idle_at(pose: [f64; 16], flange_to_tcp: [f64; 16]) -> Self {
         let mut identity = [0.0; 16];
         for i in 0..4 {
             identity[i * 5] = 1.0;
@@ -220,9 +225,9 @@ impl RobotStateWire {
             message_id: 0,
             O_T_EE: pose,
             O_T_EE_d: pose,
-            F_T_EE: identity,
+            F_T_EE: flange_to_tcp,
             EE_T_K: identity,
-            F_T_NE: identity,
+            F_T_NE: flange_to_tcp,
             NE_T_EE: identity,
             m_ee: 0.73,
             I_ee: [0.0; 9],
@@ -235,7 +240,7 @@ impl RobotStateWire {
             tau_J: [0.0; 7],
             tau_J_d: [0.0; 7],
             dtau_J: [0.0; 7],
-            q: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785],
+            q: [0.0; 7],
             q_d: [0.0; 7],
             dq: [0.0; 7],
             dq_d: [0.0; 7],
@@ -248,7 +253,7 @@ impl RobotStateWire {
             O_F_ext_hat_K: [0.0; 6],
             K_F_ext_hat_K: [0.0; 6],
             O_dP_EE_d: [0.0; 6],
-            O_ddP_O: [0.0; 3],
+            O_ddP_O: [0.0, 0.0, -9.81],
             elbow_c: [0.0, -1.0],
             delbow_c: [0.0; 2],
             ddelbow_c: [0.0; 2],
@@ -319,7 +324,10 @@ mod tests {
             HEADER_SIZE
         );
         // The sum of RobotStateIntern's packed fields: 8 + 6·128 + … + 82 error flags + 1 + 8.
-        assert_eq!(encode(&RobotStateWire::idle_at([0.0; 16])).len(), 2373);
+        assert_eq!(
+            encode(&RobotStateWire::idle_at([0.0; 16], [0.0; 16])).len(),
+            2373
+        );
         let cmd = RobotCommandWire {
             message_id: 0,
             motion: MotionCommandWire {

@@ -13,20 +13,22 @@ impl InProcessRobot for FakeFranka {
     }
 }
 
-/// Starts the fake Franka on `[arm.fake_franka] bind` and connects libfranka-rs to it.
+/// Starts the fake Franka on `[arm.fake_franka] bind` and connects libfranka-rs to it (the
+/// arm and the Hand).
 pub fn connect(config: &ControllerConfig) -> Result<BuiltArm, ArmError> {
     let fake_cfg = &config.arm.fake_franka;
-    let fake = FakeFranka::start(&fake_cfg.bind, fake_cfg.server_version, &config.arm.sim)
-        .map_err(|e| {
-            ArmError::Connection(format!(
-                "starting the fake Franka on {}:1337: {e}",
-                fake_cfg.bind
-            ))
-        })?;
+    let fake = FakeFranka::start_with(fake_cfg, &config.arm.sim).map_err(|e| {
+        ArmError::Connection(format!(
+            "starting the fake Franka on {}:1337: {e}",
+            fake_cfg.bind
+        ))
+    })?;
     let franka = FrankaConfig {
         address: fake_cfg.bind.clone(),
         realtime: RealtimePolicy::Ignore,
-        gripper: false,
+        // The fake serves the Hand on TCP 1338 beside the arm: the gripper goes over the wire
+        // through libfranka-rs too.
+        gripper: true,
         cutoff_frequency_hz: 1000.0,
     };
     let arm = FrankaArm::connect(&franka, "fake-franka")?;
