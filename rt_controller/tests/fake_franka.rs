@@ -8,7 +8,9 @@ use franka::MotionFinished;
 use nalgebra::Isometry3;
 use osil_fake_robot::fci::wire::robot_mode;
 use osil_fake_robot::fci::FakeFranka;
-use osil_shared::config::{Backend, ControllerConfig, FrankaConfig, RealtimePolicy, ReflexPolicy};
+use osil_shared::config::{
+    Backend, ControllerConfig, FrankaClient, FrankaConfig, RealtimePolicy, ReflexPolicy,
+};
 use osil_shared::se3::{rotation_distance, translation_distance};
 use rt_controller::arm::{ArmError, Reflex};
 use rt_controller::control::Job;
@@ -37,13 +39,33 @@ fn franka_config_for(address: &str) -> ControllerConfig {
 /// A fake Franka on `address` in lock-step: the tests share a busy machine, where a
 /// descheduled client slows the simulated robot down instead of tripping its 1 kHz reflexes
 /// (a command that never comes still counts lost, see `FakeFrankaStats::lockstep_timeouts`).
-fn fake_at(address: &str, config: &ControllerConfig) -> FakeFranka {
+fn fake_at(address: &str, config: &ControllerConfig, protocol: u16) -> FakeFranka {
     let fake = osil_shared::config::FakeFrankaConfig {
         bind: address.into(),
-        server_version: 5,
+        server_version: protocol,
         lockstep: true,
     };
     FakeFranka::start_with(&fake, &config.arm.sim).unwrap()
+}
+
+/// The FCI clients and the protocol each speaks to the fake: libfranka-rs (5), franka-rs to a
+/// Panda (5, its fallback) and to an FR3 (10).
+const CLIENTS: [(FrankaClient, u16); 3] = [
+    (FrankaClient::LibfrankaRs, 5),
+    (FrankaClient::FrankaRs, 5),
+    (FrankaClient::FrankaRs, 10),
+];
+
+/// Runs `test` once per client of [`CLIENTS`], with a config for it on its own loopback address
+/// `127.0.K.last` and the protocol its fake should speak.
+fn for_each_client(last: u8, test: impl Fn(&str, ControllerConfig, u16)) {
+    for (k, (client, protocol)) in CLIENTS.into_iter().enumerate() {
+        let address = format!("127.0.{}.{last}", k + 1);
+        let mut config = franka_config_for(&address);
+        config.arm.client = client;
+        eprintln!("{} on protocol {protocol}", client.name());
+        test(&address, config, protocol);
+    }
 }
 
 fn go_by(dx: f64, dz: f64) -> impl FnOnce(&rt_controller::arm::ArmState) -> Job {
@@ -62,10 +84,16 @@ fn wait_for_settled_pose(fake: &FakeFranka) -> Isometry3<f64> {
 }
 
 #[test]
-fn libfranka_runs_a_cartesian_motion_to_completion_on_the_fake() {
+fn each_client_runs_a_cartesian_motion_to_completion_on_the_fake() {
     let _serial = serial();
-    let config = franka_config_for("127.0.0.11");
-    let fake = fake_at("127.0.0.11", &config);
+    for_each_client(11, |address, config, protocol| {
+        cartesian_motion_to_completion(address, &config, protocol)
+    });
+}
+
+fn cartesian_motion_to_completion(address: &str, config: &ControllerConfig, protocol: u16) {
+    let config = config.clone();
+    let fake = fake_at(address, &config, protocol);
     let outcome = run(&config, 0.06, -0.04).unwrap();
     assert!(outcome.error.is_none(), "{:?}", outcome.error);
     let target = Isometry3::translation(0.06, 0.0, -0.04) * common::start_pose(&config);
@@ -106,47 +134,60 @@ fn an_fr3_speaking_protocol_10_is_refused_by_libfranka_rs_with_a_readable_error(
     assert_eq!(fake.stats().motions, 0, "nothing moved");
 }
 
-fn reflex_run(address: &str, policy: ReflexPolicy) -> (RunOutcome, FakeFranka) {
-    let mut config = franka_config_for(address);
+fn reflex_run(
+    address: &str,
+    mut config: ControllerConfig,
+    protocol: u16,
+    policy: ReflexPolicy,
+) -> (RunOutcome, FakeFranka) {
     config.arm.sim.faults.reflex_at_s = Some(0.2);
     config.recovery.on_reflex = policy;
-    let fake = fake_at(address, &config);
+    let fake = fake_at(address, &config, protocol);
     let outcome = run(&config, 0.1, 0.0).unwrap();
     (outcome, fake)
 }
 
 #[test]
-fn an_injected_reflex_is_reported_and_the_stop_policy_leaves_the_arm_stopped() {
+fn an_injected_reflex_is_reported_by_name_and_the_stop_policy_leaves_the_arm_stopped() {
     let _serial = serial();
-    let (outcome, fake) = reflex_run("127.0.0.13", ReflexPolicy::Stop);
-    match &outcome.error {
-        Some(ArmError::Reflex { reflexes, .. }) => {
-            assert_eq!(reflexes, &vec![Reflex::CartesianReflex])
+    for_each_client(13, |address, config, protocol| {
+        let (outcome, fake) = reflex_run(address, config, protocol, ReflexPolicy::Stop);
+        match &outcome.error {
+            Some(ArmError::Reflex { reflexes, .. }) => {
+                assert_eq!(reflexes, &vec![Reflex::CartesianReflex])
+            }
+            other => panic!("expected the injected reflex, got {other:?}"),
         }
-        other => panic!("expected the injected reflex, got {other:?}"),
-    }
-    assert!(!outcome.recovered);
-    assert_eq!(fake.robot_mode(), robot_mode::REFLEX);
-    assert_eq!(fake.stats().recoveries, 0);
+        assert!(!outcome.recovered);
+        assert_eq!(fake.robot_mode(), robot_mode::REFLEX);
+        assert_eq!(fake.stats().recoveries, 0);
+    });
 }
 
 #[test]
 fn an_injected_reflex_is_recovered_automatically_under_the_recover_policy() {
     let _serial = serial();
-    let (outcome, fake) = reflex_run("127.0.0.14", ReflexPolicy::Recover);
-    assert!(matches!(&outcome.error, Some(ArmError::Reflex { .. })));
-    assert!(outcome.recovered);
-    assert_eq!(fake.stats().recoveries, 1);
-    assert_eq!(fake.robot_mode(), robot_mode::IDLE);
+    for_each_client(14, |address, config, protocol| {
+        let (outcome, fake) = reflex_run(address, config, protocol, ReflexPolicy::Recover);
+        assert!(matches!(&outcome.error, Some(ArmError::Reflex { .. })));
+        assert!(outcome.recovered);
+        assert_eq!(fake.stats().recoveries, 1);
+        assert_eq!(fake.robot_mode(), robot_mode::IDLE);
+    });
 }
 
 #[test]
 fn five_percent_lost_state_packets_cause_no_reflex() {
     let _serial = serial();
-    let mut config = franka_config_for("127.0.0.15");
+    for_each_client(15, |address, config, protocol| {
+        five_percent_lost(address, config, protocol)
+    });
+}
+
+fn five_percent_lost(address: &str, mut config: ControllerConfig, protocol: u16) {
     config.arm.sim.faults.lost_cycle_probability = 0.05;
     config.arm.sim.faults.seed = 5;
-    let fake = fake_at("127.0.0.15", &config);
+    let fake = fake_at(address, &config, protocol);
     let outcome = run(&config, 0.08, 0.05).unwrap();
     assert!(outcome.error.is_none(), "{:?}", outcome.error);
     let stats = fake.stats();
@@ -181,18 +222,19 @@ fn the_fake_franka_backend_reports_wire_level_state_to_command_latency() {
 #[test]
 fn the_robot_vanishing_mid_motion_is_an_error_not_a_crash() {
     let _serial = serial();
-    let config = franka_config_for("127.0.0.17");
-    let fake = fake_at("127.0.0.17", &config);
-    let killer = std::thread::spawn(move || {
-        std::thread::sleep(std::time::Duration::from_millis(300));
-        drop(fake);
+    for_each_client(17, |address, config, protocol| {
+        let fake = fake_at(address, &config, protocol);
+        let killer = std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(300));
+            drop(fake);
+        });
+        let outcome = run(&config, 0.15, 0.0).unwrap();
+        killer.join().unwrap();
+        match outcome.error {
+            Some(ArmError::Panic(_) | ArmError::Connection(_) | ArmError::Other(_)) => {}
+            other => panic!("expected a contained failure, got {other:?}"),
+        }
     });
-    let outcome = run(&config, 0.15, 0.0).unwrap();
-    killer.join().unwrap();
-    match outcome.error {
-        Some(ArmError::Panic(_) | ArmError::Connection(_) | ArmError::Other(_)) => {}
-        other => panic!("expected a contained failure, got {other:?}"),
-    }
 }
 
 /// Writes `bytes` to the fake at `address` and leaves the connection open for `hold`.
@@ -217,7 +259,7 @@ fn hostile_clients_do_not_keep_a_proper_client_from_the_fake() {
     let _serial = serial();
     let address = "127.0.0.19";
     let config = franka_config_for(address);
-    let fake = fake_at(address, &config);
+    let fake = fake_at(address, &config, 5);
     let short = std::time::Duration::from_millis(50);
     // An idle connection that never speaks, kept open through the proper client's motion.
     let _idle = hostile_client(address, &[], short);
@@ -249,7 +291,7 @@ fn a_torque_motion_is_refused_and_leaves_nothing_running_for_the_next_motion() {
     use franka::{Robot, RobotState, Torques};
     let _serial = serial();
     let config = franka_config_for("127.0.0.20");
-    let fake = fake_at("127.0.0.20", &config);
+    let fake = fake_at("127.0.0.20", &config, 5);
     {
         let mut robot = Robot::new("127.0.0.20", franka::RealtimeConfig::Ignore, None).unwrap();
         let zero = |_: &RobotState, _: &std::time::Duration| Torques::new([0.0; 7]);
@@ -281,7 +323,7 @@ fn libfrankas_joint_motion_with_its_rate_limiter_ends_where_asked_then_our_contr
     use franka::{JointPositions, Robot, RobotState};
     let _serial = serial();
     let config = franka_config_for("127.0.0.22");
-    let fake = fake_at("127.0.0.22", &config);
+    let fake = fake_at("127.0.0.22", &config, 5);
     let mut worst = (0.0f64, 0.0f64);
     let mut goal = [0.0; 7];
     {
@@ -339,7 +381,7 @@ fn libfrankas_joint_motion_with_its_rate_limiter_ends_where_asked_then_our_contr
 fn the_hand_on_the_wire_homes_moves_grasps_as_the_hand_decides_and_stops() {
     let _serial = serial();
     let config = franka_config_for("127.0.0.21");
-    let fake = fake_at("127.0.0.21", &config);
+    let fake = fake_at("127.0.0.21", &config, 5);
     let mut gripper = franka::Gripper::new("127.0.0.21").unwrap();
     let state = gripper.read_once().unwrap();
     assert!((state.width - config.arm.sim.gripper_width_m).abs() < 1e-9);
@@ -400,7 +442,7 @@ fn libfrankas_cartesian_example_with_its_rate_limiter_ends_at_its_target() {
         [0.0, -tilt.sin(), -tilt.cos(), 0.487],
         [0.0, 0.0, 0.0, 1.0],
     ];
-    let fake = fake_at("127.0.0.24", &config);
+    let fake = fake_at("127.0.0.24", &config, 5);
     let mut robot = Robot::new("127.0.0.24", franka::RealtimeConfig::Ignore, None).unwrap();
     // libfranka's generate_cartesian_pose_motion, out to the far end of its arc (0.3 m along
     // x and down, from rest to rest in 5 s), with libfranka's defaults: rate limiter on,
@@ -450,4 +492,16 @@ fn libfrankas_cartesian_example_with_its_rate_limiter_ends_at_its_target() {
         (0, 0),
         "{stats:?}"
     );
+}
+
+#[test]
+fn franka_rs_speaks_protocol_10_to_an_fr3_and_falls_back_to_5_for_a_panda() {
+    let _serial = serial();
+    for (protocol, address) in [(10, "127.0.0.25"), (5, "127.0.0.26")] {
+        let config = franka_config_for(address);
+        let _fake = fake_at(address, &config, protocol);
+        let franka = config.arm.franka.as_ref().unwrap();
+        let arm = rt_controller::arm::franka_rs::FrankaRsArm::connect(franka, "franka").unwrap();
+        assert_eq!(arm.server_version(), Some(protocol));
+    }
 }

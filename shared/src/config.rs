@@ -100,6 +100,27 @@ impl Backend {
     }
 }
 
+/// The FCI client library the `franka` and `fake-franka` backends drive the arm through.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum FrankaClient {
+    /// libfranka-rs 0.9: FCI protocol 5 only (Panda, system ≥ 4.2.1).
+    #[default]
+    LibfrankaRs,
+    /// franka-rs 0.4: protocol 10 (FR3, system ≥ 5.9), falling back to 5 (Panda).
+    FrankaRs,
+}
+
+impl FrankaClient {
+    /// Its name in the config file (`[arm] client`).
+    pub fn name(self) -> &'static str {
+        match self {
+            FrankaClient::LibfrankaRs => "libfranka-rs",
+            FrankaClient::FrankaRs => "franka-rs",
+        }
+    }
+}
+
 /// How the mock arm paces its cycles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -242,6 +263,9 @@ impl Default for FakeFrankaConfig {
 pub struct ArmConfig {
     /// Which backend drives the arm.
     pub backend: Backend,
+    /// The FCI client of the `franka` and `fake-franka` backends.
+    #[serde(default)]
+    pub client: FrankaClient,
     /// Simulated arm parameters (mock, and the fake Franka's arm model).
     #[serde(default)]
     pub sim: SimArmConfig,

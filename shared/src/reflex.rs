@@ -146,10 +146,14 @@ impl Reflex {
         ALL.iter().find(|(_, i, _)| *i == index).map(|(r, _, _)| *r)
     }
 
-    /// Every reflex whose libfranka (CamelCase) name appears in `text`.
+    /// Every reflex whose name appears quoted in `text`: libfranka-rs writes libfranka's
+    /// CamelCase names, libfranka and franka-rs the snake_case ones.
     pub fn parse_all(text: &str) -> Vec<Reflex> {
         ALL.iter()
-            .filter(|(_, _, camel)| text.contains(&format!("\"{camel}\"")))
+            .filter(|(r, _, camel)| {
+                text.contains(&format!("\"{camel}\""))
+                    || text.contains(&format!("\"{}\"", r.name()))
+            })
             .map(|(r, _, _)| *r)
             .collect()
     }
@@ -194,6 +198,8 @@ mod tests {
             assert_eq!(Reflex::from_wire_index(r.wire_index()), Some(r));
         }
         let text = r#"motion aborted by reflex! ["CartesianReflex", "CartesianMotionGeneratorVelocityDiscontinuity"]"#;
+        let snake = r#"motion aborted by reflex! ["cartesian_reflex"]"#;
+        assert_eq!(Reflex::parse_all(snake), vec![Reflex::CartesianReflex]);
         assert_eq!(
             Reflex::parse_all(text),
             vec![

@@ -1,10 +1,10 @@
 //! The `fake-franka` backend: the wire-level fake Franka started in this process, driven
-//! through libfranka-rs — the deployment code path end to end on a machine with no robot.
+//! through the configured FCI client (libfranka-rs, or franka-rs) — the deployment code path
+//! end to end on a machine with no robot.
 
 use osil_fake_robot::fci::FakeFranka;
 use osil_shared::config::{ControllerConfig, FrankaConfig, RealtimePolicy};
 
-use super::franka::FrankaArm;
 use super::{ArmError, BuiltArm, InProcessRobot};
 
 impl InProcessRobot for FakeFranka {
@@ -13,8 +13,8 @@ impl InProcessRobot for FakeFranka {
     }
 }
 
-/// Starts the fake Franka on `[arm.fake_franka] bind` and connects libfranka-rs to it (the
-/// arm and the Hand).
+/// Starts the fake Franka on `[arm.fake_franka] bind` and connects the configured client to it
+/// (the arm and the Hand).
 pub fn connect(config: &ControllerConfig) -> Result<BuiltArm, ArmError> {
     let fake_cfg = &config.arm.fake_franka;
     let fake = FakeFranka::start_with(fake_cfg, &config.arm.sim).map_err(|e| {
@@ -31,9 +31,9 @@ pub fn connect(config: &ControllerConfig) -> Result<BuiltArm, ArmError> {
         gripper: true,
         cutoff_frequency_hz: 1000.0,
     };
-    let arm = FrankaArm::connect(&franka, "fake-franka")?;
+    let arm = super::connect_franka(config.arm.client, &franka, "fake-franka")?;
     Ok(BuiltArm {
-        arm: Box::new(arm),
+        arm,
         robot: Some(Box::new(fake)),
     })
 }

@@ -11,14 +11,12 @@ use std::time::Duration;
 
 use franka::exception::FrankaException;
 use franka::{CartesianPose, ControllerMode, MotionFinished, RealtimeConfig, Robot, RobotState};
-use nalgebra::Isometry3;
 use osil_shared::config::{FrankaConfig, RealtimePolicy};
-use osil_shared::se3::{isometry_from_franka, isometry_to_franka};
 
+use super::fci::{self, CycleBridge};
 use super::gripper::Gripper;
-use super::{Arm, ArmError, ArmState, CycleHandler, CycleOutput, Reflex};
-use crate::profile::{CycleRecorder, CycleSample};
-use crate::rt::now_ns;
+use super::{Arm, ArmError, ArmState, CycleHandler, Reflex};
+use crate::profile::CycleRecorder;
 
 /// A Franka arm reached through libfranka-rs.
 pub struct FrankaArm {
@@ -26,14 +24,6 @@ pub struct FrankaArm {
     address: String,
     config: FrankaConfig,
     name: &'static str,
-}
-
-fn panic_message(payload: Box<dyn std::any::Any + Send>) -> String {
-    payload
-        .downcast_ref::<&str>()
-        .map(|s| s.to_string())
-        .or_else(|| payload.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "unknown panic".into())
 }
 
 /// Turns a libfranka-rs exception into an error the user reads.
@@ -62,18 +52,6 @@ pub fn arm_error_from(e: FrankaException) -> ArmError {
     }
 }
 
-fn state_from(robot_state: &RobotState, fallback: &ArmState, gripper_width_m: f64) -> ArmState {
-    ArmState {
-        pose: isometry_from_franka(&robot_state.O_T_EE).unwrap_or(fallback.pose),
-        commanded: isometry_from_franka(&robot_state.O_T_EE_c).unwrap_or(fallback.commanded),
-        gripper_width_m,
-        time_s: robot_state.time.as_secs_f64(),
-    }
-}
-
-/// How long connecting to the robot may take.
-const CONNECT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
-
 impl FrankaArm {
     /// Connects to the FCI at `config.address` (`name` tells reports which arm this is).
     pub fn connect(config: &FrankaConfig, name: &'static str) -> Result<Self, ArmError> {
@@ -82,29 +60,10 @@ impl FrankaArm {
             RealtimePolicy::Ignore => RealtimeConfig::Ignore,
         };
         let address = config.address.clone();
-        // libfranka-rs waits for the robot's answer without a timeout: it connects on a
-        // thread of its own, and a robot that does not answer in time is an error (the
-        // thread is left to end with the connection).
-        let (tx, rx) = std::sync::mpsc::channel();
         let target = address.clone();
-        std::thread::Builder::new()
-            .name("franka-connect".into())
-            .spawn(move || {
-                let _ = tx.send(catch_unwind(|| Robot::new(&target, realtime, None)));
-            })
-            .map_err(|e| ArmError::Connection(format!("{address}: starting to connect: {e}")))?;
-        let connected = rx.recv_timeout(CONNECT_TIMEOUT).map_err(|_| {
-            ArmError::Connection(format!(
-                "{address}: no answer within {} s (is FCI enabled in Desk, and no other client connected?)",
-                CONNECT_TIMEOUT.as_secs()
-            ))
+        let robot = fci::connect_within(&address, move || {
+            Robot::new(&target, realtime, None).map_err(arm_error_from)
         })?;
-        let robot = connected
-            .map_err(|p| ArmError::Panic(panic_message(p)))?
-            .map_err(|e| match arm_error_from(e) {
-                ArmError::Connection(m) => ArmError::Connection(format!("{address}: {m}")),
-                other => other,
-            })?;
         Ok(Self {
             robot: Some(robot),
             address,
@@ -129,7 +88,7 @@ impl FrankaArm {
             Ok(result) => result.map_err(arm_error_from),
             Err(payload) => {
                 self.robot = None;
-                Err(ArmError::Panic(panic_message(payload)))
+                Err(ArmError::Panic(fci::panic_message(payload)))
             }
         }
     }
@@ -142,19 +101,7 @@ impl Arm for FrankaArm {
 
     fn read_state(&mut self) -> Result<ArmState, ArmError> {
         let state = self.guarded(|r| r.read_once())?;
-        let identity = ArmState {
-            pose: Isometry3::identity(),
-            commanded: Isometry3::identity(),
-            gripper_width_m: 0.0,
-            time_s: 0.0,
-        };
-        let pose = isometry_from_franka(&state.O_T_EE)
-            .map_err(|e| ArmError::Other(format!("robot reports a bad O_T_EE: {e}")))?;
-        Ok(ArmState {
-            pose,
-            commanded: pose,
-            ..state_from(&state, &identity, 0.0)
-        })
+        fci::resting_state(&state.O_T_EE, state.time.as_secs_f64())
     }
 
     fn control(
@@ -163,42 +110,21 @@ impl Arm for FrankaArm {
         recorder: &mut CycleRecorder,
     ) -> Result<(), ArmError> {
         let cutoff = self.config.cutoff_frequency_hz;
-        let mut last: Option<ArmState> = None;
+        let mut bridge = CycleBridge::new(handler, recorder);
         self.guarded(|robot| {
             robot.control_cartesian_pose(
-                |robot_state: &RobotState, period: &Duration| -> CartesianPose {
-                    let entered = now_ns();
-                    let fallback = last.unwrap_or(ArmState {
-                        pose: Isometry3::identity(),
-                        commanded: Isometry3::identity(),
-                        gripper_width_m: 0.0,
-                        time_s: 0.0,
-                    });
-                    let state = state_from(robot_state, &fallback, fallback.gripper_width_m);
-                    if last.is_none() {
-                        handler.on_start(&state);
-                    }
-                    last = Some(state);
-                    let elapsed = period.as_millis() as u32;
-                    if elapsed == 0 {
-                        // libfranka's first call: command exactly where the arm is commanded.
-                        return CartesianPose::new(robot_state.O_T_EE_c, None);
-                    }
-                    let output = handler.on_cycle(&state, elapsed);
-                    let compute = now_ns() - entered;
-                    recorder.record(CycleSample {
-                        start_ns: entered,
-                        wakeup_lateness_ns: 0,
-                        compute_ns: compute,
-                        elapsed_cycles: elapsed,
-                    });
-                    match output {
-                        CycleOutput::Continue(p) => {
-                            CartesianPose::new(isometry_to_franka(&p), None)
-                        }
-                        CycleOutput::Finish(p) => {
-                            CartesianPose::new(isometry_to_franka(&p), None).motion_finished()
-                        }
+                |state: &RobotState, period: &Duration| -> CartesianPose {
+                    let (pose, finished) = bridge.on_state(
+                        &state.O_T_EE,
+                        &state.O_T_EE_c,
+                        state.time.as_secs_f64(),
+                        period.as_millis() as u64,
+                    );
+                    let command = CartesianPose::new(pose, None);
+                    if finished {
+                        command.motion_finished()
+                    } else {
+                        command
                     }
                 },
                 ControllerMode::JointImpedance,
@@ -226,7 +152,7 @@ impl Arm for FrankaArm {
                 tracing::warn!(
                     "gripper at {}: libfranka-rs panicked: {}",
                     self.address,
-                    panic_message(p)
+                    fci::panic_message(p)
                 );
                 None
             }
@@ -246,7 +172,7 @@ impl FrankaGripper {
     ) -> Result<T, ArmError> {
         match catch_unwind(AssertUnwindSafe(|| f(&mut self.gripper))) {
             Ok(r) => r.map_err(arm_error_from),
-            Err(p) => Err(ArmError::Panic(panic_message(p))),
+            Err(p) => Err(ArmError::Panic(fci::panic_message(p))),
         }
     }
 }

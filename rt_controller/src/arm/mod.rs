@@ -8,13 +8,15 @@
 
 #[cfg(feature = "sim")]
 pub mod fake;
+pub mod fci;
 pub mod franka;
+pub mod franka_rs;
 pub mod gripper;
 #[cfg(feature = "sim")]
 pub mod mock;
 
 use nalgebra::Isometry3;
-use osil_shared::config::{Backend, ControllerConfig};
+use osil_shared::config::{Backend, ControllerConfig, FrankaClient, FrankaConfig};
 pub use osil_shared::reflex::Reflex;
 
 use crate::profile::CycleRecorder;
@@ -66,7 +68,7 @@ pub enum ArmError {
     Connection(String),
     /// The arm software speaks another protocol version.
     #[error(
-        "incompatible Franka protocol: the robot speaks version {server}, libfranka-rs {library}"
+        "incompatible Franka protocol: the robot speaks version {server}, the client {library} (libfranka-rs speaks 5; franka-rs 10 and 5: `[arm] client`)"
     )]
     IncompatibleVersion {
         /// The robot's version.
@@ -77,8 +79,8 @@ pub enum ArmError {
     /// The controller produced an unusable command (it stopped the motion instead).
     #[error("controller: {0}")]
     Controller(String),
-    /// libfranka-rs panicked; the motion was abandoned (the robot stops on lost commands).
-    #[error("libfranka-rs panicked: {0}")]
+    /// The FCI client panicked; the motion was abandoned (the robot stops on lost commands).
+    #[error("the FCI client panicked: {0}")]
     Panic(String),
     /// The configuration asks for an arm this build cannot make.
     #[error("config: {0}")]
@@ -128,6 +130,18 @@ pub struct BuiltArm {
     pub robot: Option<Box<dyn InProcessRobot>>,
 }
 
+/// Connects to a Franka at `config.address` through `client` (`name` for reports).
+pub fn connect_franka(
+    client: FrankaClient,
+    config: &FrankaConfig,
+    name: &'static str,
+) -> Result<Box<dyn Arm>, ArmError> {
+    Ok(match client {
+        FrankaClient::LibfrankaRs => Box::new(franka::FrankaArm::connect(config, name)?),
+        FrankaClient::FrankaRs => Box::new(franka_rs::FrankaRsArm::connect(config, name)?),
+    })
+}
+
 /// Builds the configured backend: connects to the robot (`franka`), or starts the simulated
 /// Panda on `clock` (`mock`) or the fake Franka and connects to it (`fake-franka`).
 pub fn build(config: &ControllerConfig, clock: &Clock) -> Result<BuiltArm, ArmError> {
@@ -137,7 +151,7 @@ pub fn build(config: &ControllerConfig, clock: &Clock) -> Result<BuiltArm, ArmEr
                 ArmError::Config("[arm.franka] is required for backend \"franka\"".into())
             })?;
             Ok(BuiltArm {
-                arm: Box::new(franka::FrankaArm::connect(franka, "franka")?),
+                arm: connect_franka(config.arm.client, franka, "franka")?,
                 robot: None,
             })
         }
