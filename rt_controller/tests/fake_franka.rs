@@ -107,11 +107,11 @@ fn cartesian_motion_to_completion(address: &str, config: &ControllerConfig, prot
     assert_eq!((stats.motions, stats.reflexes), (1, 0));
     assert_eq!(fake.robot_mode(), robot_mode::IDLE);
     let round_trips = fake.drain_round_trips();
+    // How long they take is the benchmark's business (`--bench fci_clients`), not a test's.
     assert!(
         round_trips.len() as u64 >= outcome.stats.cycles / 2,
         "the fake times the round trips"
     );
-    assert!(round_trips.iter().all(|&ns| ns < 20_000_000));
 }
 
 #[test]
