@@ -147,13 +147,14 @@ fn a_demo_that_grasps_below_the_workspace_floor_is_refused_at_planning() {
     let _ = std::fs::remove_dir_all(&root);
     let demo = root.join("tea");
     demonstrate(Task::Tea, &Task::Tea.scene(), &demo, 1).unwrap();
-    // The rig's floor above the teacher's fingertips (8 mm): the tea bag's grasp is below it.
+    // A floor 10 mm above the table (0.13 m in the base frame, the table top 0.12 m up it),
+    // above the teacher's lowest fingertip (8 mm): tea's bag grasp lies below it.
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let mock = std::fs::read_to_string(repo.join("config/mock.toml")).unwrap();
     let config = root.join("high_floor.toml");
     std::fs::write(
         &config,
-        mock.replace("min = [0.15, -0.6, 0.005]", "min = [0.15, -0.6, 0.010]"),
+        mock.replace("min = [0.15, -0.6, 0.125]", "min = [0.15, -0.6, 0.130]"),
     )
     .unwrap();
     let (code, err) = finish(
@@ -169,7 +170,7 @@ fn a_demo_that_grasps_below_the_workspace_floor_is_refused_at_planning() {
         "plan refused",
         "subtasks[2].replay[",
         "pick tea_bag",
-        "below [workspace] min[2] = 0.01 m",
+        "below [workspace] min[2] = 0.13 m",
     ] {
         assert!(err.contains(expected), "`{expected}` in: {err}");
     }

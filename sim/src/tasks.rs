@@ -2,7 +2,8 @@
 //! trial, and each task's own check of success (judged on the world, never seen by perception).
 //!
 //! Layouts are in the world frame: the table top is z = 0, the robot base stands at
-//! `ROBOT_BASE` (x toward the objects); objects lie around 0.5 m in front of it.
+//! `ROBOT_BASE` (x toward the objects, 12 cm below the table top); objects lie around 0.5 m
+//! in front of it.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::SmallRng;
@@ -12,8 +13,14 @@ use crate::physics::Physics;
 use crate::shape::Shape;
 use crate::world::{Body, BodyKind, Part, Surface, World};
 
-/// Where the robot base (`O`) stands in the world.
-pub const ROBOT_BASE: Vector3<f64> = Vector3::new(-0.5, 0.0, 0.0);
+/// Where the robot base (`O`) stands in the world: 0.5 m behind the layouts' centre and
+/// 0.12 m below the table top, as a Panda on its own stand beside the table. Level with the
+/// table, the low picks nearest the base (0.32 m out, 2 cm up) fold the arm until its forearm
+/// is vertical: joint 6 within 0.03 rad of π, the wrist singularity (with the elbow held, as
+/// the robot's Cartesian generator holds it), where joint 5 passes its 15 rad/s² at a TCP
+/// acceleration of 1.2 m/s². From 0.12 m below, every pick the trials randomise lies where
+/// joint 6 stays below 2.7 rad and the position Jacobian's condition below 20.
+pub const ROBOT_BASE: Vector3<f64> = Vector3::new(-0.5, 0.0, -0.12);
 
 /// Blocks count as stacked within this horizontal offset (m).
 pub const STACK_TOLERANCE_M: f64 = 0.01;

@@ -205,10 +205,11 @@ fn a_demonstration_the_workspace_rules_out_is_refused_at_planning_and_counted_fa
     let _one = serial();
     let out = scratch("refused-demos");
     std::fs::create_dir_all(&out).unwrap();
-    // A floor above the teacher's lowest fingertip (8 mm): tea's bag grasp lies below it.
+    // A floor 10 mm above the table (0.13 m in the base frame, the table top 0.12 m up it),
+    // above the teacher's lowest fingertip (8 mm): tea's bag grasp lies below it.
     let mock = std::fs::read_to_string(repo().join("config/mock.toml")).unwrap();
     let config = out.join("high_floor.toml");
-    let raised = mock.replace("min = [0.15, -0.6, 0.005]", "min = [0.15, -0.6, 0.010]");
+    let raised = mock.replace("min = [0.15, -0.6, 0.125]", "min = [0.15, -0.6, 0.130]");
     std::fs::write(&config, raised).unwrap();
     let run = sidecar(&[
         "trials",
@@ -234,7 +235,7 @@ fn a_demonstration_the_workspace_rules_out_is_refused_at_planning_and_counted_fa
     for d in report["demos"].as_array().unwrap() {
         let why = d["refused"].as_str().unwrap_or_default();
         assert!(
-            why.contains("pick tea_bag") && why.contains("below [workspace] min[2] = 0.01 m"),
+            why.contains("pick tea_bag") && why.contains("below [workspace] min[2] = 0.13 m"),
             "{d}"
         );
     }
