@@ -112,13 +112,22 @@ impl Manner {
 
     /// The grasp's yaw for an object lying at `body_yaw`, the hand at `hand_yaw`: the parallel
     /// fingers close the same way at `body_yaw` and half a turn from it, and a person mostly
-    /// takes the nearer one (the exact manner always does).
-    pub fn grasp_yaw(&mut self, body_yaw: f64, hand_yaw: f64) -> f64 {
+    /// takes the nearer one (the exact manner always does) — but never one the wrist does not
+    /// reach (`reaches`; a demonstration taught on the arm never passes its joint limits), so
+    /// the farther one where the nearer is out of reach.
+    pub fn grasp_yaw(
+        &mut self,
+        body_yaw: f64,
+        hand_yaw: f64,
+        reaches: &std::ops::RangeInclusive<f64>,
+    ) -> f64 {
         use std::f64::consts::{FRAC_PI_2, PI};
         let turn = (body_yaw - hand_yaw + FRAC_PI_2).rem_euclid(PI) - FRAC_PI_2;
         let near = hand_yaw + turn;
-        if self.draw(0.0..1.0, 1.0) < FAR_GRASP_CHANCE {
-            near - PI.copysign(turn)
+        let far = near - PI.copysign(turn);
+        let habit = self.draw(0.0..1.0, 1.0) < FAR_GRASP_CHANCE;
+        if (habit || !reaches.contains(&near)) && reaches.contains(&far) {
+            far
         } else {
             near
         }
@@ -150,5 +159,43 @@ impl Manner {
     /// How long the next hover is held before the final approach (s).
     pub fn dwell_s(&mut self) -> f64 {
         self.draw(DWELL_S, 0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn a_person_takes_the_far_grasp_sometimes_but_never_past_the_wrists_reach() {
+        let anywhere = -10.0..=10.0;
+        let near_only = -1.0..=1.0;
+        let (mut far_taken, mut far_refused) = (0, 0);
+        for seed in 0..200 {
+            // The same draws with either reach: the seed decides, the reach only vetoes.
+            let free = Manner::person(seed).grasp_yaw(0.3, 0.0, &anywhere);
+            let bound = Manner::person(seed).grasp_yaw(0.3, 0.0, &near_only);
+            assert!((bound - 0.3).abs() < 1e-12, "seed {seed}: {bound}");
+            if (free - (0.3 - PI)).abs() < 1e-12 {
+                far_taken += 1;
+            } else {
+                assert!((free - 0.3).abs() < 1e-12, "seed {seed}: {free}");
+            }
+            far_refused += usize::from((free - bound).abs() > 1e-12);
+        }
+        assert!(
+            far_taken > 20,
+            "the far grasp is a habit: {far_taken} of 200"
+        );
+        assert_eq!(far_taken, far_refused);
+    }
+
+    #[test]
+    fn the_far_grasp_is_taken_where_the_near_one_is_out_of_the_wrists_reach() {
+        for seed in 0..50 {
+            let yaw = Manner::person(seed).grasp_yaw(0.3, 0.0, &(-3.5..=-2.0));
+            assert!((yaw - (0.3 - PI)).abs() < 1e-12, "seed {seed}: {yaw}");
+        }
     }
 }

@@ -12,9 +12,11 @@ use nalgebra::{
     Isometry3, Matrix3, Rotation2, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3,
 };
 
+use osil_shared::kinematics::Q_MAX;
+
 use crate::manner::Manner;
 use crate::physics::{bounds, grasp_width, Hand};
-use crate::tasks::Task;
+use crate::tasks::{Task, ROBOT_BASE};
 use crate::world::{BodyKind, World};
 
 /// The Franka hand's full opening (m).
@@ -25,6 +27,29 @@ const SQUEEZE_M: f64 = 0.004;
 const DROP_M: f64 = 0.01;
 /// A side approach comes in this much higher than the hover and settles onto it (m).
 const SIDE_APPROACH_RISE_M: f64 = 0.01;
+
+/// Slack kept from either end of the Panda's wrist travel (joint 7, ±2.8973 rad) for the
+/// estimate below (rad). Only the demonstration is kept in range: a trial that turns an object
+/// past what the wrist reaches meets the robot's joint-limit reflex, as it would on the arm.
+const WRIST_MARGIN_RAD: f64 = 0.2;
+
+/// The hand's yaws (world, unwrapped as the hand turns) the Panda's wrist reaches over the
+/// whole scene, [`WRIST_MARGIN_RAD`] inside its limits: a grasp is carried to other bodies, so
+/// its yaw must be reachable from each of them. Pointing down with the elbow held at 0, joint
+/// 7 ≈ π/4 + joint 1 − yaw (exact where joint 5 is 0, which it nearly is over the table), and
+/// joint 1 heads for the hand.
+fn wrist_reaches(world: &World) -> std::ops::RangeInclusive<f64> {
+    let headings = world.bodies.iter().map(|b| {
+        let from_base = b.pose.translation.vector - ROBOT_BASE;
+        from_base.y.atan2(from_base.x)
+    });
+    let (low, high) = headings.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), h| {
+        (lo.min(h), hi.max(h))
+    });
+    let half = Q_MAX[6] - WRIST_MARGIN_RAD;
+    let quarter = std::f64::consts::FRAC_PI_4;
+    (quarter + high - half)..=(quarter + low + half)
+}
 
 /// One key pose of the hand.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -219,7 +244,9 @@ impl Planner<'_, '_> {
         let (center, half) = bounds(self.world, body);
         let body_yaw = self.body_yaw(body);
         let from = self.last();
-        let yaw = self.manner.grasp_yaw(body_yaw, from.yaw);
+        let yaw = self
+            .manner
+            .grasp_yaw(body_yaw, from.yaw, &wrist_reaches(self.world));
         let finger_axis = tcp_pose(&center, yaw).rotation * Vector3::y();
         let width = grasp_width(self.world, body, &finger_axis);
         let half_xy = self.half_xy(body);
