@@ -374,8 +374,19 @@ impl SimPanda {
             return Ok(());
         }
         let elbow = elbow.unwrap_or(self.elbow);
-        let q = kinematics::inverse(pose, elbow, &self.q_c, &self.flange_to_tcp)
-            .map_err(|_| Reflex::CartesianMotionGeneratorJointPositionLimitsViolation)?;
+        let q = kinematics::inverse(pose, elbow, &self.q_c, &self.flange_to_tcp).map_err(|e| {
+            // As the robot's log says why it stopped (a rare event, off the client's path).
+            let p = pose.translation.vector;
+            tracing::warn!(
+                "fake Franka: the command at [{:.4}, {:.4}, {:.4}] m has no joint solution \
+                 from q = {:.3?}: {e}",
+                p.x,
+                p.y,
+                p.z,
+                self.q_c
+            );
+            Reflex::CartesianMotionGeneratorJointPositionLimitsViolation
+        })?;
         self.joint_monitor
             .observe(&q, dt)
             .map_err(|v| v.reflex(JointSource::CartesianMotion))?;

@@ -302,7 +302,13 @@ fn stop_on_ctrl_c(options: &RunOptions) -> anyhow::Result<()> {
 fn main() -> ExitCode {
     osil_shared::cli::restore_sigpipe();
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        // Warnings (a reflex recovered, a Hand that does not answer) show unless RUST_LOG says
+        // otherwise.
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::builder()
+                .with_default_directive(tracing::level_filters::LevelFilter::WARN.into())
+                .from_env_lossy(),
+        )
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();

@@ -453,7 +453,17 @@ fn control_with_recovery(
             && recovery.on_reflex == ReflexPolicy::Recover
             && recoveries < recovery.max_recoveries
             && !stop.load(Ordering::Acquire);
-        if !may_recover || arm.recover().is_err() {
+        if !may_recover {
+            return Err(error);
+        }
+        // Outside the cycle (the motion has ended): the log says when the arm stopped.
+        tracing::warn!(
+            "{error}: automatic error recovery ({} of {})",
+            recoveries + 1,
+            recovery.max_recoveries
+        );
+        if let Err(failed) = arm.recover() {
+            tracing::warn!("automatic error recovery failed: {failed}");
             return Err(error);
         }
         recoveries += 1;

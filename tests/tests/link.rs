@@ -323,6 +323,44 @@ fn a_killed_sidecar_stops_the_arm_smoothly_and_a_restarted_one_reconnects() {
     assert_close("after the restart", &commanded(&back), &want);
 }
 
+/// After a reflex mid-move under the recover policy, the controller reports the fault, the
+/// arm is recovered and holds where it stopped — it does not resume the move that stopped it
+/// (on a robot, a joint-limit reflex would fire again at once) — and the next command runs.
+#[test]
+fn a_recovered_reflex_holds_where_the_arm_stopped_until_the_next_command() {
+    let controller = start_controller(|t| {
+        set(t, &["recovery"], "on_reflex", "recover".into());
+        set(t, &["arm", "sim", "faults"], "reflex_at_s", 15.0.into());
+        // 0.4 m at 2 cm/s: still moving when the reflex fires 15 s into the motion.
+        set(t, &["limits", "translation"], "velocity", 0.02.into());
+    });
+    let (mut link, start) = connect(&controller);
+    assert!(
+        start.arm_time_s < 12.0,
+        "precondition: the move must start before the reflex (connected after {} s)",
+        start.arm_time_s
+    );
+    let far = Isometry3::translation(0.0, 0.4, 0.0) * commanded(&start);
+    let goto = link.goto(SUBTASK, &far).unwrap();
+    let fault = link.await_done(goto, Duration::from_secs(30)).unwrap_err();
+    assert!(fault.to_string().contains("reflex"), "{fault}");
+    let recorder = StateRecorder::start(&controller.instance);
+    std::thread::sleep(Duration::from_millis(1500));
+    let states = recorder.finish();
+    assert_holding(&states, 1.0);
+    let stopped = commanded(states.last().unwrap());
+    assert!(
+        translation_distance(&stopped, &far) > 0.05,
+        "the arm went on toward the old target: {:.3} m from it",
+        translation_distance(&stopped, &far)
+    );
+    let near = Isometry3::translation(0.0, 0.0, 0.02) * stopped;
+    let next = link.goto(SUBTASK, &near).unwrap();
+    link.await_done(next, Duration::from_secs(20))
+        .unwrap_or_else(|e| panic!("{e}\n{}", controller.log_text()));
+    assert_close("the next goto", &measured(&settled(&mut link)), &near);
+}
+
 /// A sidecar whose logic hangs (no call on the link for 2 s) loses its heartbeat although
 /// its heartbeat thread lives: the arm brakes and holds as if the sidecar had died.
 #[test]

@@ -132,6 +132,15 @@ impl Shared {
     }
 
     fn raise_reflex(&mut self, reflex: Reflex) {
+        let p = self.sim.measured().translation.vector;
+        tracing::warn!(
+            "fake Franka: reflex {} at [{:.4}, {:.4}, {:.4}] m, q = {:.3?}",
+            reflex.name(),
+            p.x,
+            p.y,
+            p.z,
+            self.sim.joints().q
+        );
         self.stats.reflexes += 1;
         self.state.robot_mode = robot_mode::REFLEX;
         self.state.errors = wire::ErrorFlags::default();

@@ -11,7 +11,7 @@ use nalgebra::Isometry3;
 use osil_shared::config::{load_toml, ControllerConfig};
 use osil_shared::demo::{read_trajectory, DemoError, DemoSample, TrajectoryError};
 use osil_shared::file_error::FileError;
-use osil_shared::ipc::Phase;
+use osil_shared::ipc::{Phase, Reason};
 use osil_shared::se3::isometry_from_rows;
 use osil_sim::camera::robot_base;
 use osil_sim::ground_truth::{plan_from_ground_truth, read_truth, GroundTruthError};
@@ -39,7 +39,7 @@ use crate::plan_dir::{LoadedPlan, PlanDirError};
 use crate::planner::offline::plan_offline;
 use crate::planner::PlanError;
 use crate::run::live_rig::LiveRig;
-use crate::run::rig::{await_command, move_to, Rig, RigError};
+use crate::run::rig::{await_command, move_to, CommandFailure, Rig, RigError};
 use crate::run::SequencerError;
 use crate::run::{run_plan, Iteration, SequencerConfig, SubtaskOutcome, Update};
 
@@ -192,6 +192,11 @@ fn controller_table(options: &TrialsOptions) -> Result<(toml::Table, f64), Trial
     if options.sequencer.update == Update::FullStep {
         set(&mut table, &["tracking"], "gain", 1.0.into());
     }
+    // A reflex fails its trial, not the run: the controller recovers (Franka's automatic error
+    // recovery) and holds, so the next trial starts from where the arm stopped.
+    let trials = (options.trials * options.demos.max(1)) as i64;
+    set(&mut table, &["recovery"], "on_reflex", "recover".into());
+    set(&mut table, &["recovery"], "max_recoveries", trials.into());
     let gain = table
         .get("tracking")
         .and_then(|t| t.get("gain"))
@@ -442,7 +447,13 @@ impl Trial<'_> {
         let (setup, options) = (self.setup, self.options);
         let wall = Instant::now();
         let t0 = rig.now_ns();
-        go_home(&mut rig, link, &setup.home.pose, setup.home.gripper_width_m)?;
+        if let Some(reflex) = go_home(&mut rig, link, &setup.home.pose, setup.home.gripper_width_m)?
+        {
+            // The controller recovered from a reflex on the way home: this trial fails, the
+            // next one starts from where the arm stopped.
+            let time_s = (rig.now_ns() - t0) as f64 / 1e9;
+            return Ok(self.failed_at_home(reflex, rig, time_s, wall));
+        }
         let sequencer = trial_sequencer(options, self.index, &setup.home.pose);
         let outcomes = run_plan(
             &setup.plan,
@@ -478,6 +489,32 @@ impl Trial<'_> {
             camera_clock_error_us: rig.rig().camera_clock_errors_us(),
             trace: rig.take_trace(),
         })
+    }
+
+    /// The trial that failed on a reflex on the way home (`detail`), after `time_s` of rig
+    /// time since `wall`.
+    fn failed_at_home<R: Rig + SimWorld>(
+        &self,
+        detail: String,
+        mut rig: Judged<R>,
+        time_s: f64,
+        wall: Instant,
+    ) -> TrialRun {
+        TrialRun {
+            report: TrialReport {
+                index: self.index,
+                demo_seed: self.demo_seed,
+                failure: Some(format!("home: {}", Reason::Reflex.name())),
+                success: false,
+                verdict: detail,
+                subtasks: Vec::new(),
+                time_s,
+                wall_s: wall.elapsed().as_secs_f64(),
+            },
+            iterations: Vec::new(),
+            camera_clock_error_us: rig.rig().camera_clock_errors_us(),
+            trace: rig.take_trace(),
+        }
     }
 }
 
@@ -520,25 +557,24 @@ fn trial_failure(outcomes: &[SubtaskOutcome], checked: bool) -> Option<String> {
         .or_else(|| (!checked).then(|| "task-check".to_string()))
 }
 
-/// Opens the gripper and moves to the demo's start pose.
+/// Opens the gripper and moves to the demo's start pose. A reflex on the way is returned (its
+/// detail) for the trial to fail on; any other failure fails the run.
 fn go_home(
     rig: &mut dyn Rig,
     link: &mut SidecarLink,
     pose: &Isometry3<f64>,
     width_m: f64,
-) -> Result<(), TrialsError> {
+) -> Result<Option<String>, TrialsError> {
     let seq = link.gripper(0, width_m, false)?;
-    if let Err(failure) = await_command(rig, link, seq, &[Phase::Done], HOME_TIMEOUT_NS)? {
-        return Err(TrialsError::Home {
-            what: "opening the gripper",
-            failure,
-        });
+    let (what, failure) = match await_command(rig, link, seq, &[Phase::Done], HOME_TIMEOUT_NS)? {
+        Err(failure) => ("opening the gripper", failure),
+        Ok(_) => match move_to(rig, link, 0, pose, HOME_TIMEOUT_NS)? {
+            Ok(_) => return Ok(None),
+            Err(failure) => ("moving home", failure),
+        },
+    };
+    match failure {
+        CommandFailure::Fault(Reason::Reflex, detail) => Ok(Some(format!("{what}: {detail}"))),
+        failure => Err(TrialsError::Home { what, failure }),
     }
-    if let Err(failure) = move_to(rig, link, 0, pose, HOME_TIMEOUT_NS)? {
-        return Err(TrialsError::Home {
-            what: "moving home",
-            failure,
-        });
-    }
-    Ok(())
 }

@@ -210,6 +210,19 @@ impl Controller {
         old
     }
 
+    /// Drops the job the arm failed in, off the real-time thread once its motion has ended:
+    /// the next motion holds where it starts until a new job comes (after a reflex and
+    /// automatic recovery, the arm must not resume the move that stopped it). Returns the
+    /// dropped job for the caller to dispose of.
+    pub fn abandon_job(&mut self) -> Job {
+        std::mem::replace(
+            &mut self.job,
+            Job::Hold {
+                seconds: f64::INFINITY,
+            },
+        )
+    }
+
     /// Plans from now on within the configured limits times `scale` (checked by the caller
     /// to lie in (0, 1]).
     pub fn set_speed_scale(&mut self, scale: f64) {

@@ -104,10 +104,12 @@ impl ServedController {
     }
 
     /// Off the real-time thread, after the arm failed: brake state is gone with the motion;
-    /// report the fault and wait for a new command.
+    /// report the fault, drop the job it failed in and wait for a new command (a recovered
+    /// arm holds where it stopped).
     pub fn report_arm_fault(&mut self, reason: Reason, detail: &str) {
         self.mode = ControllerMode::Fault;
         self.activity = Activity::None;
+        drop(self.inner.abandon_job());
         if reason == Reason::Reflex {
             self.error_bits |= error_bits::REFLEX;
         }
