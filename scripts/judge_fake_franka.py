@@ -1,20 +1,27 @@
 #!/usr/bin/env python3
-"""The official Franka client judges the fake Franka: pylibfranka 0.21.3 (libfranka 0.21.3, FCI
-protocol 10) connects to `rt_controller fake-franka --protocol 10`, reads the state, checks the
-pose against the joints through the FR3's URDF (its own forward kinematics here, from the joint
-origins — not the fake's DH table), drives the Hand, runs libfranka's Cartesian example out to
-its far end and the first half of its joint example, each with libfranka's defaults, and checks
-where the arm ends. Prints one JSON line of figures; exits 1 naming the first check that fails.
+"""Franka clients that no one here wrote judge the fake Franka. Each connects to
+`rt_controller fake-franka`, reads the state, checks the pose against the joints through the
+FR3's URDF (its own forward kinematics here, from the joint origins — not the fake's DH
+table; the Panda's chain is the same), drives the Hand, runs a 0.3 m Cartesian motion and a
+joint motion with the client's defaults, and checks where the arm ends. Prints one JSON line
+of figures; exits 1 naming the first check that fails.
 
-    python judge_fake_franka.py ADDRESS URDF
+- `pylibfranka` (pylibfranka 0.21.3: the official libfranka 0.21.3, FCI protocol 10):
+  libfranka's Cartesian example out to its far end and the first half of its joint example,
+  through its readOnce/writeOnce loop.
+- `franka-rs` (franka-rs 0.4.0's Python wheel: protocol 10, or 5 with a Panda): its target
+  loops with the robot's own controller tracking them (`backend="robot"`, libfranka's rate
+  limiter on, as the wheel sets it), a target 0.3 m away, then the same joint goal.
+
+    python judge_fake_franka.py ADDRESS URDF [pylibfranka|franka-rs]
 """
 import json
 import math
 import sys
+import time
 import xml.etree.ElementTree as ET
 
 import numpy as np
-import pylibfranka as franka
 
 
 def rpy_matrix(r, p, y):
@@ -57,14 +64,17 @@ def flange_pose(chain, q):
     return t
 
 
-def column_major(values):
-    return np.array(values, dtype=float).reshape(4, 4).T
+def pose_matrix(values):
+    """A pose as a 4×4 matrix: libfranka's flat column-major 16 (pylibfranka) or a matrix
+    already (franka-rs)."""
+    values = np.asarray(values, dtype=float)
+    return values if values.shape == (4, 4) else values.reshape(4, 4).T
 
 
 def mismatch(chain, state):
     """How far O_T_EE lies from the joints' pose through the URDF (m, rad)."""
-    fk = flange_pose(chain, state.q) @ column_major(state.F_T_EE)
-    pose = column_major(state.O_T_EE)
+    fk = flange_pose(chain, state.q) @ pose_matrix(state.F_T_EE)
+    pose = pose_matrix(state.O_T_EE)
     dr = fk[:3, :3].T @ pose[:3, :3]
     # atan2 of the rotation's sine and cosine: acos of the trace alone turns the f32 rounding
     # on the wire (1e-7) into 1e-4 rad.
@@ -73,100 +83,155 @@ def mismatch(chain, state):
     return float(np.linalg.norm(fk[:3, 3] - pose[:3, 3])), angle
 
 
-def gravity_f32():
-    # The base acceleration at rest as the robot reports it, rounded to f32 on the wire.
-    return float(np.float32(-9.81))
-
-
 def fail(what):
     print(f"judge: {what}", file=sys.stderr)
     sys.exit(1)
 
 
-def cartesian_example(robot, chain, worst):
-    """libfranka's generate_cartesian_pose_motion out to its far end: 0.3 m along x and down,
-    from rest to rest in 5 s; the distance from its target at the end (m)."""
-    control = robot.start_cartesian_pose_control(franka.ControllerMode.JointImpedance)
-    time, start = 0.0, None
+def run_motion(control, chain, worst, seconds, command_at):
+    """libfranka's readOnce/writeOnce loop: `command_at(state, time, first)` gives each cycle's
+    command until `seconds`, the last one marked finished; every state's pose checked against
+    its joints (into `worst`). Returns the first state."""
+    time, first = 0.0, None
     while True:
         state, period = control.readOnce()
         time += period.to_sec()
-        if start is None:
-            start = list(state.O_T_EE_c)
+        if first is None:
+            first = state
         worst.append(mismatch(chain, state))
-        angle = math.pi / 4 * (1 - math.cos(math.pi / 5.0 * min(time, 5.0)))
-        pose = list(start)
-        pose[12] += 0.3 * math.sin(angle)
-        pose[14] += 0.3 * (math.cos(angle) - 1)
-        command = franka.CartesianPose(pose)
-        if time >= 5.0:
+        command = command_at(first, min(time, seconds))
+        if time >= seconds:
             command.motion_finished = True
             control.writeOnce(command)
-            break
+            return first
         control.writeOnce(command)
+
+
+def cartesian_example(franka, robot, chain, worst):
+    """libfranka's generate_cartesian_pose_motion out to its far end: 0.3 m along x and down,
+    from rest to rest in 5 s; the distance from its target at the end (m)."""
+    def command_at(first, time):
+        angle = math.pi / 4 * (1 - math.cos(math.pi / 5.0 * time))
+        pose = list(first.O_T_EE_c)
+        pose[12] += 0.3 * math.sin(angle)
+        pose[14] += 0.3 * (math.cos(angle) - 1)
+        return franka.CartesianPose(pose)
+
+    control = robot.start_cartesian_pose_control(franka.ControllerMode.JointImpedance)
+    start = list(run_motion(control, chain, worst, 5.0, command_at).O_T_EE_c)
     end = robot.read_once().O_T_EE
     target = np.array([start[12] + 0.3, start[13], start[14] - 0.3])
     return float(np.linalg.norm(np.array(end[12:15]) - target))
 
 
-def joint_example(robot, chain, worst):
+def joint_goal(first, time):
+    """The first half of libfranka's joint example at `time`: joints 4, 5 and 7 on their way
+    to π/4 from where they started."""
+    delta = math.pi / 8 * (1 - math.cos(math.pi / 2.5 * time))
+    return [q + (delta if j in (3, 4, 6) else 0.0) for j, q in enumerate(first.q_d)]
+
+
+def joint_example(franka, robot, chain, worst):
     """The first half of libfranka's generate_joint_position_motion: joints 4, 5 and 7 turn by
     π/4 in 2.5 s from rest to rest; the largest joint error at the end (rad)."""
     control = robot.start_joint_position_control(franka.ControllerMode.JointImpedance)
-    time, start, goal = 0.0, None, None
-    while True:
-        state, period = control.readOnce()
-        time += period.to_sec()
-        if start is None:
-            start = list(state.q_d)
-        worst.append(mismatch(chain, state))
-        delta = math.pi / 8 * (1 - math.cos(math.pi / 2.5 * min(time, 2.5)))
-        goal = [q + (delta if j in (3, 4, 6) else 0.0) for j, q in enumerate(start)]
-        command = franka.JointPositions(goal)
-        if time >= 2.5:
-            command.motion_finished = True
-            control.writeOnce(command)
-            break
-        control.writeOnce(command)
+    first = run_motion(control, chain, worst, 2.5,
+                       lambda first, time: franka.JointPositions(joint_goal(first, time)))
+    goal = joint_goal(first, 2.5)
     end = robot.read_once().q
     return max(abs(a - b) for a, b in zip(end, goal))
 
 
-def main():
-    address, urdf = sys.argv[1], sys.argv[2]
-    chain = urdf_chain(urdf)
-    robot = franka.Robot(address, franka.RealtimeConfig.kIgnore)
-    state = robot.read_once()
+def check_at_rest(chain, state):
     at_rest = mismatch(chain, state)
     if at_rest[0] > 1e-4 or at_rest[1] > math.radians(0.01):
         fail(f"at rest O_T_EE is {at_rest[0] * 1e3:.3f} mm / {math.degrees(at_rest[1]):.4f}° "
              "from the joints' pose")
-    if list(state.O_ddP_O) != [0.0, 0.0, gravity_f32()]:
+    # The base acceleration at rest as the robot reports it: gravity, f32 on protocol 10's wire.
+    ax, ay, az = state.O_ddP_O
+    if ax != 0.0 or ay != 0.0 or abs(az + 9.81) > 1e-6:
         fail(f"base acceleration {list(state.O_ddP_O)}, not gravity at rest")
 
-    gripper = franka.Gripper(address)
+
+def check_hand(gripper):
+    """Homing, then a move to 4 cm; the Hand's (width, max width)."""
     if not gripper.homing():
         fail("homing failed")
     max_width = gripper.read_once().max_width
-    if not gripper.move(0.04, 0.1):
+    if gripper.move(0.04, 0.1) is False:
         fail("the Hand did not move to 4 cm")
-    width = gripper.read_once().width
+    return gripper.read_once().width, max_width
 
+
+def with_pylibfranka(address, chain):
+    """(client, Cartesian end error m, joint end error rad, FK mismatches, Hand width, max)."""
+    import pylibfranka as franka
+    robot = franka.Robot(address, franka.RealtimeConfig.kIgnore)
+    check_at_rest(chain, robot.read_once())
+    width, max_width = check_hand(franka.Gripper(address))
     worst = []
-    cartesian_error = cartesian_example(robot, chain, worst)
+    cartesian_error = cartesian_example(franka, robot, chain, worst)
     robot.automatic_error_recovery()
-    joint_error = joint_example(robot, chain, worst)
+    joint_error = joint_example(franka, robot, chain, worst)
+    client = "pylibfranka " + getattr(franka, "__version__", "0.21.3")
+    return client, cartesian_error, joint_error, worst, width, max_width
+
+
+def settle(targets, chain, worst, reached, seconds=20.0):
+    """Samples the running loop's state (each checked against its joints) until `reached`
+    holds for it, then stops the loop (which settles on the target)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        state = targets.state()
+        worst.append(mismatch(chain, state))
+        if reached(state):
+            break
+        time.sleep(0.002)
+    targets.stop()
+
+
+def with_franka_rs(address, chain):
+    """The same figures through franka-rs's Python target loops."""
+    import franka
+    robot = franka.Robot(address, realtime="ignore")
+    start = robot.read_once()
+    check_at_rest(chain, start)
+    width, max_width = check_hand(robot.gripper())
+    worst = []
+    pose = pose_matrix(start.O_T_EE)
+    goal = pose[:3, 3] + [0.3, 0.0, -0.3]
+    # Its defaults but for the guard on how far the arm may stray from the start (0.3 m):
+    # the target lies 0.42 m away.
+    with robot.cartesian_targets(backend="robot", max_deviation=0.5) as arm:
+        arm.move_to(list(goal))
+        settle(arm, chain, worst,
+               lambda s: np.linalg.norm(pose_matrix(s.O_T_EE)[:3, 3] - goal) < 1e-4)
+    cartesian_error = float(np.linalg.norm(pose_matrix(robot.read_once().O_T_EE)[:3, 3] - goal))
+    q_goal = joint_goal(robot.read_once(), 2.5)
+    with robot.joint_targets(backend="robot") as arm:
+        arm.move_to(q_goal)
+        settle(arm, chain, worst, lambda s: max(abs(a - b) for a, b in zip(s.q, q_goal)) < 1e-5)
+    joint_error = max(abs(a - b) for a, b in zip(robot.read_once().q, q_goal))
+    client = "franka-rs " + franka.__version__ + f" (protocol {robot.server_version})"
+    return client, cartesian_error, joint_error, worst, width, max_width
+
+
+def main():
+    address, urdf = sys.argv[1], sys.argv[2]
+    client = sys.argv[3] if len(sys.argv) > 3 else "pylibfranka"
+    judge = {"pylibfranka": with_pylibfranka, "franka-rs": with_franka_rs}[client]
+    client, cartesian_error, joint_error, worst, width, max_width = judge(address, urdf_chain(urdf))
     worst_m = max(w[0] for w in worst)
     worst_rad = max(w[1] for w in worst)
     figures = {
-        "client": "pylibfranka " + getattr(franka, "__version__", "0.21.3"),
+        "client": client,
         "fk_worst_mm": worst_m * 1e3,
         "fk_worst_deg": math.degrees(worst_rad),
         "cartesian_end_error_mm": cartesian_error * 1e3,
         "joint_end_error_rad": joint_error,
         "gripper_width_m": width,
         "gripper_max_width_m": max_width,
-        "cycles": len(worst),
+        "states_checked": len(worst),
     }
     print(json.dumps(figures))
     if cartesian_error > 1e-3:

@@ -7,8 +7,8 @@
 //!
 //! `cargo bench -p rt_controller --bench fci_clients [-- --runs R]`
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+#[path = "../tests/counting/mod.rs"]
+mod counting;
 
 use hdrhistogram::Histogram;
 use nalgebra::Isometry3;
@@ -19,38 +19,6 @@ use osil_shared::config::{
 use rt_controller::arm::{connect_franka, ArmState, CycleHandler, CycleOutput};
 use rt_controller::profile::sample_ring;
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note() {
-    if ARMED.with(|a| a.get()) {
-        COUNT.with(|c| c.set(c.get() + 1));
-    }
-}
-
-// SAFETY: forwards every call to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        note();
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
 /// Cycles of the motion (2 s).
 const MOTION_CYCLES: u64 = 2000;
 
@@ -59,13 +27,15 @@ const MOTION_CYCLES: u64 = 2000;
 struct Sweep {
     start: Isometry3<f64>,
     cycles: u64,
+    /// This thread's heap operations before the first callback.
+    heap_ops_before: u64,
 }
 
 impl CycleHandler for Sweep {
     fn on_start(&mut self, state: &ArmState) {
         self.start = state.commanded;
-        COUNT.with(|c| c.set(0));
-        ARMED.with(|a| a.set(true));
+        self.heap_ops_before = counting::counted();
+        counting::arm(true);
     }
 
     fn on_cycle(&mut self, _state: &ArmState, elapsed_cycles: u32) -> CycleOutput {
@@ -74,7 +44,7 @@ impl CycleHandler for Sweep {
         let u = 0.5 - 0.5 * (std::f64::consts::PI * k).cos();
         let pose = Isometry3::translation(0.05 * u, 0.0, 0.0) * self.start;
         if self.cycles >= MOTION_CYCLES + 50 {
-            ARMED.with(|a| a.set(false));
+            counting::arm(false);
             CycleOutput::Finish(pose)
         } else {
             CycleOutput::Continue(pose)
@@ -107,9 +77,10 @@ fn run(
         let mut sweep = Sweep {
             start: Isometry3::identity(),
             cycles: 0,
+            heap_ops_before: 0,
         };
         arm.control(&mut sweep, &mut recorder).unwrap();
-        (COUNT.with(|c| c.get()), sweep.cycles)
+        (counting::counted() - sweep.heap_ops_before, sweep.cycles)
     })
     .join()
     .unwrap();

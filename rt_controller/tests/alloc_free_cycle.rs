@@ -3,9 +3,8 @@
 //! gripper events, target changes and braking, and the mock arm's limit checks.
 
 mod common;
+mod counting;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
@@ -19,50 +18,7 @@ use rt_controller::motion::replay::ReplayPlan;
 use rt_controller::profile::sample_ring;
 use rt_controller::rt::Clock;
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-/// Counts one heap operation if this thread is armed (per thread: tests run in parallel).
-fn note() {
-    if ARMED.with(|a| a.get()) {
-        COUNT.with(|c| c.set(c.get() + 1));
-    }
-}
-
-/// Heap operations counted on this thread so far.
-fn counted() -> u64 {
-    COUNT.with(|c| c.get())
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        note();
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn count_on_this_thread<T>(f: impl FnOnce() -> T) -> (T, u64) {
-    let before = counted();
-    ARMED.with(|a| a.set(true));
-    let out = f();
-    ARMED.with(|a| a.set(false));
-    (out, counted() - before)
-}
+use counting::{count_on_this_thread, counted};
 
 /// Runs `controller` on a mock arm on a fresh thread, counting that thread's
 /// allocations during the whole control session; returns (allocations, cycles).

@@ -414,16 +414,13 @@ fn the_hand_on_the_wire_homes_moves_grasps_as_the_hand_decides_and_stops() {
     // A slow move, stopped from a second connection: the move is aborted where the fingers
     // are, and the stop succeeds.
     fake.hand().place_object(None);
-    let slow = std::thread::spawn(move || {
-        let started = std::time::Instant::now();
-        (gripper.move_gripper(0.08, 0.01), started.elapsed())
-    });
+    let slow = std::thread::spawn(move || gripper.move_gripper(0.08, 0.01));
     std::thread::sleep(std::time::Duration::from_millis(300));
     let mut other = franka::Gripper::new("127.0.0.21").unwrap();
     assert!(other.stop().unwrap());
-    let (moved, took) = slow.join().unwrap();
+    let moved = slow.join().unwrap();
     assert!(moved.is_err(), "the interrupted move reports the abort");
-    assert!(took < std::time::Duration::from_secs(2), "{took:?}");
+    // An unstopped move would have ended at 8 cm (5 s at 1 cm/s).
     let width = other.read_once().unwrap().width;
     assert!(width > 0.03 && width < 0.07, "stopped on the way: {width}");
 }

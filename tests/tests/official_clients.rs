@@ -1,8 +1,10 @@
-//! The official Franka client as the fake Franka's judge: pylibfranka 0.21.3 (libfranka 0.21.3,
-//! FCI protocol 10, from its PyPI wheel; `OSIL_FRANKA_PYTHON` is a Python that has it, set by
-//! `scripts/with_onnxruntime.sh`) runs `scripts/judge_fake_franka.py` against
-//! `rt_controller fake-franka --protocol 10`: the state's pose against its joints through the
-//! FR3's URDF, the Hand, libfranka's Cartesian and joint examples to where they should end.
+//! Franka clients from the registry as the fake Franka's judges (`OSIL_FRANKA_PYTHON` is a
+//! Python that has them, set by `scripts/with_onnxruntime.sh` through
+//! `scripts/install_franka_clients.sh`): `scripts/judge_fake_franka.py` drives
+//! `rt_controller fake-franka` with the official pylibfranka 0.21.3 (libfranka 0.21.3, FCI
+//! protocol 10) and with franka-rs 0.4.0's Python wheel on protocol 5 (a Panda) — the state's
+//! pose against its joints through the URDF, the Hand, a 0.3 m Cartesian motion and a joint
+//! motion with each client's defaults, to where they should end.
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -11,8 +13,6 @@ use std::process::{Command, Stdio};
 use osil_tests::binary;
 use osil_tests::controller::{mock_config, set};
 use serde_json::Value;
-
-const ADDRESS: &str = "127.0.0.52";
 
 /// Kills the fake when the test ends, however it ends.
 struct Running(std::process::Child);
@@ -24,27 +24,21 @@ impl Drop for Running {
     }
 }
 
-#[test]
-fn pylibfranka_on_protocol_10_finds_the_fake_franka_as_a_robot_is() {
+/// Runs the judge with `client` against a fake Franka on `protocol` at `address`; its figures.
+fn judged(client: &str, protocol: &str, address: &str) -> Value {
     let python = std::env::var("OSIL_FRANKA_PYTHON").expect(
-        "set OSIL_FRANKA_PYTHON (run through scripts/with_onnxruntime.sh, which installs pylibfranka)",
+        "set OSIL_FRANKA_PYTHON (run through scripts/with_onnxruntime.sh, which installs the clients)",
     );
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let dir = std::env::temp_dir().join(format!("osil-official-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("osil-official-{client}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    // Lock-step: the tests share a busy machine, and a Python client at 1 kHz is not real-time.
+    // Lock-step: the tests share a busy machine, and a Python client is not real-time.
     let table = mock_config(|t| set(t, &["arm", "fake_franka"], "lockstep", true.into()));
     let config = dir.join("fake.toml");
     std::fs::write(&config, toml::to_string(&table).unwrap()).unwrap();
     let mut fake = Command::new(binary("rt_controller"))
-        .args([
-            "--config",
-            config.to_str().unwrap(),
-            "fake-franka",
-            "--bind",
-            ADDRESS,
-        ])
-        .args(["--protocol", "10"])
+        .args(["--config", config.to_str().unwrap(), "fake-franka"])
+        .args(["--bind", address, "--protocol", protocol])
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
@@ -53,22 +47,41 @@ fn pylibfranka_on_protocol_10_finds_the_fake_franka_as_a_robot_is() {
         .read_line(&mut banner)
         .unwrap();
     let _fake = Running(fake);
-    assert!(banner.contains("protocol 10"), "{banner}");
+    assert!(banner.contains(&format!("protocol {protocol}")), "{banner}");
 
     let judge = Command::new(python)
         .arg(repo.join("scripts/judge_fake_franka.py"))
-        .arg(ADDRESS)
+        .arg(address)
         .arg(repo.join("fake_robot/data/fr3.urdf"))
+        .arg(client)
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&judge.stdout);
     let stderr = String::from_utf8_lossy(&judge.stderr);
     assert!(judge.status.success(), "{stdout}\n{stderr}");
     let figures: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
-    eprintln!("pylibfranka on the fake: {figures}");
+    eprintln!("{client} on the fake: {figures}");
+    let _ = std::fs::remove_dir_all(&dir);
+    figures
+}
+
+#[test]
+fn pylibfranka_on_protocol_10_finds_the_fake_franka_as_a_robot_is() {
+    let figures = judged("pylibfranka", "10", "127.0.0.52");
     assert!(figures["cartesian_end_error_mm"].as_f64().unwrap() < 1.0);
     assert!(
-        figures["cycles"].as_u64().unwrap() > 7000,
+        figures["states_checked"].as_u64().unwrap() > 7000,
         "two motions ran: {figures}"
     );
+}
+
+#[test]
+fn franka_rs_python_on_protocol_5_finds_the_fake_panda_as_a_robot_is() {
+    let figures = judged("franka-rs", "5", "127.0.0.53");
+    assert!(
+        figures["client"].as_str().unwrap().contains("protocol 5"),
+        "{figures}"
+    );
+    assert!(figures["cartesian_end_error_mm"].as_f64().unwrap() < 1.0);
+    assert!(figures["joint_end_error_rad"].as_f64().unwrap() < 1e-4);
 }

@@ -1,9 +1,11 @@
 //! What the two FCI client backends share (libfranka-rs in [`super::franka`], franka-rs in
 //! [`super::franka_rs`]): connecting within a deadline on a thread of its own (neither client
 //! times out waiting for the robot's answer), a client's panic turned into an error the user
-//! reads, and the bridge from the client's per-state callback to our [`CycleHandler`].
+//! reads, opening the Hand, and the bridge from the client's per-state callback to our
+//! [`CycleHandler`].
 
 use std::any::Any;
+use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::time::Duration;
 
 use nalgebra::Isometry3;
@@ -23,6 +25,43 @@ pub fn panic_message(payload: Box<dyn Any + Send>) -> String {
         .map(|s| s.to_string())
         .or_else(|| payload.downcast_ref::<String>().cloned())
         .unwrap_or_else(|| "unknown panic".into())
+}
+
+/// Runs one call into a client: its error mapped by `to_arm`, a panic inside it turned into
+/// [`ArmError::Panic`] (the caller decides whether the connection survives one).
+pub fn contained<T, E>(
+    call: impl FnOnce() -> Result<T, E>,
+    to_arm: impl FnOnce(E) -> ArmError,
+) -> Result<T, ArmError> {
+    match catch_unwind(AssertUnwindSafe(call)) {
+        Ok(result) => result.map_err(to_arm),
+        Err(payload) => Err(ArmError::Panic(panic_message(payload))),
+    }
+}
+
+/// How much wider than the demo's width a grasped object may be (m): the grasp's outer
+/// tolerance. The inner one is the demo's width itself, so anything from closed fingers up
+/// counts as held.
+pub const GRASP_EPSILON_OUTER_M: f64 = 0.01;
+
+/// The Hand at `address`, opened by `open` (the client's `Gripper::new`) when the config
+/// `wanted` it. A Hand that does not answer, or a client that panics, leaves the arm running
+/// without one (warned): the Hand is a separate device on a separate port.
+pub fn open_gripper<G>(
+    wanted: bool,
+    address: &str,
+    open: impl FnOnce() -> Result<G, ArmError>,
+) -> Option<G> {
+    if !wanted {
+        return None;
+    }
+    match contained(open, |e| e) {
+        Ok(gripper) => Some(gripper),
+        Err(e) => {
+            tracing::warn!("gripper at {address}: {e}; continuing without it");
+            None
+        }
+    }
 }
 
 /// Runs `connect` on a thread of its own and waits [`CONNECT_TIMEOUT`] for it: a robot that

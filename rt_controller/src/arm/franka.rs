@@ -6,7 +6,6 @@
 //! panic the robot handle is dropped — closing the connection, so the arm stops on the lost
 //! commands — and the panic becomes an [`ArmError::Panic`] the user can read.
 
-use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::time::Duration;
 
 use franka::exception::FrankaException;
@@ -17,6 +16,13 @@ use super::fci::{self, CycleBridge};
 use super::gripper::Gripper;
 use super::{Arm, ArmError, ArmState, CycleHandler, Reflex};
 use crate::profile::CycleRecorder;
+
+/// States libfranka-rs keeps for the message of a motion's exception. One, not its default
+/// 50: its log ring (`Logger::flush`) hands the records back rotated, so one reflex in 50 finds
+/// the newest record first and the client panics subtracting their times ("overflow when
+/// subtracting durations") instead of reporting the reflex. With one record the arithmetic is
+/// skipped; the reflex names come from the robot state as before.
+const CLIENT_LOG_SIZE: usize = 1;
 
 /// A Franka arm reached through libfranka-rs.
 pub struct FrankaArm {
@@ -62,7 +68,7 @@ impl FrankaArm {
         let address = config.address.clone();
         let target = address.clone();
         let robot = fci::connect_within(&address, move || {
-            Robot::new(&target, realtime, None).map_err(arm_error_from)
+            Robot::new(&target, realtime, Some(CLIENT_LOG_SIZE)).map_err(arm_error_from)
         })?;
         Ok(Self {
             robot: Some(robot),
@@ -84,13 +90,11 @@ impl FrankaArm {
         f: impl FnOnce(&mut Robot) -> Result<T, FrankaException>,
     ) -> Result<T, ArmError> {
         let robot = self.robot()?;
-        match catch_unwind(AssertUnwindSafe(|| f(robot))) {
-            Ok(result) => result.map_err(arm_error_from),
-            Err(payload) => {
-                self.robot = None;
-                Err(ArmError::Panic(fci::panic_message(payload)))
-            }
+        let result = fci::contained(|| f(robot), arm_error_from);
+        if matches!(result, Err(ArmError::Panic(_))) {
+            self.robot = None;
         }
+        result
     }
 }
 
@@ -139,24 +143,10 @@ impl Arm for FrankaArm {
     }
 
     fn take_gripper(&mut self) -> Option<Box<dyn Gripper>> {
-        if !self.config.gripper {
-            return None;
-        }
-        match catch_unwind(|| franka::Gripper::new(&self.address)) {
-            Ok(Ok(g)) => Some(Box::new(FrankaGripper { gripper: g })),
-            Ok(Err(e)) => {
-                tracing::warn!("gripper at {}: {e}; continuing without it", self.address);
-                None
-            }
-            Err(p) => {
-                tracing::warn!(
-                    "gripper at {}: libfranka-rs panicked: {}",
-                    self.address,
-                    fci::panic_message(p)
-                );
-                None
-            }
-        }
+        let gripper = fci::open_gripper(self.config.gripper, &self.address, || {
+            franka::Gripper::new(&self.address).map_err(arm_error_from)
+        })?;
+        Some(Box::new(FrankaGripper { gripper }))
     }
 }
 
@@ -165,30 +155,22 @@ pub struct FrankaGripper {
     gripper: franka::Gripper,
 }
 
-impl FrankaGripper {
-    fn guarded<T>(
-        &mut self,
-        f: impl FnOnce(&mut franka::Gripper) -> Result<T, FrankaException>,
-    ) -> Result<T, ArmError> {
-        match catch_unwind(AssertUnwindSafe(|| f(&mut self.gripper))) {
-            Ok(r) => r.map_err(arm_error_from),
-            Err(p) => Err(ArmError::Panic(fci::panic_message(p))),
-        }
-    }
-}
-
 impl Gripper for FrankaGripper {
     fn move_to(&mut self, width_m: f64, speed_m_s: f64) -> Result<(), ArmError> {
-        self.guarded(|g| g.move_gripper(width_m, speed_m_s))
-            .map(|_| ())
+        let g = &mut self.gripper;
+        fci::contained(|| g.move_gripper(width_m, speed_m_s), arm_error_from).map(|_| ())
     }
 
     fn grasp(&mut self, width_m: f64, speed_m_s: f64, force_n: f64) -> Result<bool, ArmError> {
-        // Accept an object anywhere between fully closed and the demo's width + 1 cm.
-        self.guarded(|g| g.grasp(width_m, speed_m_s, force_n, Some(width_m), Some(0.01)))
+        let (g, outer) = (&mut self.gripper, Some(fci::GRASP_EPSILON_OUTER_M));
+        fci::contained(
+            || g.grasp(width_m, speed_m_s, force_n, Some(width_m), outer),
+            arm_error_from,
+        )
     }
 
     fn width(&mut self) -> Result<f64, ArmError> {
-        self.guarded(|g| g.read_once()).map(|s| s.width)
+        let g = &mut self.gripper;
+        fci::contained(|| g.read_once(), arm_error_from).map(|s| s.width)
     }
 }

@@ -4,8 +4,6 @@
 //! ([`super::franka`]): franka-rs runs the 1 kHz loop and calls our closure with each state; a
 //! panic inside it is caught and drops the connection (the robot stops on the lost commands).
 
-use std::panic::{catch_unwind, AssertUnwindSafe};
-
 use franka_rs::{CartesianPose, ControllerMode, FrankaError, RealtimeConfig, Robot, RobotState};
 use osil_shared::config::{FrankaConfig, RealtimePolicy};
 
@@ -85,13 +83,11 @@ impl FrankaRsArm {
         let robot = self.robot.as_ref().ok_or_else(|| {
             ArmError::Connection("the connection was dropped after a franka-rs panic".into())
         })?;
-        match catch_unwind(AssertUnwindSafe(|| f(robot))) {
-            Ok(result) => result.map_err(arm_error_from),
-            Err(payload) => {
-                self.robot = None;
-                Err(ArmError::Panic(fci::panic_message(payload)))
-            }
+        let result = fci::contained(|| f(robot), arm_error_from);
+        if matches!(result, Err(ArmError::Panic(_))) {
+            self.robot = None;
         }
+        result
     }
 }
 
@@ -137,21 +133,10 @@ impl Arm for FrankaRsArm {
     }
 
     fn take_gripper(&mut self) -> Option<Box<dyn Gripper>> {
-        if !self.config.gripper {
-            return None;
-        }
-        match catch_unwind(|| franka_rs::Gripper::new(&self.address)) {
-            Ok(Ok(gripper)) => Some(Box::new(FrankaRsGripper { gripper })),
-            Ok(Err(e)) => {
-                tracing::warn!("gripper at {}: {e}; continuing without it", self.address);
-                None
-            }
-            Err(p) => {
-                let message = fci::panic_message(p);
-                tracing::warn!("gripper at {}: franka-rs panicked: {message}", self.address);
-                None
-            }
-        }
+        let gripper = fci::open_gripper(self.config.gripper, &self.address, || {
+            franka_rs::Gripper::new(&self.address).map_err(arm_error_from)
+        })?;
+        Some(Box::new(FrankaRsGripper { gripper }))
     }
 }
 
@@ -160,30 +145,22 @@ pub struct FrankaRsGripper {
     gripper: franka_rs::Gripper,
 }
 
-impl FrankaRsGripper {
-    fn guarded<T>(
-        &self,
-        f: impl FnOnce(&franka_rs::Gripper) -> Result<T, FrankaError>,
-    ) -> Result<T, ArmError> {
-        match catch_unwind(AssertUnwindSafe(|| f(&self.gripper))) {
-            Ok(r) => r.map_err(arm_error_from),
-            Err(p) => Err(ArmError::Panic(fci::panic_message(p))),
-        }
-    }
-}
-
 impl Gripper for FrankaRsGripper {
     fn move_to(&mut self, width_m: f64, speed_m_s: f64) -> Result<(), ArmError> {
-        self.guarded(|g| g.move_gripper(width_m, speed_m_s))
-            .map(|_| ())
+        let g = &self.gripper;
+        fci::contained(|| g.move_gripper(width_m, speed_m_s), arm_error_from).map(|_| ())
     }
 
     fn grasp(&mut self, width_m: f64, speed_m_s: f64, force_n: f64) -> Result<bool, ArmError> {
-        // As libfranka-rs's backend: an object anywhere from closed to the demo's width + 1 cm.
-        self.guarded(|g| g.grasp(width_m, speed_m_s, force_n, width_m, 0.01))
+        let (g, outer) = (&self.gripper, fci::GRASP_EPSILON_OUTER_M);
+        fci::contained(
+            || g.grasp(width_m, speed_m_s, force_n, width_m, outer),
+            arm_error_from,
+        )
     }
 
     fn width(&mut self) -> Result<f64, ArmError> {
-        self.guarded(|g| g.read_once()).map(|s| s.width)
+        let g = &self.gripper;
+        fci::contained(|| g.read_once(), arm_error_from).map(|s| s.width)
     }
 }
