@@ -61,8 +61,9 @@ fn assert_successful(report: &Value, task: &str, trials: usize) {
             assert!(s["iterations"].as_u64().unwrap() >= 1);
             assert!(s["final_error_m"].as_f64().unwrap() <= 0.005, "{s:#}");
             // 1.5°: over 20 trials a subtask's rotation error reaches 1.28–1.33° (README's
-            // tables; stack seed 1's last place ends 0.98° and 1.27° off in these two trials
-            // since the base stands 12 cm lower, which moves the registration's voxel grid).
+            // tables). Stack seed 1's last place ends 0.98° and 1.27° off in these two trials
+            // since the base frame stands 12 cm lower (0.73° at most before): the same world
+            // in other coordinates, so presumably a grid aligned with them moved.
             assert!(s["final_error_deg"].as_f64().unwrap() <= 1.5, "{s:#}");
         }
     }
