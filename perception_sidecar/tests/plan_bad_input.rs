@@ -154,7 +154,7 @@ fn a_demo_that_grasps_below_the_workspace_floor_is_refused_at_planning() {
     let config = root.join("high_floor.toml");
     std::fs::write(
         &config,
-        mock.replace("min = [0.15, -0.6, 0.125]", "min = [0.15, -0.6, 0.130]"),
+        mock.replace("min = [0.15, -0.6, 0.005]", "min = [0.15, -0.6, 0.130]"),
     )
     .unwrap();
     let (code, err) = finish(

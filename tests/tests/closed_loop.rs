@@ -213,7 +213,7 @@ fn a_demonstration_the_workspace_rules_out_is_refused_at_planning_and_counted_fa
     // above the teacher's lowest fingertip (8 mm): tea's bag grasp lies below it.
     let mock = std::fs::read_to_string(repo().join("config/mock.toml")).unwrap();
     let config = out.join("high_floor.toml");
-    let raised = mock.replace("min = [0.15, -0.6, 0.125]", "min = [0.15, -0.6, 0.130]");
+    let raised = mock.replace("min = [0.15, -0.6, 0.005]", "min = [0.15, -0.6, 0.130]");
     std::fs::write(&config, raised).unwrap();
     let run = sidecar(&[
         "trials",
