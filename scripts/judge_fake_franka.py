@@ -89,9 +89,9 @@ def fail(what):
 
 
 def run_motion(control, chain, worst, seconds, command_at):
-    """libfranka's readOnce/writeOnce loop: `command_at(state, time, first)` gives each cycle's
-    command until `seconds`, the last one marked finished; every state's pose checked against
-    its joints (into `worst`). Returns the first state."""
+    """libfranka's readOnce/writeOnce loop: `command_at(first, time)` gives each cycle's command
+    from the motion's first state until `seconds`, the last one marked finished; every state's
+    pose checked against its joints (into `worst`). Returns the first state."""
     time, first = 0.0, None
     while True:
         state, period = control.readOnce()
@@ -142,14 +142,14 @@ def joint_example(franka, robot, chain, worst):
     return max(abs(a - b) for a, b in zip(end, goal))
 
 
-def check_at_rest(chain, state):
+def check_at_rest(chain, state, gravity):
+    """The pose against the joints, and the base acceleration exactly (0, 0, `gravity`): −9.81
+    as the robot reports it at rest, rounded to f32 on protocol 10's wire."""
     at_rest = mismatch(chain, state)
     if at_rest[0] > 1e-4 or at_rest[1] > math.radians(0.01):
         fail(f"at rest O_T_EE is {at_rest[0] * 1e3:.3f} mm / {math.degrees(at_rest[1]):.4f}° "
              "from the joints' pose")
-    # The base acceleration at rest as the robot reports it: gravity, f32 on protocol 10's wire.
-    ax, ay, az = state.O_ddP_O
-    if ax != 0.0 or ay != 0.0 or abs(az + 9.81) > 1e-6:
+    if [float(a) for a in state.O_ddP_O] != [0.0, 0.0, gravity]:
         fail(f"base acceleration {list(state.O_ddP_O)}, not gravity at rest")
 
 
@@ -158,6 +158,7 @@ def check_hand(gripper):
     if not gripper.homing():
         fail("homing failed")
     max_width = gripper.read_once().max_width
+    # pylibfranka's move answers a bool, franka-rs's None (it raises on failure).
     if gripper.move(0.04, 0.1) is False:
         fail("the Hand did not move to 4 cm")
     return gripper.read_once().width, max_width
@@ -167,7 +168,7 @@ def with_pylibfranka(address, chain):
     """(client, Cartesian end error m, joint end error rad, FK mismatches, Hand width, max)."""
     import pylibfranka as franka
     robot = franka.Robot(address, franka.RealtimeConfig.kIgnore)
-    check_at_rest(chain, robot.read_once())
+    check_at_rest(chain, robot.read_once(), float(np.float32(-9.81)))
     width, max_width = check_hand(franka.Gripper(address))
     worst = []
     cartesian_error = cartesian_example(franka, robot, chain, worst)
@@ -195,7 +196,7 @@ def with_franka_rs(address, chain):
     import franka
     robot = franka.Robot(address, realtime="ignore")
     start = robot.read_once()
-    check_at_rest(chain, start)
+    check_at_rest(chain, start, float(np.float32(-9.81)) if robot.server_version >= 10 else -9.81)
     width, max_width = check_hand(robot.gripper())
     worst = []
     pose = pose_matrix(start.O_T_EE)
@@ -206,8 +207,9 @@ def with_franka_rs(address, chain):
         arm.move_to(list(goal))
         settle(arm, chain, worst,
                lambda s: np.linalg.norm(pose_matrix(s.O_T_EE)[:3, 3] - goal) < 1e-4)
-    cartesian_error = float(np.linalg.norm(pose_matrix(robot.read_once().O_T_EE)[:3, 3] - goal))
-    q_goal = joint_goal(robot.read_once(), 2.5)
+    after = robot.read_once()
+    cartesian_error = float(np.linalg.norm(pose_matrix(after.O_T_EE)[:3, 3] - goal))
+    q_goal = joint_goal(after, 2.5)
     with robot.joint_targets(backend="robot") as arm:
         arm.move_to(q_goal)
         settle(arm, chain, worst, lambda s: max(abs(a - b) for a, b in zip(s.q, q_goal)) < 1e-5)
