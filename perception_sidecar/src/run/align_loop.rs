@@ -24,7 +24,7 @@ use osil_shared::se3::{delta_ee_from_delta_cam, isometry_from_franka, isometry_f
 use super::config::{SequencerConfig, Update};
 use super::operator::{Approval, Extent, Motion};
 use super::outcome::{controller_failure, Failure, Iteration, SubtaskOutcome};
-use super::rig::{await_command, await_rest, move_to, Rig, RigError, STEP_NS};
+use super::rig::{await_command, await_rest, await_taken, move_to, Rig, RigError, STEP_NS};
 use super::SequencerError;
 use crate::align::pipeline::{align_live, Alignment, LiveTarget, PreparedKeyframe, Prior};
 use crate::align::AlignError;
@@ -43,6 +43,8 @@ const CUT_OFF_BACK_OFF: f64 = 0.2;
 const OPEN_TIMEOUT_NS: u64 = 1_000_000_000;
 /// How long the arm may take to come to rest after a full step (ns).
 const REST_TIMEOUT_NS: u64 = 10_000_000_000;
+/// How long a correction may take to reach the controller's cycles (ns).
+const TAKEN_TIMEOUT_NS: u64 = 1_000_000_000;
 /// How long the controller may take to finish the converged correction (ns).
 const SETTLE_TIMEOUT_NS: u64 = 10_000_000_000;
 /// How long the move to a search pose may take (ns).
@@ -379,7 +381,11 @@ impl<'p> AlignLoop<'p> {
         let rejected_before = at.corrections_rejected;
         let seq = link.send_correction(self.k as u32, &delta_ee, at.time_ns, converged)?;
         let state = match self.config.update {
-            Update::FullStep if !converged => await_rest(rig, link, REST_TIMEOUT_NS)?,
+            Update::FullStep if !converged => {
+                // The arm rests before the correction reaches it, too: wait for it first.
+                await_taken(rig, link, seq, rejected_before, TAKEN_TIMEOUT_NS)?;
+                await_rest(rig, link, REST_TIMEOUT_NS)?
+            }
             _ => rig.advance(link, STEP_NS)?,
         };
         outcome.iterations.push(Iteration {

@@ -141,37 +141,65 @@ pub fn move_to(
     await_command(rig, link, seq, &[Phase::Done], timeout_ns)
 }
 
-/// Lets rig time pass until the arm rests: the commanded pose has not moved over the last
-/// step and the measured pose is within 0.5 mm of it; fails after `timeout_ns`.
+/// Lets rig time pass until the arm rests: over at least one step of the arm's own clock
+/// the commanded pose has not moved, and the measured pose is within 0.5 mm of it; fails
+/// after `timeout_ns`. Arm time, not rig time, spaces the two readings compared: a state
+/// stream that stalls (a descheduled controller on a busy host) repeats its last state,
+/// which would otherwise read as an arm at rest in mid-motion.
 pub fn await_rest(
     rig: &mut dyn Rig,
     link: &mut SidecarLink,
     timeout_ns: u64,
 ) -> Result<RobotState, RigError> {
     use osil_shared::se3::{isometry_from_franka, rotation_distance, translation_distance};
+    let step_s = STEP_NS as f64 / 1e9;
     let deadline = rig.now_ns() + timeout_ns;
     let mut previous = rig.advance(link, STEP_NS)?;
     loop {
         let state = rig.advance(link, STEP_NS)?;
-        let pose =
-            |m: &[f64; 16]| isometry_from_franka(m).unwrap_or_else(|_| Isometry3::identity());
-        let (c0, c1, m1) = (
-            pose(&previous.o_t_ee_c),
-            pose(&state.o_t_ee_c),
-            pose(&state.o_t_ee),
-        );
-        if translation_distance(&c0, &c1) < 1e-5
-            && rotation_distance(&c0, &c1) < 1e-4
-            && translation_distance(&c1, &m1) < 5e-4
-        {
-            rig.settled(&state);
-            return Ok(state);
+        if state.arm_time_s - previous.arm_time_s >= step_s {
+            let pose =
+                |m: &[f64; 16]| isometry_from_franka(m).unwrap_or_else(|_| Isometry3::identity());
+            let (c0, c1, m1) = (
+                pose(&previous.o_t_ee_c),
+                pose(&state.o_t_ee_c),
+                pose(&state.o_t_ee),
+            );
+            if translation_distance(&c0, &c1) < 1e-5
+                && rotation_distance(&c0, &c1) < 1e-4
+                && translation_distance(&c1, &m1) < 5e-4
+            {
+                rig.settled(&state);
+                return Ok(state);
+            }
+            previous = state;
         }
         if rig.now_ns() > deadline {
             return Err(RigError::NotAtRest {
                 seconds: timeout_ns as f64 / 1e9,
             });
         }
-        previous = state;
+    }
+}
+
+/// Lets rig time pass until the controller has taken correction `seq`: applied it, or
+/// refused one more than the `rejected_before` it had refused. Returns the state that shows
+/// it, or `None` when `timeout_ns` of rig time went by first (the correction was lost).
+pub fn await_taken(
+    rig: &mut dyn Rig,
+    link: &mut SidecarLink,
+    seq: u64,
+    rejected_before: u64,
+    timeout_ns: u64,
+) -> Result<Option<RobotState>, RigError> {
+    let deadline = rig.now_ns() + timeout_ns;
+    loop {
+        let state = rig.advance(link, STEP_NS)?;
+        if state.correction_seq >= seq || state.corrections_rejected > rejected_before {
+            return Ok(Some(state));
+        }
+        if rig.now_ns() > deadline {
+            return Ok(None);
+        }
     }
 }
