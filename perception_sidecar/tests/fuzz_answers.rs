@@ -1,12 +1,14 @@
 //! Fuzzing what comes from outside the sidecar: the VLM's answers (decomposition, keyframe,
 //! segmentation), mutated from well-formed ones and made of arbitrary text, and RealSense
-//! `.bag` recordings with bytes flipped, inserted and cut. Never a panic, never a hang; a
+//! recordings (`.bag`, `.db3`) with bytes flipped, inserted and cut. Never a panic, never a hang; a
 //! refusal says what is wrong (and, for a file, which file).
 
 mod common;
 
+use std::path::Path;
+
 use common::segmentation_answer;
-use perception_sidecar::camera::bag::BagRecording;
+use perception_sidecar::camera::recording::Recording;
 use perception_sidecar::planner::gemini::answers::{
     parse_decomposition, parse_keyframe, parse_segmentation,
 };
@@ -101,23 +103,37 @@ proptest! {
 
     #[test]
     fn realsense_bags(edits in prop::collection::vec((any::<usize>(), any::<u8>(), 0..3u8), 1..8)) {
-        let original = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/tiny_d435.bag")).unwrap();
-        let mut bytes = original.clone();
-        for (at, b, op) in edits {
-            let i = at % bytes.len().max(1);
-            match op {
-                0 => bytes[i] ^= b | 1,
-                1 => bytes.truncate(i.max(13)),
-                _ => bytes.insert(i, b),
-            }
-        }
-        let dir = std::env::temp_dir().join(format!("osil-fuzz-bag-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("fuzzed.bag");
-        std::fs::write(&path, &bytes).unwrap();
-        match BagRecording::open(&path) {
-            Ok(recording) => prop_assert!(recording.camera.check().is_ok()),
-            Err(e) => prop_assert!(e.to_string().contains("fuzzed.bag"), "{}", e),
+        fuzzed_recording("d400_1mm.bag", &edits)?;
+    }
+
+    #[test]
+    fn realsense_db3s(edits in prop::collection::vec((any::<usize>(), any::<u8>(), 0..3u8), 1..8)) {
+        fuzzed_recording("d405_100um.db3", &edits)?;
+    }
+}
+
+/// The committed recording `name` with `edits` (flip a byte, cut the file short, insert a
+/// byte) reads to a checked camera or is refused naming the file, never a panic.
+fn fuzzed_recording(name: &str, edits: &[(usize, u8, u8)]) -> Result<(), TestCaseError> {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/realsense")
+        .join(name);
+    let mut bytes = std::fs::read(fixture).unwrap();
+    for &(at, b, op) in edits {
+        let i = at % bytes.len().max(1);
+        match op {
+            0 => bytes[i] ^= b | 1,
+            1 => bytes.truncate(i.max(13)),
+            _ => bytes.insert(i, b),
         }
     }
+    let dir = std::env::temp_dir().join(format!("osil-fuzz-recording-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(format!("fuzzed-{name}"));
+    std::fs::write(&path, &bytes).unwrap();
+    match Recording::open(&path) {
+        Ok(recording) => prop_assert!(recording.camera.check().is_ok()),
+        Err(e) => prop_assert!(e.to_string().contains("fuzzed-"), "{}", e),
+    }
+    Ok(())
 }

@@ -26,6 +26,39 @@ pub enum CaptureError {
     },
 }
 
+/// The clock a camera's timestamp is on (librealsense's `rs2_timestamp_domain`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TimeDomain {
+    /// The camera's own clock (librealsense's default when a frame carries no metadata).
+    HardwareClock,
+    /// The host's system clock at the frame's arrival.
+    SystemTime,
+    /// The camera's clock mapped onto the host's system clock by librealsense.
+    GlobalTime,
+}
+
+impl TimeDomain {
+    /// The domain librealsense names `name` (`"Hardware Clock"`, `"System Time"`,
+    /// `"Global Time"`, as in its recordings), or `None`.
+    pub fn parse(name: &str) -> Option<Self> {
+        match name.trim() {
+            "Hardware Clock" => Some(Self::HardwareClock),
+            "System Time" => Some(Self::SystemTime),
+            "Global Time" => Some(Self::GlobalTime),
+            _ => None,
+        }
+    }
+}
+
+/// A frame's timestamp as its camera gave it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraTime {
+    /// The timestamp (ms) on `domain`'s clock.
+    pub timestamp_ms: f64,
+    /// The clock.
+    pub domain: TimeDomain,
+}
+
 /// A frame and the moment it was exposed.
 #[derive(Debug, Clone)]
 pub struct TimedFrame {
@@ -34,6 +67,9 @@ pub struct TimedFrame {
     /// Middle of its exposure (ns) on the controller's clock (`CLOCK_MONOTONIC`, or the
     /// virtual clock): a camera's own timestamp mapped onto it, never its arrival time.
     pub exposure_ns: u64,
+    /// The camera's own timestamp of it, where the camera has a clock (a RealSense, live or
+    /// recorded); `None` for a simulated or demo-replay camera.
+    pub camera_time: Option<CameraTime>,
 }
 
 /// A camera on the arm's hand.

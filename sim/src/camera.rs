@@ -163,6 +163,7 @@ impl FrameSource for SimCamera {
         Ok(Some(TimedFrame {
             frame: view.frame,
             exposure_ns: state.time_ns,
+            camera_time: None,
         }))
     }
 }

@@ -18,7 +18,7 @@ use osil_shared::frame_source::{CaptureError, FrameSource, TimedFrame};
 use osil_shared::ipc::{Phase, RobotState};
 use osil_tests::controller::{connect, measured, start_controller, ControllerProcess};
 use osil_tests::recorder::StateRecorder;
-use perception_sidecar::camera::bag::{BagRecording, BagSource};
+use perception_sidecar::camera::recording::{Recording, RecordingSource};
 use perception_sidecar::link::SidecarLink;
 use perception_sidecar::run::live_rig::LiveRig;
 use perception_sidecar::run::rig::{Rig, RigError};
@@ -57,6 +57,7 @@ impl FrameSource for LaggingCamera {
         Ok(Some(TimedFrame {
             frame,
             exposure_ns: now_ns() - self.lag_ns,
+            camera_time: None,
         }))
     }
 }
@@ -173,12 +174,12 @@ fn a_camera_that_stops_sending_is_a_named_error() {
 
 #[test]
 fn a_played_recording_pairs_its_frames_exposures_and_poses_as_recorded() {
-    let bag = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../perception_sidecar/tests/fixtures/tiny_d435.bag");
-    let recorded = BagRecording::open(&bag).unwrap();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../perception_sidecar/tests/fixtures/realsense/d405_100um.db3");
+    let recorded = Recording::open(&path).unwrap();
     let controller = start_controller(|_| {});
     let (mut link, recorder) = moving(&controller);
-    let source = BagSource::open(&bag, Isometry3::identity()).unwrap();
+    let source = RecordingSource::open(&path, Isometry3::identity()).unwrap();
     let mut rig = rig_on(source, &link, 0);
     let mut taken = Vec::new();
     for _ in &recorded.frames {
@@ -188,10 +189,12 @@ fn a_played_recording_pairs_its_frames_exposures_and_poses_as_recorded() {
     std::thread::sleep(Duration::from_millis(50));
     let states = recorder.finish();
     let first_ns = taken[0].1.time_ns;
-    for ((stamp_s, frame), (got, at)) in recorded.frames.iter().zip(&taken) {
+    let first_ms = recorded.frames[0].time.timestamp_ms;
+    for (recorded, (got, at)) in recorded.frames.iter().zip(&taken) {
         // The recorded frame, in the recorded order.
-        assert_eq!(got.color, frame.color);
-        assert_eq!(got.depth, frame.depth);
+        assert_eq!(got.color, recorded.frame.color);
+        assert_eq!(got.depth, recorded.frame.depth);
+        let stamp_s = (recorded.time.timestamp_ms - first_ms) / 1e3;
         // Exposed as long after the first frame as recorded, and paired with the arm's pose
         // then (interpolated in the history), not the newest one.
         let after_ms = (at.time_ns - first_ns) as f64 / 1e6;

@@ -128,39 +128,61 @@ fn a_silent_controller_stops_the_recording_with_its_frames_kept() {
 }
 
 #[test]
-fn a_realsense_bag_is_recorded_frame_by_frame_until_it_ends() {
+fn a_realsense_recording_is_recorded_frame_by_frame_until_it_ends_in_its_depth_units() {
     let controller = start_recording_controller(|_| {});
-    let out = scratch("bag");
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let bag = repo.join("perception_sidecar/tests/fixtures/tiny_d435.bag");
     let hand_eye = repo.join("config/hand_eye_d435.json");
-    let done = recorder(
-        &controller,
-        &out,
-        &[
-            "--camera",
-            "bag",
-            "--from",
-            bag.to_str().unwrap(),
-            "--hand-eye",
-            hand_eye.to_str().unwrap(),
-        ],
-    )
-    .output()
-    .unwrap();
-    assert!(done.status.success(), "{}", text(&done));
-    let demo = Demo::open(&out).unwrap();
-    assert_eq!(demo.samples.len(), 3);
-    assert_eq!((demo.camera.width, demo.camera.height), (32, 24));
-    assert!(demo.meta.camera.starts_with("realsense bag"));
-    // The hand-eye calibration given is the demo's.
     let given = osil_shared::demo::HandEyeFile::load(&hand_eye).unwrap();
-    assert!(
-        (demo.t_ee_cam.to_homogeneous() - given.to_homogeneous())
-            .abs()
-            .max()
-            < 1e-9
-    );
-    assert_eq!(demo.frame(2).unwrap().depth.get_pixel(18, 12)[0], 400);
+    // librealsense's own recordings, both formats, both depth units.
+    for (name, units) in [
+        ("d400_1mm.bag", 0.001),
+        ("d405_100um_raw.bag", 0.0001),
+        ("d405_100um.db3", 0.0001),
+        ("d400_1mm_raw.db3", 0.001),
+    ] {
+        let out = scratch(&format!("recording-{name}"));
+        let from = repo
+            .join("perception_sidecar/tests/fixtures/realsense")
+            .join(name);
+        let done = recorder(
+            &controller,
+            &out,
+            &[
+                "--camera",
+                "bag",
+                "--from",
+                from.to_str().unwrap(),
+                "--hand-eye",
+                hand_eye.to_str().unwrap(),
+            ],
+        )
+        .output()
+        .unwrap();
+        assert!(done.status.success(), "{name}: {}", text(&done));
+        let demo = Demo::open(&out).unwrap();
+        assert_eq!(demo.samples.len(), 3, "{name}");
+        assert_eq!((demo.camera.width, demo.camera.height), (48, 36), "{name}");
+        assert_eq!(
+            demo.camera.depth_scale, units,
+            "{name}: camera.json's depth scale"
+        );
+        assert!(
+            demo.meta.camera.starts_with("realsense recording"),
+            "{name}"
+        );
+        // The hand-eye calibration given is the demo's.
+        assert!(
+            (demo.t_ee_cam.to_homogeneous() - given.to_homogeneous())
+                .abs()
+                .max()
+                < 1e-9
+        );
+        // The wall at 0.6 m, in the recording's units.
+        let wall = demo.frame(2).unwrap().depth.get_pixel(40, 28)[0];
+        assert!(
+            (f64::from(wall) * units - 0.6).abs() < 1e-9,
+            "{name}: {wall}"
+        );
+    }
     controller.stop();
 }

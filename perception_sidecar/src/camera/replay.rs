@@ -55,6 +55,10 @@ impl FrameSource for ReplaySource {
                 source_name: self.describe(),
                 problem: e.to_string(),
             })?;
-        Ok(Some(TimedFrame { frame, exposure_ns }))
+        Ok(Some(TimedFrame {
+            frame,
+            exposure_ns,
+            camera_time: None,
+        }))
     }
 }

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use osil_shared::demo::HandEyeFile;
 use osil_shared::frame_source::FrameSource;
-use perception_sidecar::camera::bag::BagSource;
+use perception_sidecar::camera::recording::RecordingSource;
 use perception_sidecar::camera::replay::ReplaySource;
 
 /// Where the frames come from.
@@ -18,9 +18,11 @@ pub enum CameraChoice {
     Sim,
     /// The frames of the demo directory `--from`, in order.
     Replay,
-    /// The frames of the RealSense recording `--from FILE.bag`, in order (with `--hand-eye`).
+    /// The frames of the RealSense recording `--from FILE` (`.bag` or `.db3`), read in pure
+    /// Rust, in order (with `--hand-eye`).
     Bag,
-    /// A live RealSense (with `--hand-eye`; a build with `--features realsense`).
+    /// A RealSense through librealsense (with `--hand-eye`; a build with `--features
+    /// realsense`): the live camera, or the recording `--from FILE` played by librealsense.
     Realsense,
 }
 
@@ -31,7 +33,7 @@ pub struct CameraArgs {
     #[cfg_attr(feature = "sim", arg(long, value_enum, default_value_t = CameraChoice::Sim))]
     #[cfg_attr(not(feature = "sim"), arg(long, value_enum))]
     pub camera: CameraChoice,
-    /// The recording a `bag` or `replay` camera plays.
+    /// The recording a `bag`, `replay` or `realsense` camera plays.
     #[arg(long)]
     pub from: Option<PathBuf>,
     /// The hand-eye calibration `T_ee_cam` (`hand_eye.json`, or a bare 4×4 JSON matrix):
@@ -104,39 +106,45 @@ pub fn open_camera(
             )
         }
         CameraChoice::Bag => {
-            let from = from.context("--camera bag needs --from FILE.bag")?;
+            let from = from.context("--camera bag needs --from FILE (a .bag or .db3)")?;
             let t_ee_cam = needs_hand_eye("bag")?;
             (
-                Box::new(BagSource::open(from, t_ee_cam)?),
+                Box::new(RecordingSource::open(from, t_ee_cam)?),
                 format!("recorded: {}", from.display()),
             )
         }
         CameraChoice::Realsense => (
-            live_camera(needs_hand_eye("realsense")?, rate_hz)?,
-            "recorded: live".into(),
+            realsense(needs_hand_eye("realsense")?, rate_hz, from)?,
+            from.map_or("recorded: live".into(), |f| {
+                format!("recorded: librealsense playback of {}", f.display())
+            }),
         ),
     })
 }
 
-/// The live RealSense at 640×480, `rate_hz` fps, mounted at `t_ee_cam`.
+/// The RealSense mounted at `t_ee_cam`: live at 640×480 and `rate_hz` fps, or, `from` a
+/// recording, that recording played by librealsense.
 #[cfg(feature = "realsense")]
-fn live_camera(
+fn realsense(
     t_ee_cam: nalgebra::Isometry3<f64>,
     rate_hz: f64,
+    from: Option<&Path>,
 ) -> anyhow::Result<Box<dyn FrameSource>> {
-    let fps = rate_hz.round() as usize;
-    Ok(Box::new(
-        perception_sidecar::camera::realsense::RealSenseSource::open(640, 480, fps, t_ee_cam)?,
-    ))
+    use perception_sidecar::camera::realsense::RealSenseSource;
+    Ok(Box::new(match from {
+        Some(path) => RealSenseSource::play(path, t_ee_cam)?,
+        None => RealSenseSource::open(640, 480, rate_hz.round() as usize, t_ee_cam)?,
+    }))
 }
 
 /// This build has no RealSense support.
 #[cfg(not(feature = "realsense"))]
-fn live_camera(
+fn realsense(
     _t_ee_cam: nalgebra::Isometry3<f64>,
     _rate_hz: f64,
+    _from: Option<&Path>,
 ) -> anyhow::Result<Box<dyn FrameSource>> {
     anyhow::bail!(
-        "this build has no live RealSense: build with `cargo build --release --features perception_sidecar/realsense` on a machine with librealsense2 (README, \"Deploying on a real Franka\")"
+        "this build has no RealSense: build with `cargo build --release --features perception_sidecar/realsense` on a machine with librealsense2 (README, \"Deploying on a real Franka\"; scripts/with_librealsense.sh links the one in the pyrealsense2 wheel)"
     )
 }
