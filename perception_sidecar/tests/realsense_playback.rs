@@ -16,8 +16,9 @@ use osil_shared::demo::Demo;
 use osil_shared::frame_source::FrameSource;
 use osil_shared::ipc::RobotState;
 use perception_sidecar::camera::realsense::RealSenseSource;
+use perception_sidecar::camera::recording::Recording;
 use perception_sidecar::controller_process::{read_table, set, ControllerProcess, Role};
-use recording_truth::{check_camera, check_frame, fixture, READABLE};
+use recording_truth::{check_camera, check_frame, fixture, frame_error, READABLE, TILTED};
 
 /// A state at rest at time `time_ns` (a played camera takes only the time from it).
 fn state(time_ns: u64) -> RobotState {
@@ -60,6 +61,8 @@ fn librealsense_plays_each_recording_it_wrote_to_its_truth() {
         }
         // librealsense's pipeline may drop a frameset (its syncer waits for a pair); the
         // frames given are distinct, in order, and exposed as far apart as recorded.
+        let given: Vec<usize> = taken.iter().map(|t| t.0).collect();
+        println!("{name}: librealsense gave recorded frames {given:?}");
         assert!(taken.len() >= 2, "{name}: {taken:?}");
         for w in taken.windows(2) {
             let ((k0, t0, e0), (k1, t1, e1)) = (w[0], w[1]);
@@ -68,6 +71,36 @@ fn librealsense_plays_each_recording_it_wrote_to_its_truth() {
             assert!((apart_ms - (t1 - t0)).abs() < 1e-3, "{name}: {taken:?}");
         }
     }
+}
+
+/// Under an extrinsic that tilts the colour camera (2° about x), the colour-aligned depth of
+/// the pure-Rust reader (each depth pixel's footprint projected, its colour-frame z kept) and
+/// of librealsense's align block (which keeps the depth frame's z), against the analytic
+/// colour-frame depth: printed, the reader's held to one unit.
+#[test]
+fn under_a_tilted_extrinsic_colour_aligned_depth_is_in_the_colour_cameras_z() {
+    let ours = Recording::open(&fixture(TILTED)).unwrap();
+    let ours_worst = ours
+        .frames
+        .iter()
+        .map(|f| frame_error(TILTED, &f.time, &f.frame).1)
+        .max()
+        .unwrap();
+    let mut source = RealSenseSource::play(&fixture(TILTED), Isometry3::identity()).unwrap();
+    let mut theirs_worst = 0;
+    while let Some(timed) = source.capture(&state(0)).unwrap() {
+        let (_, worst, _) = frame_error(TILTED, &timed.camera_time.unwrap(), &timed.frame);
+        theirs_worst = theirs_worst.max(worst);
+    }
+    let mm = |units: i64| units as f64 * ours.camera.depth_scale * 1e3;
+    println!(
+        "colour-aligned depth under a 2° tilt, largest error off the analytic colour-frame depth: \
+         pure-Rust reader {:.1} mm, librealsense {} align {:.1} mm",
+        mm(ours_worst),
+        std::env::var("OSIL_LIBREALSENSE").unwrap_or_default(),
+        mm(theirs_worst)
+    );
+    assert!(ours_worst <= 1, "{ours_worst} units");
 }
 
 #[test]
@@ -79,7 +112,8 @@ fn what_librealsense_cannot_play_is_named() {
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
     for (path, says) in [
         (fixture("no_units.bag"), "no depth units"),
-        (fixture("no_depth.bag"), "depth"),
+        (fixture("no_depth.bag"), "no colour and depth"),
+        (fixture("no_colour.bag"), "no colour and depth"),
         (cut.clone(), "cut.bag"),
     ] {
         let e = RealSenseSource::play(&path, Isometry3::identity())

@@ -1,17 +1,17 @@
 //! RealSense recordings that librealsense itself wrote (`fixtures/realsense/`, made by
 //! `make_recordings.sh` with the pyrealsense2 2.56.5 and 2.59.1 wheels: ROS 1 `.bag` and
 //! ROS 2 `.db3`, compressed and raw, depth units 1 mm and 0.1 mm) read in pure Rust to their
-//! truth; recordings without depth, without units or cut short are refused naming the file
-//! and what is missing.
+//! truth; recordings without depth, colour or units, or cut short, are refused naming the
+//! file and what is missing.
 
 mod recording_truth;
 
 use perception_sidecar::camera::recording::Recording;
-use recording_truth::{check_camera, check_frame, fixture, truth, READABLE};
+use recording_truth::{check_camera, check_frame, fixture, truth, READABLE, TILTED};
 
 #[test]
 fn every_recording_reads_to_its_truth() {
-    for name in READABLE {
+    for name in READABLE.into_iter().chain([TILTED]) {
         let recording = Recording::open(&fixture(name)).unwrap_or_else(|e| panic!("{e}"));
         check_camera(name, &recording.camera);
         let t = truth(name);
@@ -61,6 +61,8 @@ fn what_a_recording_lacks_is_named() {
     for (name, says) in [
         ("no_depth.bag", "no depth images"),
         ("no_depth.db3", "no depth images"),
+        ("no_colour.bag", "no colour images"),
+        ("no_colour.db3", "no colour images"),
         ("no_units.bag", "no depth units"),
         ("no_units.db3", "no depth units"),
     ] {

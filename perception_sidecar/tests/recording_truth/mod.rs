@@ -11,7 +11,12 @@ use osil_shared::frame::RgbdFrame;
 use osil_shared::frame_source::{CameraTime, TimeDomain};
 use serde_json::Value;
 
-/// The recordings with a full truth: both formats, both depth units, compressed and raw.
+/// The recording whose depth-to-colour extrinsic also turns about x (2°): colour-frame
+/// depth differs from depth-frame depth by up to 9 mm there.
+pub const TILTED: &str = "tilted_1mm.bag";
+
+/// The recordings with a full truth whose extrinsic turns about the optical axis only: both
+/// formats, both depth units, compressed and raw.
 pub const READABLE: [&str; 4] = [
     "d400_1mm.bag",
     "d405_100um_raw.bag",
@@ -70,14 +75,10 @@ pub fn check_camera(name: &str, camera: &CameraIntrinsics) {
     );
 }
 
-/// Checks `frame`, timestamped `time`, against the truth frame of `name` it was recorded as
-/// (found by its timestamp; panics if none); returns that frame's index.
-pub fn check_frame(
-    name: &str,
-    camera: &CameraIntrinsics,
-    time: &CameraTime,
-    frame: &RgbdFrame,
-) -> usize {
+/// A frame read from recording `name` against its truth: which truth frame it is (found by
+/// its timestamp; panics if none), the largest aligned-depth error (units) and over how many
+/// pixels. Panics unless the time domain and the colour are as recorded.
+pub fn frame_error(name: &str, time: &CameraTime, frame: &RgbdFrame) -> (usize, i64, usize) {
     let t = truth(name);
     assert_eq!(time.domain, domain(&t), "{name}: time domain");
     let frames = t["frames"].as_array().unwrap();
@@ -107,18 +108,34 @@ pub fn check_frame(
             checked += 1;
         }
     }
+    (k, worst, checked)
+}
+
+/// Checks `frame`, timestamped `time`, against the truth frame of `name` it was recorded as:
+/// colour exact, aligned depth within one unit, the wall at its depth (`camera`'s units);
+/// returns that frame's index.
+pub fn check_frame(
+    name: &str,
+    camera: &CameraIntrinsics,
+    time: &CameraTime,
+    frame: &RgbdFrame,
+) -> usize {
+    let (k, worst, checked) = frame_error(name, time, frame);
     assert!(checked > 500, "{name}: only {checked} pixels have a truth");
     assert!(
         worst <= 1,
         "{name} frame {k}: aligned depth {worst} units off the truth"
     );
-    // The wall: the truth's wall depth, in metres.
-    let wall_m = t["wall_z_m"].as_f64().unwrap();
-    let wall = (wall_m / camera.depth_scale).round() as u16;
-    assert!(
-        frame.depth.pixels().filter(|p| p[0] == wall).count() > 300,
-        "{name} frame {k}: no wall at {wall_m} m"
-    );
+    let t = truth(name);
+    if t["tilt_deg"].as_f64().unwrap_or(0.0) == 0.0 {
+        // The wall, square to both cameras, at its depth.
+        let wall_m = t["wall_z_m"].as_f64().unwrap();
+        let wall = (wall_m / camera.depth_scale).round() as u16;
+        assert!(
+            frame.depth.pixels().filter(|p| p[0] == wall).count() > 300,
+            "{name} frame {k}: no wall at {wall_m} m"
+        );
+    }
     k
 }
 
