@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
 # Runs the command it is given with ORT_DYLIB_PATH set to ONNX Runtime from the PyPI wheel
 # (installed into target/ort-venv on first use by install_onnxruntime.sh) and
-# OSIL_TEXT_DETECTOR set to the real network the tests run (install_text_detector.sh) and
-# OSIL_FRANKA_PYTHON to a Python with the official Franka client (install_franka_clients.sh):
+# OSIL_TEXT_DETECTOR set to the real network the tests run (install_text_detector.sh),
+# OSIL_REAL_MODELS to the directory of the neural localiser's real weights (DINOv2-S and
+# MobileSAM, install_real_models.sh) and OSIL_FRANKA_PYTHON to a Python with the official
+# Franka client (install_franka_clients.sh):
 #   bash scripts/with_onnxruntime.sh cargo test --workspace
 set -euo pipefail
 here="$(dirname "$0")"
 ORT_DYLIB_PATH="$(bash "$here/install_onnxruntime.sh")"
 OSIL_TEXT_DETECTOR="$(bash "$here/install_text_detector.sh")"
+OSIL_REAL_MODELS="$(bash "$here/install_real_models.sh")"
 OSIL_FRANKA_PYTHON="$(bash "$here/install_franka_clients.sh")"
-export ORT_DYLIB_PATH OSIL_TEXT_DETECTOR OSIL_FRANKA_PYTHON
+export ORT_DYLIB_PATH OSIL_TEXT_DETECTOR OSIL_REAL_MODELS OSIL_FRANKA_PYTHON
 exec "$@"

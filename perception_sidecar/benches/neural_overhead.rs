@@ -77,11 +77,11 @@ fn main() {
         .map(|_| (0..DIM).map(|_| rng.random_range(-1.0..1.0)).collect())
         .collect();
     let embedding = ImageEmbedding::new(
-        [
-            random(&[1, 256, 64, 64], &mut rng),
+        random(&[1, 256, 64, 64], &mut rng),
+        Some([
             random(&[1, 32, 256, 256], &mut rng),
             random(&[1, 64, 128, 128], &mut rng),
-        ],
+        ]),
         frame.dimensions(),
     )
     .unwrap();

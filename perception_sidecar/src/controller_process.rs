@@ -124,19 +124,7 @@ impl ControllerProcess {
                 command.arg("record");
             }
         }
-        // The child is this process's: it gets SIGTERM (a smooth stop) when this process dies
-        // however it dies, rather than being left serving — and, on the virtual clock,
-        // waiting for grants — with no sidecar. (Linux ties it to the thread that starts the
-        // child: callers start it on the thread that owns it.)
-        // SAFETY: between fork and exec only prctl, which is async-signal-safe, runs.
-        unsafe {
-            command.pre_exec(|| {
-                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) == -1 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                Ok(())
-            });
-        }
+        die_with_this_process(&mut command);
         let child = command
             .stdout(Stdio::from(out))
             .stderr(Stdio::from(err))
@@ -192,5 +180,28 @@ impl Drop for ControllerProcess {
         if let Ok(None) = self.child.try_wait() {
             self.interrupt();
         }
+    }
+}
+
+/// Makes `command`'s child this process's: it gets SIGTERM (a smooth stop) when this process
+/// dies however it dies, rather than being left serving — and, on the virtual clock, waiting
+/// for grants — with no sidecar. (Linux ties it to the thread that starts the child: callers
+/// start it on the thread that owns it.) A parent that died before the prctl took effect
+/// sends no signal: the child checks that its parent is still this process, and does not
+/// start otherwise.
+fn die_with_this_process(command: &mut Command) {
+    let parent = std::process::id();
+    // SAFETY: between fork and exec only prctl and getppid, which are async-signal-safe,
+    // run; the errors are made without allocating.
+    unsafe {
+        command.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) == -1 {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::getppid() as u32 != parent {
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+            }
+            Ok(())
+        });
     }
 }

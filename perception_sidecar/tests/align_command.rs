@@ -180,6 +180,50 @@ fn the_neural_localiser_selected_in_config_finds_the_target_for_both_sam2_export
     }
 }
 
+/// `config/align_mobilesam_dinov2s.toml` with its models where `OSIL_REAL_MODELS` holds them
+/// (`scripts/install_real_models.sh`), written beside the fixture.
+fn real_weights_config(f: &Fixture) -> &'static str {
+    let models = std::env::var("OSIL_REAL_MODELS").expect(
+        "set OSIL_REAL_MODELS (run through scripts/with_onnxruntime.sh, which installs them)",
+    );
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let shipped =
+        std::fs::read_to_string(repo.join("config/align_mobilesam_dinov2s.toml")).unwrap();
+    let config = shipped
+        .replace("\"target/models/", &format!("\"{models}/"))
+        .replace("\"models/mobile_sam/", &format!("\"{models}/"));
+    std::fs::write(f.dir.join("real_weights.toml"), config).unwrap();
+    "real_weights.toml"
+}
+
+/// DINOv2-S and MobileSAM on the CPU find the target among the other objects and align it,
+/// and the command's time is mostly the models' (printed: the split, and the ratio of the
+/// whole command to the models' runs).
+#[test]
+fn the_real_weights_find_the_target_on_the_cpu() {
+    let f = fixture("real-weights");
+    let config = real_weights_config(&f);
+    let (code, out, err) = align(&f, &["--config", config, "--source-mask", "kf.mask.png"]);
+    assert_eq!(code, 0, "{err}");
+    let v = check_accurate(&f, &out, SINGLE_SHOT_MM);
+    let t = &v["timing_ms"];
+    let ms = |k: &str| t[k].as_f64().unwrap();
+    assert_eq!(
+        t["model_runs"], 4,
+        "two feature runs, the SAM encoder, one decoder run: {t}"
+    );
+    println!(
+        "real weights on the CPU: total {:.0} ms = models {:.0} ms (load {:.0}, inference {:.0}) \
+         + the rest {:.0} ms; total / inference {:.2}",
+        ms("total"),
+        ms("model_load") + ms("model_inference"),
+        ms("model_load"),
+        ms("model_inference"),
+        ms("total") - ms("model_load") - ms("model_inference"),
+        ms("total") / ms("model_inference")
+    );
+}
+
 #[test]
 fn a_neural_config_without_models_or_with_a_wrong_one_is_refused_by_name() {
     let f = fixture("neural-bad");

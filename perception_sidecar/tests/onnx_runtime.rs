@@ -49,8 +49,7 @@ fn a_model_with_an_encoder_s_io_runs_on_the_wheel_s_runtime() {
         1 => 0.1 * (i[3] / 14) as f32,
         _ => 0.5,
     });
-    let out = model.run(vec![image]).unwrap();
-    let tokens = &out[0];
+    let tokens = &model.run(vec![image]).unwrap().take(0);
     assert_eq!(tokens.shape(), &[1, 7, 4]);
     // The CLS token first, then the patches row by row.
     assert!(tokens

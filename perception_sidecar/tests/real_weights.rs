@@ -58,7 +58,7 @@ fn a_real_text_detector_finds_the_text_lines_through_our_session() {
         std: [0.5; 3],
     };
     let input = image_tensor(&two_text_lines(), 256, 256, &half);
-    let out = session.run(vec![input]).unwrap().remove(0);
+    let out = session.run(vec![input]).unwrap().take(0);
     assert_eq!(out.shape(), &[1, 1, 256, 256]);
     let band_mean = |rows: std::ops::Range<usize>| {
         let band = out.slice(ndarray::s![0, 0, rows, 30..230]);

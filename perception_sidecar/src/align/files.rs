@@ -14,6 +14,7 @@ use super::pipeline::{align_live, AlignConfig, Alignment, LiveTarget, PreparedKe
 use super::AlignError;
 use crate::localize::geometric::GeometricLocalizer;
 use crate::localize::{KeyframeObject, PreparedTarget, TargetLocalizer};
+use crate::models::runtime::SessionTime;
 
 /// The files of one alignment.
 #[derive(Debug, Clone, Copy)]
@@ -43,6 +44,8 @@ pub struct FileAlignment {
     pub keyframe_ms: f64,
     /// All of it.
     pub total_ms: f64,
+    /// What the localiser's models took of it (none without a neural localiser).
+    pub models: SessionTime,
 }
 
 /// Aligns the live view of `files` to its keyframe.
@@ -108,11 +111,13 @@ pub fn align_files(files: &AlignFiles) -> Result<FileAlignment, AlignError> {
         live_name,
     )?;
     let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
+    drop(target);
     Ok(FileAlignment {
         alignment,
         load_ms: ms(t0, t_loaded),
         keyframe_ms: ms(t_loaded, t_keyframe),
         total_ms: ms(t0, Instant::now()),
+        models: localizer.map(|l| l.model_time()).unwrap_or_default(),
     })
 }
 

@@ -12,7 +12,7 @@ pub mod signature;
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::frame::{Mask, RgbdFrame};
 
-use crate::models::runtime::ModelError;
+use crate::models::runtime::{ModelError, SessionTime};
 use signature::TargetSignature;
 
 /// Why a localiser found no target in a frame, or could not learn the keyframe's object.
@@ -61,6 +61,11 @@ pub trait TargetLocalizer {
         &'s self,
         keyframe: &KeyframeObject,
     ) -> Result<Box<dyn PreparedTarget + 's>, LocalizeError>;
+
+    /// The time its models took so far (none for a localiser without models).
+    fn model_time(&self) -> SessionTime {
+        SessionTime::default()
+    }
 }
 
 /// A localiser primed with one keyframe's object.

@@ -22,7 +22,7 @@ use crate::models::features::{
     candidate_regions, correspond, prompt_point, FeatureGrid, FeatureParams, PromptRule,
     ENCODER_SPEC,
 };
-use crate::models::runtime::{ModelError, ModelSession, RuntimeConfig};
+use crate::models::runtime::{ModelError, ModelSession, RuntimeConfig, SessionTime};
 use crate::models::sam2::{Sam2, Sam2Config};
 
 /// `[localizer.neural]` settings.
@@ -162,6 +162,10 @@ impl TargetLocalizer for NeuralLocalizer {
             sources,
             signature: keyframe.signature.clone(),
         }))
+    }
+
+    fn model_time(&self) -> SessionTime {
+        lock(&self.encoder).time() + lock(&self.sam2).time()
     }
 }
 

@@ -102,7 +102,7 @@ impl FeatureGrid {
         params: &FeatureParams,
     ) -> Result<Self, ModelError> {
         let input = preprocess(frame, params);
-        let output = encoder.run(vec![input])?.remove(0);
+        let output = encoder.run(vec![input])?.take(0);
         let (w, h) = params.model_size();
         let (columns, rows) = ((w / params.patch) as usize, (h / params.patch) as usize);
         Self::from_tokens(

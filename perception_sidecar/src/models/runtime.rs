@@ -6,6 +6,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
+use std::time::{Duration, Instant};
 
 use ndarray::ArrayD;
 use ort::environment::Environment;
@@ -263,17 +264,60 @@ fn from_value(value: &DynValue, ty: TensorElementType) -> ort::Result<ArrayD<f32
     })
 }
 
+/// A run's outputs, in the spec's order.
+#[derive(Debug)]
+pub struct Outputs(Vec<Option<ArrayD<f32>>>);
+
+impl Outputs {
+    /// The spec's `index`-th output, which is not optional (a session is only made from a
+    /// model that has every required output).
+    pub fn take(&mut self, index: usize) -> ArrayD<f32> {
+        self.take_optional(index)
+            .expect("a required output is bound at load")
+    }
+
+    /// The spec's `index`-th output; `None` for an optional one the model lacks.
+    pub fn take_optional(&mut self, index: usize) -> Option<ArrayD<f32>> {
+        self.0.get_mut(index).and_then(Option::take)
+    }
+}
+
+/// Where a session's time went: making it, and running it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SessionTime {
+    /// Loading, optimising and checking the model.
+    pub load: Duration,
+    /// Inside ONNX Runtime's runs (the tensors' conversion included).
+    pub inference: Duration,
+    /// Runs.
+    pub runs: u32,
+}
+
+impl std::ops::Add for SessionTime {
+    type Output = Self;
+
+    fn add(self, other: Self) -> Self {
+        Self {
+            load: self.load + other.load,
+            inference: self.inference + other.inference,
+            runs: self.runs + other.runs,
+        }
+    }
+}
+
 /// A loaded model checked against its stage's [`ModelSpec`].
 pub struct ModelSession {
     session: Session,
     path: PathBuf,
     inputs: Vec<Option<Bound>>,
-    outputs: Vec<Bound>,
+    outputs: Vec<Option<Bound>>,
+    time: SessionTime,
 }
 
 impl ModelSession {
     /// Loads `path` with `config` and checks it against `spec`.
     pub fn load(path: &Path, config: &RuntimeConfig, spec: &ModelSpec) -> Result<Self, ModelError> {
+        let started = Instant::now();
         let environment = environment(config)?;
         let level = match config.optimization {
             Optimization::Disable => GraphOptimizationLevel::Disable,
@@ -311,8 +355,7 @@ impl ModelSession {
         };
         let (Some(inputs), Some(outputs)) = (
             bind(session.inputs(), spec.inputs),
-            bind(session.outputs(), spec.outputs)
-                .and_then(|o| o.into_iter().collect::<Option<Vec<_>>>()),
+            bind(session.outputs(), spec.outputs),
         ) else {
             return Err(wrong(&session));
         };
@@ -321,7 +364,16 @@ impl ModelSession {
             path: path.to_path_buf(),
             inputs,
             outputs,
+            time: SessionTime {
+                load: started.elapsed(),
+                ..SessionTime::default()
+            },
         })
+    }
+
+    /// The time spent making and running it so far.
+    pub fn time(&self) -> SessionTime {
+        self.time
     }
 
     /// Whether the model has the spec's `index`-th input (an optional one may be missing).
@@ -329,9 +381,20 @@ impl ModelSession {
         self.inputs.get(index).is_some_and(Option::is_some)
     }
 
+    /// Whether the model has the spec's `index`-th output (an optional one may be missing).
+    pub fn has_output(&self, index: usize) -> bool {
+        self.outputs.get(index).is_some_and(Option::is_some)
+    }
+
+    /// The model file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
     /// Runs the model on `inputs` (one per spec input, in the spec's order; those the model
-    /// lacks are not fed); returns the outputs in the spec's order.
-    pub fn run(&mut self, inputs: Vec<ArrayD<f32>>) -> Result<Vec<ArrayD<f32>>, ModelError> {
+    /// lacks are not fed, so any array stands in for them); returns the outputs.
+    pub fn run(&mut self, inputs: Vec<ArrayD<f32>>) -> Result<Outputs, ModelError> {
+        let started = Instant::now();
         let path = self.path.clone();
         let values = inputs
             .into_iter()
@@ -343,11 +406,20 @@ impl ModelSession {
             })
             .collect::<Result<Vec<_>, ModelError>>()?;
         let outputs = self.session.run(values).map_err(|e| runtime(&path, e))?;
-        self.outputs
+        let arrays = self
+            .outputs
             .iter()
             .map(|bound| {
-                from_value(&outputs[bound.name.as_str()], bound.ty).map_err(|e| runtime(&path, e))
+                bound
+                    .as_ref()
+                    .map(|b| {
+                        from_value(&outputs[b.name.as_str()], b.ty).map_err(|e| runtime(&path, e))
+                    })
+                    .transpose()
             })
-            .collect()
+            .collect::<Result<_, _>>()?;
+        self.time.inference += started.elapsed();
+        self.time.runs += 1;
+        Ok(Outputs(arrays))
     }
 }

@@ -1,4 +1,5 @@
-//! SAM2 (sam2.1_hiera_*) through ONNX Runtime: the image encoder once per live frame, the
+//! SAM2 (sam2.1_hiera_*), or a SAM1-family model such as MobileSAM (no high-resolution
+//! features), through ONNX Runtime: the image encoder once per live frame, the
 //! mask decoder on a point prompt, the mask with the highest predicted IoU, brought to the
 //! frame's size and reduced to the connected region under the prompt. The exporters' names
 //! differ (samexporter-style `image_embed`/`high_res_feats_*`/`mask_input`; ONNX Runtime's
@@ -12,7 +13,7 @@ use ndarray::{ArrayD, IxDyn};
 use serde::{Deserialize, Serialize};
 
 use super::image_tensor::{image_tensor, taps, IMAGENET};
-use super::runtime::{ModelError, ModelSession, ModelSpec, RuntimeConfig, TensorSpec};
+use super::runtime::{ModelError, ModelSession, ModelSpec, RuntimeConfig, SessionTime, TensorSpec};
 use crate::cloud::components::{grid_components, Connectivity};
 use osil_shared::frame::Mask;
 
@@ -26,18 +27,20 @@ const IMAGE_EMBED: TensorSpec = TensorSpec {
     shape: &[Some(1), Some(256), Some(64), Some(64)],
     optional: false,
 };
+/// SAM2's high-resolution features: SAM1-family models (MobileSAM) have none.
 const HIGH_RES_0: TensorSpec = TensorSpec {
     names: &["high_res_feats_0", "image_features_0"],
     shape: &[Some(1), Some(32), Some(256), Some(256)],
-    optional: false,
+    optional: true,
 };
 const HIGH_RES_1: TensorSpec = TensorSpec {
     names: &["high_res_feats_1", "image_features_1"],
     shape: &[Some(1), Some(64), Some(128), Some(128)],
-    optional: false,
+    optional: true,
 };
 
-/// The image encoder's I/O: `image` [1, 3, 1024, 1024] → embedding and high-res features.
+/// The image encoder's I/O: `image` [1, 3, 1024, 1024] → embedding and, for SAM2, the
+/// high-res features.
 pub const ENCODER_SPEC: ModelSpec = ModelSpec {
     inputs: &[TensorSpec {
         names: &["image", "input_image"],
@@ -116,10 +119,8 @@ fn yes() -> bool {
 pub struct ImageEmbedding {
     /// [1, 256, 64, 64].
     embed: ArrayD<f32>,
-    /// [1, 32, 256, 256].
-    high_res_0: ArrayD<f32>,
-    /// [1, 64, 128, 128].
-    high_res_1: ArrayD<f32>,
+    /// SAM2's [1, 32, 256, 256] and [1, 64, 128, 128]; none from a SAM1-family model.
+    high_res: Option<[ArrayD<f32>; 2]>,
     /// The frame's width and height.
     size: (u32, u32),
 }
@@ -127,13 +128,16 @@ pub struct ImageEmbedding {
 impl ImageEmbedding {
     /// The encoder's outputs for a frame of `size` (width, height), checked against
     /// [`ENCODER_SPEC`]'s shapes.
-    pub fn new(outputs: [ArrayD<f32>; 3], size: (u32, u32)) -> Result<Self, String> {
-        let [embed, high_res_0, high_res_1] = outputs;
-        for (array, spec) in [
-            (&embed, IMAGE_EMBED),
-            (&high_res_0, HIGH_RES_0),
-            (&high_res_1, HIGH_RES_1),
-        ] {
+    pub fn new(
+        embed: ArrayD<f32>,
+        high_res: Option<[ArrayD<f32>; 2]>,
+        size: (u32, u32),
+    ) -> Result<Self, String> {
+        let mut checked = vec![(&embed, IMAGE_EMBED)];
+        if let Some([h0, h1]) = &high_res {
+            checked.extend([(h0, HIGH_RES_0), (h1, HIGH_RES_1)]);
+        }
+        for (array, spec) in checked {
             let want: Vec<usize> = spec.shape.iter().map(|d| d.unwrap_or(0) as usize).collect();
             if array.shape() != want.as_slice() {
                 return Err(format!(
@@ -145,8 +149,7 @@ impl ImageEmbedding {
         }
         Ok(Self {
             embed,
-            high_res_0,
-            high_res_1,
+            high_res,
             size,
         })
     }
@@ -171,21 +174,55 @@ pub struct Sam2 {
 }
 
 impl Sam2 {
-    /// Loads both exports and checks their I/O.
+    /// Loads both exports and checks their I/O, and that they agree on the high-resolution
+    /// features: both have them (SAM2) or neither (SAM1-family models).
     pub fn load(config: &Sam2Config, runtime: &RuntimeConfig) -> Result<Self, ModelError> {
+        let encoder = ModelSession::load(&config.encoder, runtime, &ENCODER_SPEC)?;
+        let decoder = ModelSession::load(&config.decoder, runtime, &DECODER_SPEC)?;
+        let gives = [1, 2].map(|i| encoder.has_output(i));
+        let takes = [1, 2].map(|i| decoder.has_input(i));
+        if gives != takes || gives[0] != gives[1] {
+            let say = |has: [bool; 2]| match has {
+                [true, true] => "both high-res features",
+                [false, false] => "no high-res features",
+                _ => "one of the two high-res features",
+            };
+            return Err(ModelError::WrongModel {
+                model: format!(
+                    "{} with {}",
+                    encoder.path().display(),
+                    decoder.path().display()
+                ),
+                expected: "an encoder and a decoder that agree on the high-res features".into(),
+                found: format!(
+                    "the encoder gives {}, the decoder takes {}",
+                    say(gives),
+                    say(takes)
+                ),
+            });
+        }
         Ok(Self {
-            encoder: ModelSession::load(&config.encoder, runtime, &ENCODER_SPEC)?,
-            decoder: ModelSession::load(&config.decoder, runtime, &DECODER_SPEC)?,
+            encoder,
+            decoder,
             pad_prompt: config.pad_prompt,
         })
+    }
+
+    /// The time its two sessions took so far.
+    pub fn time(&self) -> SessionTime {
+        self.encoder.time() + self.decoder.time()
     }
 
     /// Runs the image encoder on `frame`.
     pub fn embed(&mut self, frame: &RgbImage) -> Result<ImageEmbedding, ModelError> {
         let input = image_tensor(frame, INPUT_SIDE, INPUT_SIDE, &IMAGENET);
-        let mut out = self.encoder.run(vec![input])?.into_iter();
-        let mut next = || out.next().expect("one output per spec output");
-        ImageEmbedding::new([next(), next(), next()], frame.dimensions()).map_err(|message| {
+        let mut out = self.encoder.run(vec![input])?;
+        let embed = out.take(0);
+        let high_res = out
+            .take_optional(1)
+            .zip(out.take_optional(2))
+            .map(<[_; 2]>::from);
+        ImageEmbedding::new(embed, high_res, frame.dimensions()).map_err(|message| {
             ModelError::Runtime {
                 what: "the SAM2 encoder's output".into(),
                 message,
@@ -202,9 +239,8 @@ impl Sam2 {
     ) -> Result<Segmentation, ModelError> {
         let size = embedding.size;
         let inputs = decoder_inputs(embedding, point, self.pad_prompt);
-        let mut out = self.decoder.run(inputs)?.into_iter();
-        let mut next = || out.next().expect("one output per spec output");
-        let (masks, iou) = (next(), next());
+        let mut out = self.decoder.run(inputs)?;
+        let (masks, iou) = (out.take(0), out.take(1));
         best_mask(&masks, &iou, size, point).map_err(|message| ModelError::Runtime {
             what: "the SAM2 decoder's output".into(),
             message,
@@ -214,7 +250,8 @@ impl Sam2 {
 
 /// The decoder's inputs, in [`DECODER_SPEC`] order, for one positive point at a pixel of the
 /// embedded frame (scaled to the 1024 frame), padded with a (0, 0) point labelled −1 when
-/// `pad`, with no mask input.
+/// `pad`, with no mask input; an empty array stands in for high-res features the models do
+/// not have (the session does not feed it).
 pub fn decoder_inputs(embedding: ImageEmbedding, point: (f64, f64), pad: bool) -> Vec<ArrayD<f32>> {
     let (w, h) = embedding.size;
     let side = f64::from(INPUT_SIDE);
@@ -232,10 +269,13 @@ pub fn decoder_inputs(embedding: ImageEmbedding, point: (f64, f64), pad: bool) -
         ArrayD::from_shape_vec(IxDyn(shape), v).expect("the shape fits the values")
     };
     let low = LOW_RES_SIDE as usize;
+    let [high_res_0, high_res_1] = embedding
+        .high_res
+        .unwrap_or_else(|| [ArrayD::zeros(IxDyn(&[0])), ArrayD::zeros(IxDyn(&[0]))]);
     vec![
         embedding.embed,
-        embedding.high_res_0,
-        embedding.high_res_1,
+        high_res_0,
+        high_res_1,
         array(&[1, n, 2], coords),
         array(&[1, n], labels),
         ArrayD::zeros(IxDyn(&[1, 1, low, low])),

@@ -67,6 +67,10 @@ pub fn run(args: &AlignArgs) -> anyhow::Result<()> {
                 "prepare": t.prepare,
                 "register": t.register,
                 "total": aligned.total_ms,
+                // Of the above: the neural localiser's sessions, made and run.
+                "model_load": aligned.models.load.as_secs_f64() * 1e3,
+                "model_inference": aligned.models.inference.as_secs_f64() * 1e3,
+                "model_runs": aligned.models.runs,
             },
         });
         println!("{out}");
