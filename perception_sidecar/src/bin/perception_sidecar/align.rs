@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use osil_shared::se3::{isometry_to_rows, rotation_distance};
-use perception_sidecar::align::files::{align_files, AlignFiles};
+use perception_sidecar::align::files::{align_files, AlignFiles, FileAlignment};
 use serde_json::json;
 
 /// `align`'s arguments.
@@ -48,32 +48,7 @@ pub fn run(args: &AlignArgs) -> anyhow::Result<()> {
     let translation_m = d.translation.vector.norm();
     let rotation_deg = rotation_distance(&d, &nalgebra::Isometry3::identity()).to_degrees();
     if args.json {
-        let t = result.timing_ms;
-        let out = json!({
-            "delta_cam": isometry_to_rows(&d),
-            "frobenius": result.frobenius(),
-            "translation_m": translation_m,
-            "rotation_deg": rotation_deg,
-            "fitness": result.fitness,
-            "rmse_m": result.rmse_m,
-            "iterations": result.iterations,
-            "source_points": result.keyframe_points,
-            "target_points": result.live_points,
-            "timing_ms": {
-                "load": aligned.load_ms,
-                "source_keypoints": aligned.keyframe_ms,
-                "localize": t.localize,
-                "target_keypoints": t.keypoints,
-                "prepare": t.prepare,
-                "register": t.register,
-                "total": aligned.total_ms,
-                // Of the above: the neural localiser's sessions, made and run.
-                "model_load": aligned.models.load.as_secs_f64() * 1e3,
-                "model_inference": aligned.models.inference.as_secs_f64() * 1e3,
-                "model_runs": aligned.models.runs,
-            },
-        });
-        println!("{out}");
+        println!("{}", as_json(&aligned));
         return Ok(());
     }
     println!("ΔT_cam (row-major):");
@@ -96,4 +71,35 @@ pub fn run(args: &AlignArgs) -> anyhow::Result<()> {
         aligned.total_ms
     );
     Ok(())
+}
+
+/// The result as the one JSON object `--json` prints (a contract: keys are only added).
+fn as_json(aligned: &FileAlignment) -> serde_json::Value {
+    let result = &aligned.alignment;
+    let d = result.delta_cam;
+    let t = result.timing_ms;
+    json!({
+        "delta_cam": isometry_to_rows(&d),
+        "frobenius": result.frobenius(),
+        "translation_m": d.translation.vector.norm(),
+        "rotation_deg": rotation_distance(&d, &nalgebra::Isometry3::identity()).to_degrees(),
+        "fitness": result.fitness,
+        "rmse_m": result.rmse_m,
+        "iterations": result.iterations,
+        "source_points": result.keyframe_points,
+        "target_points": result.live_points,
+        "timing_ms": {
+            "load": aligned.load_ms,
+            "source_keypoints": aligned.keyframe_ms,
+            "localize": t.localize,
+            "target_keypoints": t.keypoints,
+            "prepare": t.prepare,
+            "register": t.register,
+            "total": aligned.total_ms,
+            // Of the above: the neural localiser's sessions, made and run.
+            "model_load": aligned.models.load.as_secs_f64() * 1e3,
+            "model_inference": aligned.models.inference.as_secs_f64() * 1e3,
+            "model_runs": aligned.models.runs,
+        },
+    })
 }
