@@ -83,6 +83,7 @@ fn main() {
             random(&[1, 64, 128, 128], &mut rng),
         ]),
         frame.dimensions(),
+        (INPUT_SIDE, INPUT_SIDE),
     )
     .unwrap();
     // Three low-resolution masks: the true object's mask, as logits.
@@ -129,7 +130,14 @@ fn main() {
         mark();
         let decoder = decoder_inputs(embedding, point, true);
         mark();
-        let segmentation = best_mask(&masks, &iou, frame.dimensions(), (250.0, 290.0)).unwrap();
+        let segmentation = best_mask(
+            &masks,
+            &iou,
+            frame.dimensions(),
+            (INPUT_SIDE, INPUT_SIDE),
+            (250.0, 290.0),
+        )
+        .unwrap();
         mark();
         let pixels = valid_pixels(frame, &camera, &depth, Some(&segmentation.mask));
         let cloud = sample_points(frame, &camera, &pixels, 500, 1);

@@ -17,7 +17,7 @@ use super::runtime::{ModelError, ModelSession, ModelSpec, RuntimeConfig, Session
 use crate::cloud::components::{grid_components, Connectivity};
 use osil_shared::frame::Mask;
 
-/// The side of SAM2's square input (the frame is resized to it, aspect not kept).
+/// The side of SAM's square input.
 pub const INPUT_SIDE: u32 = 1024;
 /// The side of its low-resolution masks and mask input.
 const LOW_RES_SIDE: i64 = 256;
@@ -108,6 +108,51 @@ pub struct Sam2Config {
     /// decoders expect; false for an export that pads inside its graph (ONNX Runtime's).
     #[serde(default = "yes")]
     pub pad_prompt: bool,
+    /// How the frame is brought to the 1024² input.
+    #[serde(default)]
+    pub resize: Resize,
+}
+
+/// How a frame becomes SAM's square input.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Resize {
+    /// Stretched to 1024², its aspect not kept (as SAM2's predictor feeds its encoder).
+    #[default]
+    Stretch,
+    /// Its longest side to 1024, the aspect kept, padded below and to the right (as SAM1 and
+    /// MobileSAM were trained). For exports with low-resolution masks (samexporter's names).
+    LongestSide,
+}
+
+impl Resize {
+    /// The size (width, height) a `frame`-sized frame takes inside the 1024² input.
+    pub fn inside(self, frame: (u32, u32)) -> (u32, u32) {
+        match self {
+            Self::Stretch => (INPUT_SIDE, INPUT_SIDE),
+            Self::LongestSide => {
+                let scale = f64::from(INPUT_SIDE) / f64::from(frame.0.max(frame.1).max(1));
+                let side = |n: u32| ((f64::from(n) * scale).round() as u32).clamp(1, INPUT_SIDE);
+                (side(frame.0), side(frame.1))
+            }
+        }
+    }
+
+    /// `frame` as the encoder's [1, 3, 1024, 1024] input, normalised (padding is 0: the
+    /// normalised mean colour, as SAM pads).
+    pub fn input(self, frame: &RgbImage) -> ArrayD<f32> {
+        let (w, h) = self.inside(frame.dimensions());
+        let resized = image_tensor(frame, w, h, &IMAGENET);
+        if (w, h) == (INPUT_SIDE, INPUT_SIDE) {
+            return resized;
+        }
+        let side = INPUT_SIDE as usize;
+        let mut padded = ArrayD::zeros(IxDyn(&[1, 3, side, side]));
+        padded
+            .slice_mut(ndarray::s![.., .., ..h as usize, ..w as usize])
+            .assign(&resized);
+        padded
+    }
 }
 
 fn yes() -> bool {
@@ -123,15 +168,18 @@ pub struct ImageEmbedding {
     high_res: Option<[ArrayD<f32>; 2]>,
     /// The frame's width and height.
     size: (u32, u32),
+    /// The size it took inside the 1024² input ([`Resize::inside`]).
+    inside: (u32, u32),
 }
 
 impl ImageEmbedding {
-    /// The encoder's outputs for a frame of `size` (width, height), checked against
-    /// [`ENCODER_SPEC`]'s shapes.
+    /// The encoder's outputs for a frame of `size` (width, height) that took `inside` of the
+    /// input ([`Resize::inside`]), checked against [`ENCODER_SPEC`]'s shapes.
     pub fn new(
         embed: ArrayD<f32>,
         high_res: Option<[ArrayD<f32>; 2]>,
         size: (u32, u32),
+        inside: (u32, u32),
     ) -> Result<Self, String> {
         let mut checked = vec![(&embed, IMAGE_EMBED)];
         if let Some([h0, h1]) = &high_res {
@@ -151,6 +199,7 @@ impl ImageEmbedding {
             embed,
             high_res,
             size,
+            inside,
         })
     }
 }
@@ -171,6 +220,7 @@ pub struct Sam2 {
     encoder: ModelSession,
     decoder: ModelSession,
     pad_prompt: bool,
+    resize: Resize,
 }
 
 impl Sam2 {
@@ -205,6 +255,7 @@ impl Sam2 {
             encoder,
             decoder,
             pad_prompt: config.pad_prompt,
+            resize: config.resize,
         })
     }
 
@@ -215,14 +266,15 @@ impl Sam2 {
 
     /// Runs the image encoder on `frame`.
     pub fn embed(&mut self, frame: &RgbImage) -> Result<ImageEmbedding, ModelError> {
-        let input = image_tensor(frame, INPUT_SIDE, INPUT_SIDE, &IMAGENET);
+        let input = self.resize.input(frame);
         let mut out = self.encoder.run(vec![input])?;
         let embed = out.take(0);
         let high_res = out
             .take_optional(1)
             .zip(out.take_optional(2))
             .map(<[_; 2]>::from);
-        ImageEmbedding::new(embed, high_res, frame.dimensions()).map_err(|message| {
+        let size = frame.dimensions();
+        ImageEmbedding::new(embed, high_res, size, self.resize.inside(size)).map_err(|message| {
             ModelError::Runtime {
                 what: "the SAM2 encoder's output".into(),
                 message,
@@ -237,11 +289,11 @@ impl Sam2 {
         embedding: ImageEmbedding,
         point: (f64, f64),
     ) -> Result<Segmentation, ModelError> {
-        let size = embedding.size;
+        let (size, inside) = (embedding.size, embedding.inside);
         let inputs = decoder_inputs(embedding, point, self.pad_prompt);
         let mut out = self.decoder.run(inputs)?;
         let (masks, iou) = (out.take(0), out.take(1));
-        best_mask(&masks, &iou, size, point).map_err(|message| ModelError::Runtime {
+        best_mask(&masks, &iou, size, inside, point).map_err(|message| ModelError::Runtime {
             what: "the SAM2 decoder's output".into(),
             message,
         })
@@ -249,15 +301,15 @@ impl Sam2 {
 }
 
 /// The decoder's inputs, in [`DECODER_SPEC`] order, for one positive point at a pixel of the
-/// embedded frame (scaled to the 1024 frame), padded with a (0, 0) point labelled −1 when
+/// embedded frame (scaled as the frame was into the input), padded with a (0, 0) point labelled −1 when
 /// `pad`, with no mask input; an empty array stands in for high-res features the models do
 /// not have (the session does not feed it).
 pub fn decoder_inputs(embedding: ImageEmbedding, point: (f64, f64), pad: bool) -> Vec<ArrayD<f32>> {
     let (w, h) = embedding.size;
-    let side = f64::from(INPUT_SIDE);
-    // As SAM2's predictor scales prompts (its prompt encoder adds the half pixel).
-    let x = point.0 * side / f64::from(w);
-    let y = point.1 * side / f64::from(h);
+    let (iw, ih) = embedding.inside;
+    // As SAM's predictors scale prompts (its prompt encoder adds the half pixel).
+    let x = point.0 * f64::from(iw) / f64::from(w);
+    let y = point.1 * f64::from(ih) / f64::from(h);
     let mut coords = vec![x as f32, y as f32];
     let mut labels = vec![1.0];
     if pad {
@@ -285,11 +337,13 @@ pub fn decoder_inputs(embedding: ImageEmbedding, point: (f64, f64), pad: bool) -
 }
 
 /// The mask with the highest predicted IoU among `masks` ([1, M, h, w] logits, at low
-/// resolution or the frame's), at the frame's `size`, reduced to the region under `point`.
+/// resolution or the frame's), at the frame's `size`, reduced to the region under `point`;
+/// low-resolution masks are first cut to the part of the input the frame took (`inside`).
 pub fn best_mask(
     masks: &ArrayD<f32>,
     iou: &ArrayD<f32>,
     size: (u32, u32),
+    inside: (u32, u32),
     point: (f64, f64),
 ) -> Result<Segmentation, String> {
     let shape = masks.shape();
@@ -306,7 +360,17 @@ pub fn best_mask(
         .expect("at least one mask");
     let logits = masks.index_axis(ndarray::Axis(0), 0);
     let logits = logits.index_axis(ndarray::Axis(0), best);
-    let mask = threshold_resized(&logits, size);
+    let (lh, lw) = (shape[2], shape[3]);
+    let low_res = (lh, lw) == (LOW_RES_SIDE as usize, LOW_RES_SIDE as usize);
+    let cut = |n: usize, of: u32| {
+        if low_res {
+            ((n as f64 * f64::from(of) / f64::from(INPUT_SIDE)).ceil() as usize).clamp(1, n)
+        } else {
+            n
+        }
+    };
+    let logits = logits.slice(ndarray::s![..cut(lh, inside.1), ..cut(lw, inside.0)]);
+    let mask = threshold_resized(&logits.into_dyn(), size);
     Ok(Segmentation {
         mask: region_at(&mask, point),
         iou: score,
@@ -372,12 +436,36 @@ mod tests {
             }
         });
         let iou = ArrayD::from_shape_vec(IxDyn(&[1, 2]), vec![0.4, 0.9]).unwrap();
-        let s = best_mask(&masks, &iou, (8, 8), (6.0, 1.0)).unwrap();
+        let s = best_mask(&masks, &iou, (8, 8), (1024, 1024), (6.0, 1.0)).unwrap();
         assert_eq!((s.iou, s.candidates), (0.9, 2));
         assert_eq!(s.mask.count(), 16);
         assert!(s.mask.get(7, 0) && s.mask.get(4, 3) && !s.mask.get(3, 0) && !s.mask.get(4, 4));
         let wrong = ArrayD::<f32>::zeros(IxDyn(&[1, 3, 4, 4]));
-        assert!(best_mask(&wrong, &iou, (8, 8), (0.0, 0.0)).is_err());
+        assert!(best_mask(&wrong, &iou, (8, 8), (1024, 1024), (0.0, 0.0)).is_err());
+    }
+
+    #[test]
+    fn the_longest_side_keeps_the_aspect_and_its_masks_are_cut_to_the_frame() {
+        let frame = RgbImage::from_pixel(640, 480, image::Rgb([200, 10, 10]));
+        assert_eq!(Resize::Stretch.inside((640, 480)), (1024, 1024));
+        assert_eq!(Resize::LongestSide.inside((640, 480)), (1024, 768));
+        let input = Resize::LongestSide.input(&frame);
+        assert_eq!(input.shape(), &[1, 3, 1024, 1024]);
+        assert!(input[[0, 0, 767, 1023]] > 1.0 && input[[0, 0, 768, 0]] == 0.0);
+        // A low-res mask on the top 3/4 (the frame's part of the input): the whole frame.
+        let masks = ArrayD::from_shape_fn(IxDyn(&[1, 1, 256, 256]), |i| {
+            if i[2] < 192 {
+                5.0
+            } else {
+                -5.0
+            }
+        });
+        let iou = ArrayD::from_shape_vec(IxDyn(&[1, 1]), vec![0.9]).unwrap();
+        let cut = best_mask(&masks, &iou, (640, 480), (1024, 768), (320.0, 470.0)).unwrap();
+        assert_eq!(cut.mask.count(), 640 * 480);
+        // Read as stretched, the same mask covers only the top 3/4 of the frame.
+        let stretched = best_mask(&masks, &iou, (640, 480), (1024, 1024), (320.0, 100.0)).unwrap();
+        assert_eq!(stretched.mask.count(), 640 * 360);
     }
 
     #[test]
