@@ -67,7 +67,14 @@ fn a_guided_arm_is_recorded_and_cannot_be_moved_over_the_link() {
     // The mock is not guided: every row holds its start pose, at the camera's rate (30 Hz;
     // a busy machine may render one late).
     for pair in demo.samples.windows(2) {
-        assert_eq!(pair[0].pose, pair[1].pose);
+        // The same pose, to rounding: each row's pose is interpolated at its exposure.
+        let moved = pair[0].pose.inverse() * pair[1].pose;
+        assert!(
+            moved.translation.vector.norm() < 1e-9 && moved.rotation.angle() < 1e-9,
+            "{} then {}",
+            pair[0].pose,
+            pair[1].pose
+        );
         let dt = pair[1].t_s - pair[0].t_s;
         assert!((0.02..0.2).contains(&dt), "frames {dt} s apart");
     }
