@@ -41,22 +41,6 @@ fn inside_point(mask: &Mask) -> Option<(f64, f64)> {
     })
 }
 
-fn iou(a: &Mask, b: &Mask) -> f64 {
-    let both = a
-        .pixels
-        .iter()
-        .zip(&b.pixels)
-        .filter(|(x, y)| **x && **y)
-        .count();
-    let either = a
-        .pixels
-        .iter()
-        .zip(&b.pixels)
-        .filter(|(x, y)| **x || **y)
-        .count();
-    both as f64 / either.max(1) as f64
-}
-
 fn main() -> anyhow::Result<()> {
     // The configs' model paths are relative to the repository's root.
     std::env::set_current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))?;
@@ -94,7 +78,7 @@ fn main() -> anyhow::Result<()> {
                     continue;
                 };
                 let mask = sam.segment(embedding.clone(), point)?.mask;
-                let value = iou(&mask, &truth);
+                let value = mask.iou(&truth);
                 println!("{resize:?}: view {k}, object {object}: IoU {value:.3}");
                 ious.push(value);
             }

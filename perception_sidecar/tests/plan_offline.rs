@@ -6,7 +6,7 @@
 //! table the README quotes.
 
 use indicatif::ProgressBar;
-use osil_shared::frame::{load_mask, Mask};
+use osil_shared::frame::load_mask;
 use osil_shared::plan::Plan;
 use osil_sim::teacher::{demonstrate, FRAME_RATE_HZ, TRUTH_MASKS_DIR};
 use osil_sim::Task;
@@ -16,22 +16,6 @@ use perception_sidecar::planner::offline::plan_offline;
 const BOUNDARY_S: f64 = 0.5;
 /// Source masks at least this IoU with the renderer's.
 const MIN_IOU: f64 = 0.8;
-
-fn iou(a: &Mask, b: &Mask) -> f64 {
-    let both = a
-        .pixels
-        .iter()
-        .zip(&b.pixels)
-        .filter(|(x, y)| **x && **y)
-        .count();
-    let either = a
-        .pixels
-        .iter()
-        .zip(&b.pixels)
-        .filter(|(x, y)| **x || **y)
-        .count();
-    both as f64 / either.max(1) as f64
-}
 
 /// Plans `task`'s seed-`seed` demonstration and returns what fell short.
 fn judge(task: Task, seed: u64) -> Vec<String> {
@@ -71,7 +55,7 @@ fn judge(task: Task, seed: u64) -> Vec<String> {
         );
         let mask = load_mask(&out.join(format!("keyframes/{k}.mask.png")), 640, 480).unwrap();
         let (overlap, in_view) = match &truth_mask {
-            Ok(m) => (iou(&mask, m), m.count() >= 300 && !m.touches_border(8)),
+            Ok(m) => (mask.iou(m), m.count() >= 300 && !m.touches_border(8)),
             Err(_) => (0.0, false),
         };
         println!(

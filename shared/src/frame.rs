@@ -71,6 +71,16 @@ impl Mask {
         self.pixels.iter().filter(|&&p| p).count()
     }
 
+    /// Intersection over union with `other` (of the same size); 0 when both are empty.
+    pub fn iou(&self, other: &Mask) -> f64 {
+        let (mut both, mut either) = (0usize, 0usize);
+        for (&a, &b) in self.pixels.iter().zip(&other.pixels) {
+            both += usize::from(a && b);
+            either += usize::from(a || b);
+        }
+        both as f64 / either.max(1) as f64
+    }
+
     /// Writes the mask as an 8-bit PNG (255 = object).
     pub fn save(&self, path: &Path) -> Result<(), FileError> {
         let img = GrayImage::from_fn(self.width, self.height, |u, v| {
@@ -195,6 +205,16 @@ pub fn load_mask(path: &Path, width: u32, height: u32) -> Result<Mask, FileError
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn iou_counts_the_overlap_over_the_union() {
+        let mut a = Mask::empty(4, 1);
+        let mut b = Mask::empty(4, 1);
+        a.pixels[..3].fill(true);
+        b.pixels[1..].fill(true);
+        assert_eq!(a.iou(&b), 0.5);
+        assert_eq!(Mask::empty(4, 1).iou(&Mask::empty(4, 1)), 0.0);
+    }
 
     #[test]
     fn a_saved_frame_loads_back_pixel_for_pixel() {
