@@ -4,71 +4,64 @@
 //! the bytes; sequences a u32 count, then the elements. Padding is not checked (writers leave
 //! garbage in it).
 
+use super::le_reader::LeReader;
+
 /// A problem in a message.
 type Parsed<T> = Result<T, String>;
 
+/// The encapsulation header's length: alignment counts from the byte after it.
+const HEADER: usize = 4;
+
 /// A reader of one message.
 pub struct Cdr<'a> {
-    data: &'a [u8],
-    at: usize,
+    r: LeReader<'a>,
 }
 
 impl<'a> Cdr<'a> {
     /// The message `data`, refused unless its encapsulation is little-endian CDR.
     pub fn new(data: &'a [u8]) -> Parsed<Self> {
         match data.get(..2) {
-            Some([0x00, 0x01]) => Ok(Self { data, at: 4 }),
+            Some([0x00, 0x01]) => Ok(Self {
+                r: LeReader::new(data, HEADER),
+            }),
             Some([0x00, 0x00]) => Err("big-endian CDR is not read".into()),
             _ => Err("not a CDR message (no encapsulation header)".into()),
         }
     }
 
     fn align(&mut self, n: usize) {
-        let offset = self.at - 4;
-        self.at += (n - offset % n) % n;
-    }
-
-    fn take(&mut self, n: usize) -> Parsed<&'a [u8]> {
-        let end = self.at.checked_add(n).filter(|&e| e <= self.data.len());
-        let end = end.ok_or_else(|| format!("message cut off at byte {}", self.at))?;
-        let bytes = &self.data[self.at..end];
-        self.at = end;
-        Ok(bytes)
+        let offset = self.r.at() - HEADER;
+        self.r.skip((n - offset % n) % n);
     }
 
     /// A `uint8` (or `bool`).
     pub fn u8(&mut self) -> Parsed<u8> {
-        Ok(self.take(1)?[0])
+        self.r.u8()
     }
 
     /// A `uint32`.
     pub fn u32(&mut self) -> Parsed<u32> {
         self.align(4);
-        Ok(u32::from_le_bytes(
-            self.take(4)?.try_into().expect("4 bytes"),
-        ))
+        self.r.u32()
     }
 
     /// An `int32`.
     pub fn i32(&mut self) -> Parsed<i32> {
         self.align(4);
-        Ok(i32::from_le_bytes(
-            self.take(4)?.try_into().expect("4 bytes"),
-        ))
+        self.r.i32()
     }
 
     /// A `string`, without its NUL.
     pub fn string(&mut self) -> Parsed<String> {
-        let n = self.u32()? as usize;
-        let bytes = self.take(n)?;
+        let bytes = self.bytes()?;
         let text = bytes.strip_suffix(&[0]).unwrap_or(bytes);
         Ok(String::from_utf8_lossy(text).into_owned())
     }
 
     /// A `uint8[]` sequence.
     pub fn bytes(&mut self) -> Parsed<&'a [u8]> {
-        let n = self.u32()? as usize;
-        self.take(n)
+        self.align(4);
+        self.r.counted()
     }
 
     /// A `std_msgs/Header`: its stamp (ns) and frame id.

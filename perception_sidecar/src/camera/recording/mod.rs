@@ -11,6 +11,7 @@
 pub mod align;
 mod cdr;
 mod db3;
+mod le_reader;
 mod pixels;
 mod ros1;
 mod sqlite;

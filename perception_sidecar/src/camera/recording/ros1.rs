@@ -11,75 +11,33 @@ use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use osil_shared::frame_source::TimeDomain;
 use rosbag::{ChunkRecord, MessageRecord, RosBag};
 
+use super::le_reader::LeReader;
 use super::pixels::{colour_from_raw, depth_from_raw, RawImage};
 use super::{Parsed, Pinhole, StreamKind, Streams};
 
-/// A reader of ROS1-serialised fields (little endian, no alignment).
-struct Fields<'a> {
-    data: &'a [u8],
-    at: usize,
+/// A ROS 1 `string`.
+fn string(f: &mut LeReader<'_>) -> Parsed<String> {
+    Ok(String::from_utf8_lossy(f.counted()?).into_owned())
 }
 
-impl<'a> Fields<'a> {
-    fn new(data: &'a [u8]) -> Self {
-        Self { data, at: 0 }
-    }
-
-    fn take(&mut self, n: usize) -> Parsed<&'a [u8]> {
-        let end = self.at.checked_add(n).filter(|&e| e <= self.data.len());
-        let end = end.ok_or_else(|| format!("message cut off at byte {}", self.at))?;
-        let bytes = &self.data[self.at..end];
-        self.at = end;
-        Ok(bytes)
-    }
-
-    fn u32(&mut self) -> Parsed<u32> {
-        Ok(u32::from_le_bytes(
-            self.take(4)?.try_into().expect("4 bytes"),
-        ))
-    }
-
-    fn f32(&mut self) -> Parsed<f32> {
-        Ok(f32::from_le_bytes(
-            self.take(4)?.try_into().expect("4 bytes"),
-        ))
-    }
-
-    fn f64(&mut self) -> Parsed<f64> {
-        Ok(f64::from_le_bytes(
-            self.take(8)?.try_into().expect("8 bytes"),
-        ))
-    }
-
-    fn string(&mut self) -> Parsed<String> {
-        let n = self.u32()? as usize;
-        Ok(String::from_utf8_lossy(self.take(n)?).into_owned())
-    }
-
-    fn bytes(&mut self) -> Parsed<&'a [u8]> {
-        let n = self.u32()? as usize;
-        self.take(n)
-    }
-
-    /// `std_msgs/Header`; returns its stamp (ns).
-    fn header(&mut self) -> Parsed<u64> {
-        let _seq = self.u32()?;
-        let (sec, nsec) = (self.u32()?, self.u32()?);
-        let _frame = self.string()?;
-        Ok(u64::from(sec) * 1_000_000_000 + u64::from(nsec))
-    }
+/// A `std_msgs/Header`; returns its stamp (ns).
+fn header(f: &mut LeReader<'_>) -> Parsed<u64> {
+    let _seq = f.u32()?;
+    let (sec, nsec) = (f.u32()?, f.u32()?);
+    let _frame = string(f)?;
+    Ok(u64::from(sec) * 1_000_000_000 + u64::from(nsec))
 }
 
 /// A `sensor_msgs/Image`: its stamp (ns) and pixels (librealsense appends a float, the
 /// frame's depth units, which is not read: the sensor option is the recording's units).
 fn image(data: &[u8]) -> Parsed<(u64, RawImage<'_>)> {
-    let mut f = Fields::new(data);
-    let stamp_ns = f.header()?;
+    let mut f = LeReader::new(data, 0);
+    let stamp_ns = header(&mut f)?;
     let (height, width) = (f.u32()?, f.u32()?);
-    let encoding = f.string()?;
+    let encoding = string(&mut f)?;
     let big_endian = f.take(1)?[0] != 0;
     let step = f.u32()? as usize;
-    let pixels = f.bytes()?;
+    let pixels = f.counted()?;
     Ok((
         stamp_ns,
         RawImage {
@@ -95,10 +53,10 @@ fn image(data: &[u8]) -> Parsed<(u64, RawImage<'_>)> {
 
 /// `sensor_msgs/CameraInfo`: size and K.
 fn camera_info(data: &[u8]) -> Parsed<Pinhole> {
-    let mut f = Fields::new(data);
-    f.header()?;
+    let mut f = LeReader::new(data, 0);
+    header(&mut f)?;
     let (height, width) = (f.u32()?, f.u32()?);
-    let _model = f.string()?;
+    let _model = string(&mut f)?;
     let n = f.u32()? as usize;
     for _ in 0..n {
         f.f64()?;
@@ -119,7 +77,7 @@ fn camera_info(data: &[u8]) -> Parsed<Pinhole> {
 
 /// `geometry_msgs/Transform` as an isometry.
 fn transform(data: &[u8]) -> Parsed<Isometry3<f64>> {
-    let mut f = Fields::new(data);
+    let mut f = LeReader::new(data, 0);
     let t = Translation3::new(f.f64()?, f.f64()?, f.f64()?);
     let (x, y, z, w) = (f.f64()?, f.f64()?, f.f64()?, f.f64()?);
     Ok(Isometry3::from_parts(
@@ -174,7 +132,7 @@ fn take(streams: &mut Streams, topic: &str, data: &[u8]) -> Parsed<()> {
     let Some((kind, rest)) = StreamKind::of_topic(topic) else {
         if super::is_depth_units_topic(topic) {
             // The f32's shortest decimal (0.001, not 0.0010000000475).
-            let f = Fields::new(data).f32()?;
+            let f = LeReader::new(data, 0).f32()?;
             streams.depth_units = Some(f.to_string().parse().unwrap_or(f64::from(f)));
         }
         return Ok(());
@@ -190,8 +148,8 @@ fn take(streams: &mut Streams, topic: &str, data: &[u8]) -> Parsed<()> {
             )?;
         }
         "image/metadata" => {
-            let mut f = Fields::new(data);
-            let (key, value) = (f.string()?, f.string()?);
+            let mut f = LeReader::new(data, 0);
+            let (key, value) = (string(&mut f)?, string(&mut f)?);
             if key == "timestamp_domain" {
                 streams.info_mut(kind).domain = Some(
                     TimeDomain::parse(&value)
