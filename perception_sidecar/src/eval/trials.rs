@@ -444,41 +444,38 @@ impl Trial<'_> {
         mut rig: Judged<R>,
         link: &mut SidecarLink,
     ) -> Result<TrialRun, TrialsError> {
-        let (setup, options) = (self.setup, self.options);
+        let setup = self.setup;
         let wall = Instant::now();
         let t0 = rig.now_ns();
-        if let Some(reflex) = go_home(&mut rig, link, &setup.home.pose, setup.home.gripper_width_m)?
-        {
+        let ran = match go_home(&mut rig, link, &setup.home.pose, setup.home.gripper_width_m)? {
             // The controller recovered from a reflex on the way home: this trial fails, the
             // next one starts from where the arm stopped.
-            let time_s = (rig.now_ns() - t0) as f64 / 1e9;
-            return Ok(self.failed_at_home(reflex, rig, time_s, wall));
-        }
-        let sequencer = trial_sequencer(options, self.index, &setup.home.pose);
-        let outcomes = run_plan(
-            &setup.plan,
-            &mut rig,
-            link,
-            &sequencer,
-            setup.localizer.as_ref(),
-        )?;
-        let camera = rig.rig().sim_camera();
-        let verdict = options.task.check(camera.world(), camera.physics());
-        let complete = outcomes.len() == setup.plan.plan.subtasks.len()
-            && outcomes.iter().all(|o| o.failure.is_none());
+            Some(detail) => Ran {
+                outcomes: Vec::new(),
+                failure: Some(format!("home: {}", Reason::Reflex.name())),
+                success: false,
+                verdict: detail,
+            },
+            None => self.plan_and_check(&mut rig, link)?,
+        };
         let scores = rig.scores();
-        let subtasks = outcomes
+        let subtasks = ran
+            .outcomes
             .iter()
             .enumerate()
             .map(|(k, o)| subtask_report(o, scores.aligned[k], &scores.estimates[k]))
             .collect::<Vec<_>>();
-        let iterations = outcomes.iter().flat_map(|o| o.iterations.clone()).collect();
+        let iterations = ran
+            .outcomes
+            .iter()
+            .flat_map(|o| o.iterations.clone())
+            .collect();
         let trial = TrialReport {
             index: self.index,
             demo_seed: self.demo_seed,
-            failure: trial_failure(&outcomes, verdict.success),
-            success: complete && verdict.success,
-            verdict: verdict.detail,
+            failure: ran.failure,
+            success: ran.success,
+            verdict: ran.verdict,
             subtasks,
             time_s: (rig.now_ns() - t0) as f64 / 1e9,
             wall_s: wall.elapsed().as_secs_f64(),
@@ -491,31 +488,35 @@ impl Trial<'_> {
         })
     }
 
-    /// The trial that failed on a reflex on the way home (`detail`), after `time_s` of rig
-    /// time since `wall`.
-    fn failed_at_home<R: Rig + SimWorld>(
+    /// The plan run from home on `rig`, and the task's check of the world after it.
+    fn plan_and_check<R: Rig + SimWorld>(
         &self,
-        detail: String,
-        mut rig: Judged<R>,
-        time_s: f64,
-        wall: Instant,
-    ) -> TrialRun {
-        TrialRun {
-            report: TrialReport {
-                index: self.index,
-                demo_seed: self.demo_seed,
-                failure: Some(format!("home: {}", Reason::Reflex.name())),
-                success: false,
-                verdict: detail,
-                subtasks: Vec::new(),
-                time_s,
-                wall_s: wall.elapsed().as_secs_f64(),
-            },
-            iterations: Vec::new(),
-            camera_clock_error_us: rig.rig().camera_clock_errors_us(),
-            trace: rig.take_trace(),
-        }
+        rig: &mut Judged<R>,
+        link: &mut SidecarLink,
+    ) -> Result<Ran, TrialsError> {
+        let (setup, options) = (self.setup, self.options);
+        let sequencer = trial_sequencer(options, self.index, &setup.home.pose);
+        let outcomes = run_plan(&setup.plan, rig, link, &sequencer, setup.localizer.as_ref())?;
+        let camera = rig.rig().sim_camera();
+        let verdict = options.task.check(camera.world(), camera.physics());
+        let complete = outcomes.len() == setup.plan.plan.subtasks.len()
+            && outcomes.iter().all(|o| o.failure.is_none());
+        Ok(Ran {
+            failure: trial_failure(&outcomes, verdict.success),
+            success: complete && verdict.success,
+            verdict: verdict.detail,
+            outcomes,
+        })
     }
+}
+
+/// How a trial ended: its subtasks' outcomes, why it failed, whether it succeeded, and the
+/// verdict to report.
+struct Ran {
+    outcomes: Vec<SubtaskOutcome>,
+    failure: Option<String>,
+    success: bool,
+    verdict: String,
 }
 
 /// What one trial gave.
