@@ -43,14 +43,13 @@ pub fn run(args: &AlignArgs) -> anyhow::Result<()> {
         live_mask: args.target_mask.as_deref(),
         config: args.config.as_deref(),
     })?;
-    let result = &aligned.alignment;
-    let d = result.delta_cam;
-    let translation_m = d.translation.vector.norm();
-    let rotation_deg = rotation_distance(&d, &nalgebra::Isometry3::identity()).to_degrees();
     if args.json {
         println!("{}", as_json(&aligned));
         return Ok(());
     }
+    let result = &aligned.alignment;
+    let d = result.delta_cam;
+    let (translation_m, rotation_deg) = extent(&d);
     println!("ΔT_cam (row-major):");
     for row in isometry_to_rows(&d) {
         println!(
@@ -77,12 +76,13 @@ pub fn run(args: &AlignArgs) -> anyhow::Result<()> {
 fn as_json(aligned: &FileAlignment) -> serde_json::Value {
     let result = &aligned.alignment;
     let d = result.delta_cam;
+    let (translation_m, rotation_deg) = extent(&d);
     let t = result.timing_ms;
     json!({
         "delta_cam": isometry_to_rows(&d),
         "frobenius": result.frobenius(),
-        "translation_m": d.translation.vector.norm(),
-        "rotation_deg": rotation_distance(&d, &nalgebra::Isometry3::identity()).to_degrees(),
+        "translation_m": translation_m,
+        "rotation_deg": rotation_deg,
         "fitness": result.fitness,
         "rmse_m": result.rmse_m,
         "iterations": result.iterations,
@@ -102,4 +102,10 @@ fn as_json(aligned: &FileAlignment) -> serde_json::Value {
             "model_runs": aligned.models.runs,
         },
     })
+}
+
+/// How far `delta` moves the camera: metres and degrees.
+fn extent(delta: &nalgebra::Isometry3<f64>) -> (f64, f64) {
+    let rotation = rotation_distance(delta, &nalgebra::Isometry3::identity());
+    (delta.translation.vector.norm(), rotation.to_degrees())
 }
