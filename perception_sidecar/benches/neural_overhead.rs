@@ -2,10 +2,10 @@
 //! at 640×480 with the real models' tensor sizes: a ViT-L/14 encoder (D = 1024, 32×24 patches
 //! of a 448×336 input, CLS + 4 registers), 100 keyframe keypoints, SAM2's 1024×1024 input and
 //! three 256×256 masks. Stages: encoder pre-processing, token grid, correspondence, prompts
-//! (the matches' and the fallback regions), SAM2 pre-processing, decoder inputs, best mask at
-//! frame size with the region under the prompt, and the check of the mask against the
-//! keyframe's object (one prompt: a fallback adds a decoder run, a copy of the embedding, a
-//! mask and a check). Single-threaded code;
+//! (the matches' and the fallback regions), SAM2 pre-processing, decoder inputs, the three
+//! masks at frame size each with its region under the prompt, and the check of each against
+//! the keyframe's object (one prompt: a fallback adds a decoder run, a copy of the embedding,
+//! three masks and their checks). Single-threaded code;
 //! pin it to one core (`taskset -c 0`). The peer in the same run is the weight-free
 //! localiser's whole localisation of the same frame. Median and p90 over many repeats.
 //!
@@ -23,7 +23,7 @@ use perception_sidecar::models::features::{
     candidate_regions, correspond, preprocess, prompt_point, FeatureGrid, FeatureParams, PromptRule,
 };
 use perception_sidecar::models::image_tensor::{image_tensor, IMAGENET};
-use perception_sidecar::models::sam2::{best_mask, decoder_inputs, ImageEmbedding, INPUT_SIDE};
+use perception_sidecar::models::sam2::{decoder_inputs, masks_by_iou, ImageEmbedding, INPUT_SIDE};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 
@@ -36,8 +36,8 @@ const STAGES: [&str; 8] = [
     "prompts",
     "SAM2 pre-processing",
     "decoder inputs",
-    "best mask + region",
-    "mask check",
+    "masks + regions",
+    "mask checks",
 ];
 
 fn random(shape: &[usize], rng: &mut SmallRng) -> ArrayD<f32> {
@@ -128,9 +128,9 @@ fn main() {
         mark();
         let sam2_input = image_tensor(&frame.color, INPUT_SIDE, INPUT_SIDE, &IMAGENET);
         mark();
-        let decoder = decoder_inputs(embedding, point, true);
+        let decoder = decoder_inputs(embedding, &[point], true);
         mark();
-        let segmentation = best_mask(
+        let segmentations = masks_by_iou(
             &masks,
             &iou,
             frame.dimensions(),
@@ -139,9 +139,14 @@ fn main() {
         )
         .unwrap();
         mark();
-        let pixels = valid_pixels(frame, &camera, &depth, Some(&segmentation.mask));
-        let cloud = sample_points(frame, &camera, &pixels, 500, 1);
-        let score = signature.similarity(&TargetSignature::of(&cloud.points, &cloud.colors));
+        let score = segmentations
+            .iter()
+            .map(|s| {
+                let pixels = valid_pixels(frame, &camera, &depth, Some(&s.mask));
+                let cloud = sample_points(frame, &camera, &pixels, 500, 1);
+                signature.similarity(&TargetSignature::of(&cloud.points, &cloud.colors))
+            })
+            .fold(0.0, f64::max);
         mark();
         std::hint::black_box((input, sam2_input, decoder, score, others));
         for (k, pair) in marks.windows(2).enumerate() {

@@ -77,7 +77,10 @@ fn main() -> anyhow::Result<()> {
                 let Some(point) = inside_point(&truth) else {
                     continue;
                 };
-                let mask = sam.segment(embedding.clone(), point)?.mask;
+                let mask = sam
+                    .segment(embedding.clone(), &[point])?
+                    .swap_remove(0)
+                    .mask;
                 let value = mask.iou(&truth);
                 println!("{resize:?}: view {k}, object {object}: IoU {value:.3}");
                 ious.push(value);

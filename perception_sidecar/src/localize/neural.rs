@@ -1,11 +1,11 @@
 //! The paper's neural target localiser: dense features of the keyframe sampled at keypoints
 //! inside its object mask (once per subtask), matched by cosine similarity into each live
 //! frame's feature grid, the matches' centre (or median) as the point prompt to SAM2, and
-//! SAM2's best mask as the live target, provided it looks like the keyframe's object (the
-//! weight-free localiser's colour-and-size test: better "target lost" than aligning to
-//! another object when the target is out of view). It implements the same
-//! [`TargetLocalizer`] trait as the weight-free localiser and is selected in config
-//! (`[localizer] kind = "neural"`).
+//! of SAM2's masks at that prompt the one most like the keyframe's object as the live target,
+//! provided it is like it enough (the weight-free localiser's colour-and-size test: better
+//! "target lost" than aligning to another object when the target is out of view). It
+//! implements the same [`TargetLocalizer`] trait as the weight-free localiser and is selected
+//! in config (`[localizer] kind = "neural"`).
 
 use std::path::PathBuf;
 use std::sync::{Mutex, MutexGuard};
@@ -17,13 +17,13 @@ use osil_shared::frame::{Mask, RgbdFrame};
 
 use super::signature::TargetSignature;
 use super::{KeyframeObject, LocalizeError, PreparedTarget, TargetLocalizer};
-use crate::cloud::{sample_points, valid_pixels, DepthFilter};
+use crate::cloud::{sample_points, valid_depth, valid_pixels, DepthFilter};
 use crate::models::features::{
-    candidate_regions, correspond, prompt_point, FeatureGrid, FeatureParams, PromptRule,
-    ENCODER_SPEC,
+    candidate_regions, correspond, points_beside, prompt_point, FeatureGrid, FeatureParams, Match,
+    PromptRule, ENCODER_SPEC,
 };
 use crate::models::runtime::{ModelError, ModelSession, RuntimeConfig, SessionTime};
-use crate::models::sam2::{Sam2, Sam2Config};
+use crate::models::sam2::{Sam2, Sam2Config, Segmentation};
 
 /// `[localizer.neural]` settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -46,6 +46,12 @@ pub struct NeuralConfig {
     /// Matches less similar than this (cosine) are not used.
     #[serde(default = "default_min_similarity")]
     pub min_similarity: f32,
+    /// Positive points per SAM2 prompt: the prompt point and up to this many less one mutual
+    /// matches spread over the region of similar patches it lies in (1: the point alone, the
+    /// paper's). More points ask for the whole object where lighting splits it into faces:
+    /// on real weights, stack_blocks seed 1 went from 0 of 4 trials at 1 point to 3 of 4 at 5.
+    #[serde(default = "default_prompt_points")]
+    pub prompt_points: usize,
     /// Prompts tried per frame: the matches' prompt first, then the next strongest regions of
     /// similar patches, until SAM2's mask passes the check against the keyframe's object
     /// (each further try is one decoder run).
@@ -61,6 +67,10 @@ fn default_keypoints() -> usize {
 
 fn default_prompt() -> PromptRule {
     PromptRule::Median
+}
+
+fn default_prompt_points() -> usize {
+    5
 }
 
 fn default_min_similarity() -> f32 {
@@ -169,30 +179,23 @@ impl TargetLocalizer for NeuralLocalizer {
     }
 }
 
+/// Where to prompt SAM2 in one live frame, from the keyframe's features there.
+struct Prompts {
+    /// The matches' prompt first, then the other strong regions' (distinct points).
+    points: Vec<(f64, f64)>,
+    /// The matches kept (similar enough, on usable depth).
+    matches: Vec<Match>,
+    /// Each patch's best similarity, 0 where its depth is unusable.
+    scores: Vec<f32>,
+}
+
 impl PreparedTarget for FeatureTarget<'_> {
     fn localize(&self, live: &RgbdFrame, camera: &CameraIntrinsics) -> Result<Mask, LocalizeError> {
         let l = self.localizer;
         let min = l.config.min_similarity;
         let grid = l.features(live)?;
-        let found = correspond(&self.sources, &grid);
-        let matches: Vec<_> = found
-            .matches
-            .into_iter()
-            .filter(|m| m.similarity >= min)
-            .collect();
-        let mut prompts: Vec<(f64, f64)> = prompt_point(&matches, &grid, l.config.prompt)
-            .into_iter()
-            .collect();
-        for p in candidate_regions(&grid, &found.patch_scores, min) {
-            if prompts.len() >= l.config.max_prompts.max(1) {
-                break;
-            }
-            let distinct = |q: &(f64, f64)| (p.0 - q.0).hypot(p.1 - q.1) > DISTINCT_PROMPTS_PX;
-            if prompts.iter().all(distinct) {
-                prompts.push(p);
-            }
-        }
-        if prompts.is_empty() {
+        let prompts = self.prompts(&grid, live, camera);
+        if prompts.points.is_empty() {
             return Err(lost(format!(
                 "no keyframe feature matches the live view with similarity ≥ {min}"
             )));
@@ -200,52 +203,121 @@ impl PreparedTarget for FeatureTarget<'_> {
         let mut sam2 = lock(&l.sam2);
         let mut embedding = Some(sam2.embed(&live.color).map_err(LocalizeError::Model)?);
         let mut rejected = Vec::new();
-        for (i, &point) in prompts.iter().enumerate() {
+        for (i, &point) in prompts.points.iter().enumerate() {
             // The last try takes the embedding itself; earlier ones a copy.
-            let take = if i + 1 == prompts.len() {
+            let take = if i + 1 == prompts.points.len() {
                 embedding.take()
             } else {
                 embedding.clone()
             };
             let embedded = take.expect("the embedding lasts until the last try");
-            let mask = sam2
-                .segment(embedded, point)
-                .map_err(LocalizeError::Model)?
-                .mask;
-            match self.check(&mask, live, camera) {
-                Ok(()) => return Ok(mask),
+            let mut points = vec![point];
+            points.extend(points_beside(
+                &grid,
+                &prompts.scores,
+                min,
+                &prompts.matches,
+                point,
+                l.config.prompt_points.saturating_sub(1),
+            ));
+            let masks = sam2
+                .segment(embedded, &points)
+                .map_err(LocalizeError::Model)?;
+            match self.most_like_the_keyframe(masks, live, camera) {
+                Ok(mask) => return Ok(mask),
                 Err(why) => rejected.push(format!("({:.0}, {:.0}): {why}", point.0, point.1)),
             }
         }
         Err(lost(format!(
-            "SAM2's mask at each prompt is not the keyframe's object — {}",
+            "no SAM2 mask at any prompt is the keyframe's object — {}",
             rejected.join("; ")
         )))
     }
 }
 
 impl FeatureTarget<'_> {
-    /// Whether `mask` looks like the keyframe's object, or why not.
-    fn check(
+    /// The keyframe's features matched into `grid` (the live frame's), and the prompts they
+    /// give: only where the depth is usable can the target be registered, so a patch without
+    /// it (the hand, what it holds, a hole) is no place to prompt.
+    fn prompts(&self, grid: &FeatureGrid, live: &RgbdFrame, camera: &CameraIntrinsics) -> Prompts {
+        let l = self.localizer;
+        let min = l.config.min_similarity;
+        let found = correspond(&self.sources, grid);
+        let usable = |(u, v): (f64, f64)| {
+            let (u, v) = (u.round().max(0.0) as u32, v.round().max(0.0) as u32);
+            u < camera.width
+                && v < camera.height
+                && valid_depth(live, camera, &l.depth, u, v).is_some()
+        };
+        let matches: Vec<Match> = found
+            .matches
+            .into_iter()
+            .filter(|m| m.similarity >= min && usable(grid.centre(m.cell.0, m.cell.1)))
+            .collect();
+        let scores: Vec<f32> = found
+            .patch_scores
+            .iter()
+            .enumerate()
+            .map(|(c, &s)| {
+                let centre = grid.centre(c % grid.columns, c / grid.columns);
+                if usable(centre) {
+                    s
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let mut points: Vec<(f64, f64)> = prompt_point(&matches, grid, l.config.prompt)
+            .into_iter()
+            .collect();
+        for p in candidate_regions(grid, &scores, min) {
+            if points.len() >= l.config.max_prompts.max(1) {
+                break;
+            }
+            let distinct = |q: &(f64, f64)| (p.0 - q.0).hypot(p.1 - q.1) > DISTINCT_PROMPTS_PX;
+            if points.iter().all(distinct) {
+                points.push(p);
+            }
+        }
+        Prompts {
+            points,
+            matches,
+            scores,
+        }
+    }
+
+    /// Of SAM2's masks at one prompt, the one most like the keyframe's object, if it passes
+    /// the check; or why none does (the best similarity seen). Predicted IoU does not
+    /// choose: at a point on a part (a button's cap) the part's mask often scores higher than
+    /// the whole object's, and only the keyframe knows which one was meant.
+    fn most_like_the_keyframe(
         &self,
-        mask: &Mask,
+        masks: Vec<Segmentation>,
         live: &RgbdFrame,
         camera: &CameraIntrinsics,
-    ) -> Result<(), String> {
+    ) -> Result<Mask, String> {
+        let min = self.localizer.min_object_similarity;
+        let best = masks
+            .into_iter()
+            .filter_map(|s| Some((self.similarity(&s.mask, live, camera)?, s.mask)))
+            .max_by(|a, b| a.0.total_cmp(&b.0));
+        match best {
+            Some((similarity, mask)) if similarity >= min => Ok(mask),
+            Some((similarity, _)) => Err(format!("best similarity {similarity:.2} (below {min})")),
+            None => Err("no mask with usable depth".into()),
+        }
+    }
+
+    /// How much `mask` looks like the keyframe's object (colour overlap × size agreement), or
+    /// `None` when none of its pixels has usable depth.
+    fn similarity(&self, mask: &Mask, live: &RgbdFrame, camera: &CameraIntrinsics) -> Option<f64> {
         let l = self.localizer;
         let pixels = valid_pixels(live, camera, &l.depth, Some(mask));
         if pixels.is_empty() {
-            return Err("no pixel with usable depth".into());
+            return None;
         }
         let cloud = sample_points(live, camera, &pixels, CHECK_POINTS, 1);
         let seen = TargetSignature::of(&cloud.points, &cloud.colors);
-        let similarity = self.signature.similarity_in_view(&seen, mask.is_cut_off());
-        if similarity < l.min_object_similarity {
-            return Err(format!(
-                "similarity {similarity:.2} (below {})",
-                l.min_object_similarity
-            ));
-        }
-        Ok(())
+        Some(self.signature.similarity_in_view(&seen, mask.is_cut_off()))
     }
 }

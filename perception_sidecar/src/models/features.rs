@@ -265,34 +265,112 @@ pub fn correspond(sources: &[Vec<f32>], live: &FeatureGrid) -> Correspondence {
     }
 }
 
-/// Other places the object may be: the 8-connected regions of patches whose best similarity
-/// is at least `min`, strongest first (by summed similarity), each as its best patch's centre
-/// (original pixels). Prompts to try when the first one's mask is not the object — another
-/// object of similar features can draw the matches.
-pub fn candidate_regions(live: &FeatureGrid, scores: &[f32], min: f32) -> Vec<(f64, f64)> {
+/// The 8-connected regions of patches whose best similarity (`scores`) is at least halfway
+/// from `min` to the frame's strongest patch, as patch indices; none when `scores` is not
+/// the grid's. Halfway, not `min` itself: a real encoder finds the table's texture somewhat
+/// like any object (DINOv2-S: 0.5–0.6 against 0.8–0.9 on the objects), which at `min` joins
+/// every object and the table into one region.
+fn strong_regions(live: &FeatureGrid, scores: &[f32], min: f32) -> Vec<Vec<usize>> {
     let (columns, rows) = (live.columns, live.rows);
     if scores.len() != columns * rows {
         return Vec::new();
     }
-    let member = |cell: usize| scores[cell] >= min;
-    let mut regions: Vec<(f32, usize)> =
-        grid_components(columns, rows, Connectivity::Eight, member, |_, _| true)
-            .into_iter()
-            .map(|cells| {
-                let total = cells.iter().map(|&c| scores[c]).sum();
-                let best = cells
-                    .iter()
-                    .copied()
-                    .max_by(|&a, &b| scores[a].total_cmp(&scores[b]))
-                    .expect("a component has a cell");
-                (total, best)
-            })
-            .collect();
+    let peak = scores.iter().copied().fold(min, f32::max);
+    let cut = (min + peak) / 2.0;
+    grid_components(
+        columns,
+        rows,
+        Connectivity::Eight,
+        |cell| scores[cell] >= cut,
+        |_, _| true,
+    )
+}
+
+/// Other places the object may be: the strong regions of patches (8-connected, at least
+/// halfway from `min` to the frame's strongest patch), strongest first (by summed similarity), each as its best patch's centre (original
+/// pixels). Prompts to try when the first one's mask is not the object — another object of
+/// similar features can draw the matches.
+pub fn candidate_regions(live: &FeatureGrid, scores: &[f32], min: f32) -> Vec<(f64, f64)> {
+    let mut regions: Vec<(f32, usize)> = strong_regions(live, scores, min)
+        .into_iter()
+        .map(|cells| {
+            let total = cells.iter().map(|&c| scores[c]).sum();
+            let best = cells
+                .iter()
+                .copied()
+                .max_by(|&a, &b| scores[a].total_cmp(&scores[b]))
+                .expect("a component has a cell");
+            (total, best)
+        })
+        .collect();
     regions.sort_by(|a, b| b.0.total_cmp(&a.0));
     regions
         .into_iter()
-        .map(|(_, best)| live.centre(best % columns, best / columns))
+        .map(|(_, best)| live.centre(best % live.columns, best / live.columns))
         .collect()
+}
+
+/// Up to `n` further positive points for a prompt at `point` (original pixels): the centres
+/// of mutual matches on patches inside the strong region (as [`candidate_regions`]'s) that
+/// holds the patch nearest `point` — inside: its four neighbours are in the region too, so no point
+/// falls on a patch that straddles the object's edge and what lies beyond — spread over it
+/// (each the farthest from those already chosen). SAM splits an object whose faces are lit
+/// differently into parts; points over the whole matched region ask for the whole object.
+/// None when `point`'s patch is in no strong region.
+pub fn points_beside(
+    live: &FeatureGrid,
+    scores: &[f32],
+    min: f32,
+    matches: &[Match],
+    point: (f64, f64),
+    n: usize,
+) -> Vec<(f64, f64)> {
+    let distance = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).hypot(a.1 - b.1);
+    let centre = |cell: usize| live.centre(cell % live.columns, cell / live.columns);
+    let regions = strong_regions(live, scores, min);
+    let nearest = (0..live.columns * live.rows)
+        .min_by(|&a, &b| distance(centre(a), point).total_cmp(&distance(centre(b), point)));
+    let Some(region) = nearest.and_then(|c| regions.iter().find(|r| r.contains(&c))) else {
+        return Vec::new();
+    };
+    let (columns, rows) = (live.columns, live.rows);
+    let inside = |&(x, y): &(usize, usize)| {
+        let within = |x: usize, y: usize| region.contains(&(y * columns + x));
+        x > 0
+            && y > 0
+            && x + 1 < columns
+            && y + 1 < rows
+            && [(x - 1, y), (x + 1, y), (x, y - 1), (x, y + 1), (x, y)]
+                .iter()
+                .all(|&(x, y)| within(x, y))
+    };
+    let mut candidates: Vec<(f64, f64)> = matches
+        .iter()
+        .filter(|m| m.mutual && inside(&m.cell))
+        .map(|m| live.centre(m.cell.0, m.cell.1))
+        .collect();
+    let mut chosen = vec![point];
+    while chosen.len() <= n {
+        let far = |c: &(f64, f64)| {
+            chosen
+                .iter()
+                .map(|q| distance(*c, *q))
+                .fold(f64::INFINITY, f64::min)
+        };
+        let Some((i, d)) = candidates
+            .iter()
+            .map(far)
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+        else {
+            break;
+        };
+        if d < 1.0 {
+            break; // every candidate is a point already chosen
+        }
+        chosen.push(candidates.swap_remove(i));
+    }
+    chosen.split_off(1)
 }
 
 /// How the SAM2 prompt point is made from the matches.
@@ -375,13 +453,14 @@ mod tests {
     #[test]
     fn candidate_regions_are_connected_patches_strongest_first() {
         // A 4×3 grid over 40×30 px: a strong region of two patches on the left, a weaker
-        // single patch on the right, below the threshold elsewhere.
+        // single patch on the right, joined only through patches (0.6) a little above `min`
+        // but below halfway to the peak, as a textured table is; low elsewhere.
         let tokens = ArrayD::from_shape_fn(IxDyn(&[1, 12, 1]), |_| 1.0);
         let g = FeatureGrid::from_tokens(&tokens, 4, 3, 0, (40, 30)).unwrap();
         #[rustfmt::skip]
         let scores = [
-            0.9, 0.1, 0.1, 0.1,
-            0.8, 0.1, 0.1, 0.7,
+            0.9, 0.6, 0.6, 0.1,
+            0.8, 0.1, 0.6, 0.75,
             0.1, 0.1, 0.1, 0.1,
         ];
         assert_eq!(
@@ -389,6 +468,44 @@ mod tests {
             vec![g.centre(0, 0), g.centre(3, 1)]
         );
         assert!(candidate_regions(&g, &scores[..5], 0.5).is_empty());
+    }
+
+    #[test]
+    fn points_beside_a_prompt_are_mutual_matches_inside_its_own_region_spread_out() {
+        // A 6×5 grid: a strong 3×4 block on the left (columns 1–3, rows 0–3; inside it
+        // columns 2, rows 1–2), one strong patch on the right.
+        let tokens = ArrayD::from_shape_fn(IxDyn(&[1, 30, 1]), |_| 1.0);
+        let g = FeatureGrid::from_tokens(&tokens, 6, 5, 0, (60, 50)).unwrap();
+        let scores: Vec<f32> = (0..30)
+            .map(|c| {
+                let (x, y) = (c % 6, c / 6);
+                if ((1..=3).contains(&x) && y <= 3) || (x, y) == (5, 2) {
+                    0.9
+                } else {
+                    0.1
+                }
+            })
+            .collect();
+        let m = |cell, mutual| Match {
+            source: 0,
+            cell,
+            similarity: 0.9,
+            mutual,
+        };
+        let matches = [
+            m((2, 1), true),
+            m((2, 2), true),
+            m((1, 1), true),  // on the region's edge
+            m((5, 2), true),  // another region
+            m((2, 2), false), // not mutual
+        ];
+        let at = g.centre(1, 0);
+        let beside = points_beside(&g, &scores, 0.5, &matches, at, 1);
+        assert_eq!(beside, vec![g.centre(2, 2)], "the farthest first");
+        let beside = points_beside(&g, &scores, 0.5, &matches, at, 5);
+        assert_eq!(beside, vec![g.centre(2, 2), g.centre(2, 1)]);
+        // A prompt off every region gets none.
+        assert!(points_beside(&g, &scores, 0.5, &matches, g.centre(0, 4), 5).is_empty());
     }
 
     #[test]

@@ -204,15 +204,13 @@ impl ImageEmbedding {
     }
 }
 
-/// The decoder's chosen mask.
+/// One of the decoder's masks for a prompt.
 #[derive(Debug, Clone)]
 pub struct Segmentation {
     /// The object region at the frame's size.
     pub mask: Mask,
     /// Its predicted IoU.
     pub iou: f32,
-    /// How many masks the decoder offered.
-    pub candidates: usize,
 }
 
 /// The SAM2 encoder and decoder sessions.
@@ -282,18 +280,21 @@ impl Sam2 {
         })
     }
 
-    /// The mask of the object at pixel `point` of the embedded frame (the embedding moves
-    /// into the decoder's inputs: 4 M values not copied).
+    /// The decoder's masks of the object at pixel `point` of the embedded frame, best
+    /// predicted IoU first (a multimask decoder offers the part, the object and the group: a
+    /// point on a button's cap gives the cap and the button); the embedding moves into the
+    /// decoder's inputs: 4 M values not copied.
     pub fn segment(
         &mut self,
         embedding: ImageEmbedding,
-        point: (f64, f64),
-    ) -> Result<Segmentation, ModelError> {
+        points: &[(f64, f64)],
+    ) -> Result<Vec<Segmentation>, ModelError> {
         let (size, inside) = (embedding.size, embedding.inside);
-        let inputs = decoder_inputs(embedding, point, self.pad_prompt);
+        let point = points[0];
+        let inputs = decoder_inputs(embedding, points, self.pad_prompt);
         let mut out = self.decoder.run(inputs)?;
         let (masks, iou) = (out.take(0), out.take(1));
-        best_mask(&masks, &iou, size, inside, point).map_err(|message| ModelError::Runtime {
+        masks_by_iou(&masks, &iou, size, inside, point).map_err(|message| ModelError::Runtime {
             what: "the SAM2 decoder's output".into(),
             message,
         })
@@ -304,14 +305,24 @@ impl Sam2 {
 /// embedded frame (scaled as the frame was into the input), padded with a (0, 0) point labelled −1 when
 /// `pad`, with no mask input; an empty array stands in for high-res features the models do
 /// not have (the session does not feed it).
-pub fn decoder_inputs(embedding: ImageEmbedding, point: (f64, f64), pad: bool) -> Vec<ArrayD<f32>> {
+pub fn decoder_inputs(
+    embedding: ImageEmbedding,
+    points: &[(f64, f64)],
+    pad: bool,
+) -> Vec<ArrayD<f32>> {
     let (w, h) = embedding.size;
     let (iw, ih) = embedding.inside;
     // As SAM's predictors scale prompts (its prompt encoder adds the half pixel).
-    let x = point.0 * f64::from(iw) / f64::from(w);
-    let y = point.1 * f64::from(ih) / f64::from(h);
-    let mut coords = vec![x as f32, y as f32];
-    let mut labels = vec![1.0];
+    let mut coords: Vec<f32> = points
+        .iter()
+        .flat_map(|p| {
+            [
+                (p.0 * f64::from(iw) / f64::from(w)) as f32,
+                (p.1 * f64::from(ih) / f64::from(h)) as f32,
+            ]
+        })
+        .collect();
+    let mut labels = vec![1.0; points.len()];
     if pad {
         coords.extend([0.0, 0.0]);
         labels.push(-1.0);
@@ -336,16 +347,16 @@ pub fn decoder_inputs(embedding: ImageEmbedding, point: (f64, f64), pad: bool) -
     ]
 }
 
-/// The mask with the highest predicted IoU among `masks` ([1, M, h, w] logits, at low
-/// resolution or the frame's), at the frame's `size`, reduced to the region under `point`;
-/// low-resolution masks are first cut to the part of the input the frame took (`inside`).
-pub fn best_mask(
+/// Each of `masks` ([1, M, h, w] logits, at low resolution or the frame's) at the frame's
+/// `size`, reduced to the region under `point`, highest predicted IoU first; low-resolution
+/// masks are first cut to the part of the input the frame took (`inside`).
+pub fn masks_by_iou(
     masks: &ArrayD<f32>,
     iou: &ArrayD<f32>,
     size: (u32, u32),
     inside: (u32, u32),
     point: (f64, f64),
-) -> Result<Segmentation, String> {
+) -> Result<Vec<Segmentation>, String> {
     let shape = masks.shape();
     if shape.len() != 4 || shape[0] != 1 || shape[1] == 0 || iou.len() != shape[1] {
         return Err(format!(
@@ -353,13 +364,6 @@ pub fn best_mask(
             iou.shape()
         ));
     }
-    let (best, &score) = iou
-        .iter()
-        .enumerate()
-        .max_by(|a, b| a.1.total_cmp(b.1))
-        .expect("at least one mask");
-    let logits = masks.index_axis(ndarray::Axis(0), 0);
-    let logits = logits.index_axis(ndarray::Axis(0), best);
     let (lh, lw) = (shape[2], shape[3]);
     let low_res = (lh, lw) == (LOW_RES_SIDE as usize, LOW_RES_SIDE as usize);
     let cut = |n: usize, of: u32| {
@@ -369,13 +373,21 @@ pub fn best_mask(
             n
         }
     };
-    let logits = logits.slice(ndarray::s![..cut(lh, inside.1), ..cut(lw, inside.0)]);
-    let mask = threshold_resized(&logits.into_dyn(), size);
-    Ok(Segmentation {
-        mask: region_at(&mask, point),
-        iou: score,
-        candidates: shape[1],
-    })
+    let all = masks.index_axis(ndarray::Axis(0), 0);
+    let mut order: Vec<(usize, f32)> = iou.iter().copied().enumerate().collect();
+    order.sort_by(|a, b| b.1.total_cmp(&a.1));
+    Ok(order
+        .into_iter()
+        .map(|(k, score)| {
+            let logits = all.index_axis(ndarray::Axis(0), k);
+            let logits = logits.slice(ndarray::s![..cut(lh, inside.1), ..cut(lw, inside.0)]);
+            let mask = threshold_resized(&logits.into_dyn(), size);
+            Segmentation {
+                mask: region_at(&mask, point),
+                iou: score,
+            }
+        })
+        .collect())
 }
 
 /// `logits` ([h, w]) sampled bilinearly at the centres of a `size` frame's pixels, > 0 kept.
@@ -423,7 +435,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_mask_with_the_best_predicted_iou_is_taken_at_the_frames_size() {
+    fn the_masks_come_best_predicted_iou_first_at_the_frames_size() {
         // Two 4×4 low-res masks over an 8×8 frame: the first covers the left half, the second
         // the top-right quarter; the second has the higher predicted IoU.
         let masks = ArrayD::from_shape_fn(IxDyn(&[1, 2, 4, 4]), |i| {
@@ -436,12 +448,16 @@ mod tests {
             }
         });
         let iou = ArrayD::from_shape_vec(IxDyn(&[1, 2]), vec![0.4, 0.9]).unwrap();
-        let s = best_mask(&masks, &iou, (8, 8), (1024, 1024), (6.0, 1.0)).unwrap();
-        assert_eq!((s.iou, s.candidates), (0.9, 2));
+        let all = masks_by_iou(&masks, &iou, (8, 8), (1024, 1024), (6.0, 1.0)).unwrap();
+        assert_eq!(all.iter().map(|s| s.iou).collect::<Vec<_>>(), [0.9, 0.4]);
+        let s = &all[0];
         assert_eq!(s.mask.count(), 16);
         assert!(s.mask.get(7, 0) && s.mask.get(4, 3) && !s.mask.get(3, 0) && !s.mask.get(4, 4));
+        // The left half, away from the prompt: its largest (only) region.
+        assert_eq!(all[1].mask.count(), 32);
+        assert!(all[1].mask.get(0, 7) && !all[1].mask.get(4, 0));
         let wrong = ArrayD::<f32>::zeros(IxDyn(&[1, 3, 4, 4]));
-        assert!(best_mask(&wrong, &iou, (8, 8), (1024, 1024), (0.0, 0.0)).is_err());
+        assert!(masks_by_iou(&wrong, &iou, (8, 8), (1024, 1024), (0.0, 0.0)).is_err());
     }
 
     #[test]
@@ -461,10 +477,11 @@ mod tests {
             }
         });
         let iou = ArrayD::from_shape_vec(IxDyn(&[1, 1]), vec![0.9]).unwrap();
-        let cut = best_mask(&masks, &iou, (640, 480), (1024, 768), (320.0, 470.0)).unwrap();
+        let cut = &masks_by_iou(&masks, &iou, (640, 480), (1024, 768), (320.0, 470.0)).unwrap()[0];
         assert_eq!(cut.mask.count(), 640 * 480);
         // Read as stretched, the same mask covers only the top 3/4 of the frame.
-        let stretched = best_mask(&masks, &iou, (640, 480), (1024, 1024), (320.0, 100.0)).unwrap();
+        let stretched =
+            &masks_by_iou(&masks, &iou, (640, 480), (1024, 1024), (320.0, 100.0)).unwrap()[0];
         assert_eq!(stretched.mask.count(), 640 * 360);
     }
 
