@@ -150,6 +150,50 @@ fn stack_blocks_succeeds_with_the_neural_localiser_selected_in_config() {
     );
 }
 
+/// The neural localiser on the real weights the CPU runs (DINOv2-S features, MobileSAM;
+/// `scripts/install_real_models.sh` puts them where the shipped config names them, from the
+/// repository's root): the shipped config as a user runs it, in closed loop.
+#[test]
+fn press_button_succeeds_on_the_real_weights_on_the_cpu() {
+    assert!(
+        std::env::var_os("OSIL_REAL_MODELS").is_some(),
+        "run through scripts/with_onnxruntime.sh (it installs the real weights)"
+    );
+    let _one = serial();
+    let out = scratch("real-weights");
+    let run = Command::new(binary("perception_sidecar"))
+        .current_dir(repo())
+        .args([
+            "trials",
+            "--task",
+            "press_button",
+            "--trials",
+            "2",
+            "--seed",
+            "1",
+        ])
+        .args(["--align-config", "config/align_mobilesam_dinov2s.toml"])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", text(&run));
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["localizer"], "neural");
+    assert_eq!(report["success_rate"].as_f64(), Some(1.0), "{report:#}");
+    for t in report["trials"].as_array().unwrap() {
+        for s in t["subtasks"].as_array().unwrap() {
+            assert_eq!(s["converged"], true, "{s:#}");
+            // The button's pose from real masks: within 5 mm and 3° (the weight-free
+            // localiser's bounds are 5 mm and 1.5°; MobileSAM's outline of the box is
+            // coarser than the renderer's).
+            assert!(s["final_error_m"].as_f64().unwrap() <= 0.005, "{s:#}");
+            assert!(s["final_error_deg"].as_f64().unwrap() <= 3.0, "{s:#}");
+        }
+    }
+}
+
 #[test]
 fn press_button_succeeds_and_the_virtual_clock_makes_it_repeatable() {
     let _one = serial();
