@@ -1,7 +1,7 @@
 //! Running the `perception_sidecar` binary from a test: a scratch directory of its own, the
 //! command's output in words, and one test at a time where they run both processes flat out.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::{Mutex, MutexGuard};
 
@@ -24,7 +24,13 @@ pub fn scratch(suite: &str, name: &str) -> PathBuf {
 
 /// Runs `perception_sidecar ARGS` to its end.
 pub fn sidecar(args: &[&str]) -> Output {
+    sidecar_in(Path::new("."), args)
+}
+
+/// Runs `perception_sidecar ARGS` to its end in the working directory `dir`.
+pub fn sidecar_in(dir: &Path, args: &[&str]) -> Output {
     Command::new(binary("perception_sidecar"))
+        .current_dir(dir)
         .args(args)
         .output()
         .expect("running perception_sidecar")

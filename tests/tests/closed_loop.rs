@@ -10,7 +10,7 @@ use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use osil_shared::demo::{write_json, HandEyeFile};
 use osil_sim::camera::wrist_camera;
 use osil_tests::binary;
-use osil_tests::cli::{serial, sidecar, text};
+use osil_tests::cli::{serial, sidecar, sidecar_in, text};
 use osil_tests::controller::{mock_config, set, start_controller};
 use serde_json::Value;
 
@@ -22,7 +22,8 @@ fn scratch(name: &str) -> PathBuf {
     osil_tests::cli::scratch("closed-loop", name)
 }
 
-/// Runs `trials` and returns its report.
+/// Runs `trials` from the repository's root, as a user does (a relative path in `extra` is
+/// the repository's), and returns its report.
 fn trials(task: &str, n: &str, seed: &str, out: &Path, extra: &[&str]) -> Value {
     let config = repo().join("config/mock.toml");
     let mut args = vec![
@@ -39,7 +40,7 @@ fn trials(task: &str, n: &str, seed: &str, out: &Path, extra: &[&str]) -> Value 
         config.to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
-    let run = sidecar(&args);
+    let run = sidecar_in(&repo(), &args);
     assert!(run.status.success(), "{}", text(&run));
     serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
 }
@@ -161,25 +162,8 @@ fn press_button_succeeds_on_the_real_weights_on_the_cpu() {
     );
     let _one = serial();
     let out = scratch("real-weights");
-    let run = Command::new(binary("perception_sidecar"))
-        .current_dir(repo())
-        .args([
-            "trials",
-            "--task",
-            "press_button",
-            "--trials",
-            "2",
-            "--seed",
-            "1",
-        ])
-        .args(["--align-config", "config/align_mobilesam_dinov2s.toml"])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(run.status.success(), "{}", text(&run));
-    let report: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let shipped = ["--align-config", "config/align_mobilesam_dinov2s.toml"];
+    let report = trials("press_button", "2", "1", &out, &shipped);
     assert_eq!(report["localizer"], "neural");
     assert_eq!(report["success_rate"].as_f64(), Some(1.0), "{report:#}");
     for t in report["trials"].as_array().unwrap() {
