@@ -243,29 +243,26 @@ impl FeatureTarget<'_> {
         let l = self.localizer;
         let min = l.config.min_similarity;
         let found = correspond(&self.sources, grid);
-        let usable = |(u, v): (f64, f64)| {
-            let (u, v) = (u.round().max(0.0) as u32, v.round().max(0.0) as u32);
-            u < camera.width
-                && v < camera.height
-                && valid_depth(live, camera, &l.depth, u, v).is_some()
-        };
+        // Each patch's centre checked once, for its matches and its score alike.
+        let usable: Vec<bool> = (0..grid.columns * grid.rows)
+            .map(|c| {
+                let (u, v) = grid.centre(c % grid.columns, c / grid.columns);
+                let (u, v) = (u.round().max(0.0) as u32, v.round().max(0.0) as u32);
+                u < camera.width
+                    && v < camera.height
+                    && valid_depth(live, camera, &l.depth, u, v).is_some()
+            })
+            .collect();
         let matches: Vec<Match> = found
             .matches
             .into_iter()
-            .filter(|m| m.similarity >= min && usable(grid.centre(m.cell.0, m.cell.1)))
+            .filter(|m| m.similarity >= min && usable[m.cell.1 * grid.columns + m.cell.0])
             .collect();
         let scores: Vec<f32> = found
             .patch_scores
             .iter()
-            .enumerate()
-            .map(|(c, &s)| {
-                let centre = grid.centre(c % grid.columns, c / grid.columns);
-                if usable(centre) {
-                    s
-                } else {
-                    0.0
-                }
-            })
+            .zip(&usable)
+            .map(|(&s, &usable)| if usable { s } else { 0.0 })
             .collect();
         let mut points: Vec<(f64, f64)> = prompt_point(&matches, grid, l.config.prompt)
             .into_iter()

@@ -287,9 +287,10 @@ fn strong_regions(live: &FeatureGrid, scores: &[f32], min: f32) -> Vec<Vec<usize
 }
 
 /// Other places the object may be: the strong regions of patches (8-connected, at least
-/// halfway from `min` to the frame's strongest patch), strongest first (by summed similarity), each as its best patch's centre (original
-/// pixels). Prompts to try when the first one's mask is not the object — another object of
-/// similar features can draw the matches.
+/// halfway from `min` to the frame's strongest patch), strongest first (by summed
+/// similarity), each as its best patch's centre (original pixels). Prompts to try when the
+/// first one's mask is not the object — another object of similar features can draw the
+/// matches.
 pub fn candidate_regions(live: &FeatureGrid, scores: &[f32], min: f32) -> Vec<(f64, f64)> {
     let mut regions: Vec<(f32, usize)> = strong_regions(live, scores, min)
         .into_iter()
@@ -312,9 +313,9 @@ pub fn candidate_regions(live: &FeatureGrid, scores: &[f32], min: f32) -> Vec<(f
 
 /// Up to `n` further positive points for a prompt at `point` (original pixels): the centres
 /// of mutual matches on patches inside the strong region (as [`candidate_regions`]'s) that
-/// holds the patch nearest `point` — inside: its four neighbours are in the region too, so no point
-/// falls on a patch that straddles the object's edge and what lies beyond — spread over it
-/// (each the farthest from those already chosen). SAM splits an object whose faces are lit
+/// holds the patch nearest `point` — inside: its four neighbours are in the region too, so
+/// no point falls on a patch that straddles the object's edge and what lies beyond — spread
+/// over it (each the farthest from those already chosen). SAM splits an object whose faces are lit
 /// differently into parts; points over the whole matched region ask for the whole object.
 /// None when `point`'s patch is in no strong region.
 pub fn points_beside(
