@@ -23,6 +23,7 @@ use osil_shared::reflex::Reflex;
 
 use crate::hand::SimGripper;
 use crate::limit_check::{FiniteDifferenceMonitor, JointMonitor, JointSource};
+use crate::plant::{JointTarget, Plant, PlantReading};
 
 /// Lost commands in a row after which the Franka stops (communication_constraints_violation).
 pub const MAX_LOST_IN_A_ROW: u32 = 20;
@@ -137,6 +138,12 @@ pub struct SimPanda {
     reflex: Option<Reflex>,
     gripper: Arc<SimGripper>,
     faults: FaultInjector,
+    /// The physics under the joints (None: they follow their command with the lag).
+    plant: Option<Box<dyn Plant>>,
+    /// The plant's last reading (torques, contact wrench).
+    reading: Option<PlantReading>,
+    /// Whether the running motion's commands are joint commands.
+    joint_motion: bool,
 }
 
 impl SimPanda {
@@ -149,6 +156,16 @@ impl SimPanda {
     /// solved from the ready pose; the config loader checked that the Panda reaches it).
     pub fn with_joints(config: &SimArmConfig) -> Self {
         Self::of(Model::Joints, config)
+    }
+
+    /// A simulated arm whose joints and fingers are `plant`'s (a physics engine), placed at
+    /// rest at the configured initial pose; the joint controller tracks the commanded joints
+    /// and what the plant's joints measure is the arm's state.
+    pub fn with_plant(config: &SimArmConfig, mut plant: Box<dyn Plant>) -> Self {
+        let mut sim = Self::of(Model::Joints, config);
+        plant.place(&sim.q, sim.gripper.width_m());
+        sim.plant = Some(plant);
+        sim
     }
 
     fn of(model: Model, config: &SimArmConfig) -> Self {
@@ -183,7 +200,16 @@ impl SimPanda {
                 config.gripper_max_speed_m_s,
             ),
             faults: FaultInjector::new(&config.faults),
+            plant: None,
+            reading: None,
+            joint_motion: false,
         }
+    }
+
+    /// What the plant measured in the last cycle (None without a plant): joint torques,
+    /// external torques and the contact wrench on the end effector.
+    pub fn plant_reading(&self) -> Option<&PlantReading> {
+        self.reading.as_ref()
     }
 
     /// The joints: measured and desired positions, velocities, desired accelerations (at
@@ -308,16 +334,30 @@ impl SimPanda {
             self.motion_time_s += CYCLE_S;
             let fresh =
                 command.filter(|(_, stamp)| self.last_stamp.is_none_or(|last| *stamp > last));
-            let result = self.accept(fresh);
+            let mut result = self.accept(fresh);
             if let Err(r) = result {
-                self.reflex = Some(r);
-                self.in_motion = false;
+                self.stop_with(r);
             }
-            self.follow(alpha);
+            let contact = self.follow(alpha);
+            if let (Ok(()), Some(r)) = (result, contact) {
+                // A contact beyond the collision thresholds: the robot stops where it is.
+                self.stop_with(r);
+                result = Err(r);
+            }
             return result;
         }
         self.follow(alpha);
         Ok(())
+    }
+
+    /// Raises `reflex`: the motion ends and the joints hold where they measure.
+    fn stop_with(&mut self, reflex: Reflex) {
+        self.reflex = Some(reflex);
+        self.in_motion = false;
+        if self.plant.is_some() {
+            self.q_c = self.q;
+            self.commanded = self.measured;
+        }
     }
 
     fn accept(&mut self, command: Option<(MotionCommand, u64)>) -> Result<(), Reflex> {
@@ -333,6 +373,10 @@ impl SimPanda {
         };
         let cycles = self.last_stamp.map_or(1, |last| stamp - last);
         let dt = cycles as f64 * CYCLE_S;
+        self.joint_motion = matches!(
+            command,
+            MotionCommand::JointPosition(_) | MotionCommand::JointVelocity(_)
+        );
         match command {
             MotionCommand::CartesianPose(pose, elbow) => self.accept_pose(&pose, elbow, dt)?,
             MotionCommand::CartesianVelocity(twist, elbow) => {
@@ -409,9 +453,33 @@ impl SimPanda {
         Ok(())
     }
 
-    /// The joints follow their command with the first-order lag and the measured pose is where
-    /// they put the TCP; at Cartesian level the pose follows its command so.
-    fn follow(&mut self, alpha: f64) {
+    /// The joints follow their command — with the first-order lag, or as the plant's joint
+    /// controller drives them — and the measured pose is where they put the TCP; at Cartesian
+    /// level the pose follows its command with the lag. Returns the plant's contact reflex.
+    fn follow(&mut self, alpha: f64) -> Option<Reflex> {
+        if let Some(plant) = &mut self.plant {
+            let (dq_d, _) = if self.in_motion {
+                self.joint_monitor.rates()
+            } else {
+                ([0.0; 7], [0.0; 7])
+            };
+            let target = JointTarget {
+                q: self.q_c,
+                dq: dq_d,
+            };
+            let reading = plant.step(&target, self.gripper.drive(), self.time_s);
+            self.q = reading.q;
+            self.dq = reading.dq;
+            self.gripper.measure(reading.gripper_width_m);
+            self.measured = kinematics::forward(&self.q, &self.flange_to_tcp);
+            self.reading = Some(reading);
+            // The robot names a collision by the motion it stopped.
+            return reading.collision.then_some(if self.joint_motion {
+                Reflex::JointReflex
+            } else {
+                Reflex::CartesianReflex
+            });
+        }
         if self.model == Model::Cartesian {
             let translation = self
                 .measured
@@ -424,7 +492,7 @@ impl SimPanda {
                 .try_slerp(&self.commanded.rotation, alpha, 1e-12)
                 .unwrap_or(self.commanded.rotation);
             self.measured = Isometry3::from_parts(translation.into(), rotation);
-            return;
+            return None;
         }
         for ((q, dq), q_c) in self.q.iter_mut().zip(&mut self.dq).zip(&self.q_c) {
             let step = alpha * (q_c - *q);
@@ -432,6 +500,7 @@ impl SimPanda {
             *dq = step / CYCLE_S;
         }
         self.measured = kinematics::forward(&self.q, &self.flange_to_tcp);
+        None
     }
 }
 

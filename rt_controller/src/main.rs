@@ -199,7 +199,8 @@ fn serve_fake(config: &ControllerConfig, bind: &str, protocol: Option<u16>) -> a
         server_version: protocol.unwrap_or(config.arm.fake_franka.server_version),
         ..config.arm.fake_franka.clone()
     };
-    let fake = FakeFranka::start_with(&fake_config, &config.arm.sim)
+    let sim = rt_controller::arm::simulated_panda(config, true)?;
+    let fake = FakeFranka::serving(&fake_config, sim)
         .with_context(|| format!("binding {bind}:1337 and :1338"))?;
     println!(
         "fake Franka (protocol {}{}) on {}:1337, its Hand on :1338; Ctrl-C to stop",

@@ -170,6 +170,47 @@ pub struct SimArmConfig {
     pub gripper_max_speed_m_s: f64,
     /// Injected faults.
     pub faults: FaultConfig,
+    /// The arm in MuJoCo's physics instead of the lag (`[arm.sim.mujoco]`; needs a build
+    /// with the `mujoco` feature).
+    pub mujoco: Option<MujocoConfig>,
+}
+
+/// The simulated Panda as a body in MuJoCo's contact physics: the Menagerie Panda of a scene
+/// file, its joints driven by the robot's joint controller, its contacts raising the robot's
+/// collision reflexes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MujocoConfig {
+    /// The MJCF scene (the Panda, the table, the objects) as `osil-mujoco` writes it.
+    pub scene: std::path::PathBuf,
+    /// Contact force on the end effector above which the robot raises `cartesian_reflex`
+    /// (N, per axis; libfranka's `setDefaultBehavior` sets 20).
+    #[serde(default = "default_collision_force_n")]
+    pub collision_force_n: f64,
+    /// External joint torque above which it raises `joint_reflex` (N·m, joints 1–7; libfranka's
+    /// `setDefaultBehavior` sets 20, 20, 18, 18, 16, 14, 12).
+    #[serde(default = "default_collision_torque_nm")]
+    pub collision_torque_nm: [f64; 7],
+}
+
+fn default_collision_force_n() -> f64 {
+    20.0
+}
+
+fn default_collision_torque_nm() -> [f64; 7] {
+    [20.0, 20.0, 18.0, 18.0, 16.0, 14.0, 12.0]
+}
+
+impl MujocoConfig {
+    /// The thresholds are positive forces and torques.
+    fn check(&self) -> Result<(), FieldError> {
+        use crate::field::in_range;
+        in_range("collision_force_n", self.collision_force_n, 0.1, 1000.0, " N")?;
+        for t in self.collision_torque_nm {
+            in_range("collision_torque_nm", t, 0.1, 1000.0, " N·m")?;
+        }
+        Ok(())
+    }
 }
 
 impl Default for SimArmConfig {
@@ -188,6 +229,7 @@ impl Default for SimArmConfig {
             gripper_max_width_m: 0.08,
             gripper_max_speed_m_s: 0.1,
             faults: FaultConfig::default(),
+            mujoco: None,
         }
     }
 }
@@ -605,6 +647,9 @@ impl SimArmConfig {
         if let Some(at) = faults.reflex_at_s {
             crate::field::in_range("reflex_at_s", at, 0.0, 86_400.0, " s")
                 .map_err(|e| e.within("faults"))?;
+        }
+        if let Some(mujoco) = &self.mujoco {
+            mujoco.check().map_err(|e| e.within("mujoco"))?;
         }
         Ok(())
     }

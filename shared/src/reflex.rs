@@ -5,6 +5,8 @@
 pub enum Reflex {
     /// A contact beyond the collision thresholds during a Cartesian motion.
     CartesianReflex,
+    /// An external torque on a joint beyond its collision threshold.
+    JointReflex,
     /// Commanded Cartesian velocity above the limit.
     CartesianMotionGeneratorVelocityLimitsViolation,
     /// Commanded Cartesian velocity jumps (acceleration above the limit).
@@ -38,8 +40,9 @@ pub enum Reflex {
 }
 
 /// Each reflex with its index in libfranka's `Errors` and its libfranka (CamelCase) name.
-const ALL: [(Reflex, usize, &str); 16] = [
+const ALL: [(Reflex, usize, &str); 17] = [
     (Reflex::CartesianReflex, 7, "CartesianReflex"),
+    (Reflex::JointReflex, 6, "JointReflex"),
     (
         Reflex::CartesianMotionGeneratorVelocityLimitsViolation,
         18,

@@ -11,7 +11,7 @@ use osil_shared::frame_source::{CaptureError, FrameSource, TimedFrame};
 use osil_shared::ipc::RobotState;
 use osil_shared::se3::isometry_from_franka;
 
-use crate::physics::{Hand, Physics};
+use crate::physics::{Facts, Hand, Physics};
 use crate::render::{DepthModel, Renderer};
 use crate::tasks::ROBOT_BASE;
 use crate::world::World;
@@ -55,6 +55,27 @@ pub fn looking_at(
 /// The robot base in the world (`T_world_O`).
 pub fn robot_base() -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::from(ROBOT_BASE), UnitQuaternion::identity())
+}
+
+/// A simulated wrist camera and the truth of the world it looks at — osil-sim's own, or a
+/// physics engine's — for judging a run (never shown to perception).
+pub trait SimulatedCamera: FrameSource {
+    /// The world as it stands now.
+    fn world(&self) -> &World;
+    /// What the world's physics knows beyond the bodies' poses (held, pressed, wiped).
+    fn facts(&self) -> &dyn Facts;
+    /// The robot base in the world (`T_world_O`).
+    fn robot_base(&self) -> Isometry3<f64>;
+    /// The first thing that went physically wrong, in the report's words (`object-dropped:
+    /// green_block`, …); None when nothing did, or for a world that cannot tell.
+    fn physical_failure(&self) -> Option<String> {
+        None
+    }
+    /// How long the world must be left alone after a run before it is judged (s): a physics
+    /// engine's released bodies still fall, tip and slide; osil-sim's settle at once.
+    fn settle_s(&self) -> f64 {
+        0.0
+    }
 }
 
 /// The world and the camera that looks at it from the arm.
@@ -114,18 +135,22 @@ impl SimCamera {
         &self.camera
     }
 
-    /// The world (for scoring only).
-    pub fn world(&self) -> &World {
-        &self.world
-    }
-
     /// The world's dynamic state (for scoring only).
     pub fn physics(&self) -> &Physics {
         &self.physics
     }
+}
 
-    /// The robot base in the world.
-    pub fn robot_base(&self) -> Isometry3<f64> {
+impl SimulatedCamera for SimCamera {
+    fn world(&self) -> &World {
+        &self.world
+    }
+
+    fn facts(&self) -> &dyn Facts {
+        &self.physics
+    }
+
+    fn robot_base(&self) -> Isometry3<f64> {
         self.t_world_o
     }
 }

@@ -31,8 +31,8 @@ pub mod tasks;
 pub mod teacher;
 pub mod world;
 
-pub use camera::SimCamera;
-pub use physics::{Event, Hand, Physics};
+pub use camera::{SimCamera, SimulatedCamera};
+pub use physics::{Event, Facts, Hand, Physics};
 pub use render::{DepthModel, Renderer, View};
 pub use shape::Shape;
 pub use tasks::{randomise, trial_scene, Task, Verdict};

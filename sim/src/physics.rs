@@ -137,6 +137,31 @@ fn body_aabb(world: &World, body: usize) -> Aabb {
     }
 }
 
+/// What a world's physics knows beyond its bodies' poses, as the tasks' checks ask it: this
+/// kinematic physics, or a physics engine's account of its own world.
+pub trait Facts {
+    /// The body the hand holds.
+    fn held(&self) -> Option<usize>;
+    /// Whether button `body` has registered a press.
+    fn is_pressed(&self, body: usize) -> bool;
+    /// Fraction of smudge `body`'s cells wiped away (0 for other bodies).
+    fn erased_fraction(&self, world: &World, body: usize) -> f64;
+}
+
+impl Facts for Physics {
+    fn held(&self) -> Option<usize> {
+        Physics::held(self)
+    }
+
+    fn is_pressed(&self, body: usize) -> bool {
+        Physics::is_pressed(self, body)
+    }
+
+    fn erased_fraction(&self, world: &World, body: usize) -> f64 {
+        Physics::erased_fraction(self, world, body)
+    }
+}
+
 /// The world's dynamic state: what the hand holds, which buttons fired, what is wiped.
 #[derive(Debug, Clone)]
 pub struct Physics {

@@ -67,12 +67,17 @@ impl View {
     /// The pixels showing body `index`.
     pub fn mask(&self, index: usize) -> Mask {
         let (w, h) = self.frame.color.dimensions();
-        let label = index as u16 + 1;
-        Mask {
-            width: w,
-            height: h,
-            pixels: self.labels.iter().map(|&l| l == label).collect(),
-        }
+        mask_of(&self.labels, w, h, index)
+    }
+}
+
+/// The pixels of a `width`×`height` label image (see [`View::labels`]) showing body `index`.
+pub fn mask_of(labels: &[u16], width: u32, height: u32, index: usize) -> Mask {
+    let label = index as u16 + 1;
+    Mask {
+        width,
+        height,
+        pixels: labels.iter().map(|&l| l == label).collect(),
     }
 }
 
@@ -218,7 +223,7 @@ impl Renderer {
                 let row = Row { v, rgb, z, label };
                 self.cast_row(world, &parts, t_world_cam, active, row);
             });
-        let depth_image = spoil_depth(&z_exact, w, h, c.depth_scale, depth, seed);
+        let depth_image = depth.spoil(&z_exact, w, h, c.depth_scale, seed);
         let color = RgbImage::from_raw(c.width, c.height, color_bytes)
             .expect("the buffer has 3 bytes per pixel");
         View {
@@ -336,55 +341,52 @@ struct Row<'a> {
     label: &'a mut [u16],
 }
 
-/// Applies the depth model to exact depths (0 = no surface) and quantises to sensor units.
-fn spoil_depth(
-    z: &[f64],
-    w: usize,
-    h: usize,
-    depth_scale: f64,
-    model: &DepthModel,
-    seed: u64,
-) -> DepthImage {
-    let mut rng = SmallRng::seed_from_u64(seed);
-    let mut out = vec![0u16; w * h];
-    // Dropouts as gaps between failures (one draw per dropout, not one per pixel).
-    let gap = |rng: &mut SmallRng| -> usize {
-        if model.dropout_probability <= 0.0 {
-            return usize::MAX;
+impl DepthModel {
+    /// Applies the model to a `w`×`h` image of exact depths (m; 0 = no surface) and quantises
+    /// them to sensor units of `depth_scale` m, with random draws from `seed`: what any
+    /// renderer's exact depth becomes on the simulated D435.
+    pub fn spoil(&self, z: &[f64], w: usize, h: usize, depth_scale: f64, seed: u64) -> DepthImage     {
+        let mut rng = SmallRng::seed_from_u64(seed);
+        let mut out = vec![0u16; w * h];
+        // Dropouts as gaps between failures (one draw per dropout, not one per pixel).
+        let gap = |rng: &mut SmallRng| -> usize {
+            if self.dropout_probability <= 0.0 {
+                return usize::MAX;
+            }
+            let x: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
+            (x.ln() / (1.0 - self.dropout_probability).ln()) as usize
+        };
+        let mut next_dropout = gap(&mut rng);
+        for v in 0..h {
+            for u in 0..w {
+                let i = v * w + u;
+                let zi = z[i];
+                if i == next_dropout {
+                    next_dropout = next_dropout.saturating_add(1 + gap(&mut rng));
+                    continue;
+                }
+                if zi <= self.min_depth_m || zi <= 0.0 {
+                    continue;
+                }
+                let nearer_neighbour = [
+                    (u > 0, i.wrapping_sub(1)),
+                    (u + 1 < w, i + 1),
+                    (v > 0, i.wrapping_sub(w)),
+                    (v + 1 < h, i + w),
+                ]
+                .iter()
+                .any(|&(ok, j)| ok && z[j] > 0.0 && zi - z[j] > self.edge_jump_m);
+                if nearer_neighbour && rng.random::<f64>() < self.edge_hole_probability {
+                    continue;
+                }
+                let noise: f64 = if self.sigma_at_1m > 0.0 {
+                    rng.sample::<f64, _>(StandardNormal) * self.sigma_at_1m * zi * zi
+                } else {
+                    0.0
+                };
+                out[i] = ((zi + noise) / depth_scale + 0.5).clamp(1.0, 65535.0) as u16;
+            }
         }
-        let x: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
-        (x.ln() / (1.0 - model.dropout_probability).ln()) as usize
-    };
-    let mut next_dropout = gap(&mut rng);
-    for v in 0..h {
-        for u in 0..w {
-            let i = v * w + u;
-            let zi = z[i];
-            if i == next_dropout {
-                next_dropout = next_dropout.saturating_add(1 + gap(&mut rng));
-                continue;
-            }
-            if zi <= model.min_depth_m || zi <= 0.0 {
-                continue;
-            }
-            let nearer_neighbour = [
-                (u > 0, i.wrapping_sub(1)),
-                (u + 1 < w, i + 1),
-                (v > 0, i.wrapping_sub(w)),
-                (v + 1 < h, i + w),
-            ]
-            .iter()
-            .any(|&(ok, j)| ok && z[j] > 0.0 && zi - z[j] > model.edge_jump_m);
-            if nearer_neighbour && rng.random::<f64>() < model.edge_hole_probability {
-                continue;
-            }
-            let noise: f64 = if model.sigma_at_1m > 0.0 {
-                rng.sample::<f64, _>(StandardNormal) * model.sigma_at_1m * zi * zi
-            } else {
-                0.0
-            };
-            out[i] = ((zi + noise) / depth_scale + 0.5).clamp(1.0, 65535.0) as u16;
-        }
+        DepthImage::from_raw(w as u32, h as u32, out).expect("one value per pixel")
     }
-    DepthImage::from_raw(w as u32, h as u32, out).expect("one value per pixel")
 }

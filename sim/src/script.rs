@@ -51,6 +51,29 @@ fn wrist_reaches(world: &World) -> std::ops::RangeInclusive<f64> {
     (quarter + high - half)..=(quarter + low + half)
 }
 
+/// The hand's fingers as a grasp must reckon with them: how far they reach past the
+/// tool-centre point (the point between the fingertips the poses put) — where the hand meets a
+/// button's cap or the table — and how much room each needs beside an object it closes on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fingers {
+    /// How far below the TCP the fingertips end, pointing down (m).
+    pub below_tcp_m: f64,
+    /// Room each open finger needs beside an object to come down around it (m): a body
+    /// wider than the open hand less twice this is taken by its rim instead.
+    pub clearance_m: f64,
+}
+
+impl Fingers {
+    /// osil-sim's hand: the fingertips end at the TCP, and nothing they pass is in their way.
+    pub const AT_TCP: Fingers = Fingers {
+        below_tcp_m: 0.0,
+        clearance_m: 0.0,
+    };
+}
+
+/// How far below its rim a body too wide for the hand is gripped (the TCP's depth, m).
+const RIM_GRIP_DEPTH_M: f64 = 0.012;
+
 /// One key pose of the hand.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct KeyPose {
@@ -99,12 +122,19 @@ pub fn tcp_pose(tip: &Vector3<f64>, yaw: f64) -> Isometry3<f64> {
     )
 }
 
-/// Key poses that solve `task` in `world` (ground truth), starting from `start`, performed in
-/// `manner`.
-pub fn solution(task: Task, world: &World, start: &KeyPose, manner: &mut Manner) -> Solution {
+/// Key poses that solve `task` in `world` (ground truth) with a hand of `fingers`, starting
+/// from `start`, performed in `manner`.
+pub fn solution(
+    task: Task,
+    world: &World,
+    start: &KeyPose,
+    manner: &mut Manner,
+    fingers: Fingers,
+) -> Solution {
     let mut plan = Planner {
         world,
         manner,
+        fingers,
         poses: vec![*start],
         targets: Vec::new(),
         held: Grip::default(),
@@ -151,6 +181,7 @@ pub fn solution(task: Task, world: &World, start: &KeyPose, manner: &mut Manner)
 struct Planner<'w, 'm> {
     world: &'w World,
     manner: &'m mut Manner,
+    fingers: Fingers,
     poses: Vec<KeyPose>,
     targets: Vec<String>,
     held: Grip,
@@ -255,7 +286,11 @@ impl Planner<'_, '_> {
             .contact_offset(&Vector3::new(half_xy.x, half_xy.y, half.z));
         let along = Rotation2::new(body_yaw) * Vector2::x();
         let offset = along * contact.x + finger_axis.xy() * contact.y;
-        let grasp = center + Vector3::new(offset.x, offset.y, contact.z);
+        let (grasp, width) = if width + 2.0 * self.fingers.clearance_m > OPEN_WIDTH_M {
+            self.rim(body, &finger_axis, contact.y)
+        } else {
+            (center + Vector3::new(offset.x, offset.y, contact.z), width)
+        };
         let clearance = self.manner.clearance(half.xy().norm());
         let above = Vector3::new(grasp.x, grasp.y, center.z + half.z + clearance);
         self.target(body);
@@ -272,6 +307,36 @@ impl Planner<'_, '_> {
             drop_m: grasp.z - (center.z - half.z),
             half_xy,
         };
+    }
+
+    /// Where to grip `body` — too wide for the open hand — by its rim: the fingers across its
+    /// wall on the side toward the robot, the TCP [`RIM_GRIP_DEPTH_M`] below the rim, `across`
+    /// off the wall's middle; returns the grip point and the wall's thickness there.
+    fn rim(&self, body: usize, finger_axis: &Vector3<f64>, across: f64) -> (Vector3<f64>, f64) {
+        let (center, half) = bounds(self.world, body);
+        let b = &self.world.bodies[body];
+        let toward_base = (ROBOT_BASE - center).xy();
+        let side = if finger_axis.xy().dot(&toward_base) >= 0.0 { 1.0 } else { -1.0 };
+        let axis = finger_axis * side;
+        // The wall: the part reaching farthest out on that side.
+        let reach = |p: &crate::world::Part| {
+            let pose = b.pose * p.offset;
+            (pose.translation.vector - center).dot(&axis)
+                + p.shape.half_extent_along(&(pose.rotation.inverse() * axis))
+        };
+        let wall = b
+            .parts
+            .iter()
+            .max_by(|p, q| reach(p).total_cmp(&reach(q)))
+            .expect("a body has parts");
+        let pose = b.pose * wall.offset;
+        let thickness = 2.0 * wall.shape.half_extent_along(&(pose.rotation.inverse() * axis));
+        let middle = reach(wall) - thickness / 2.0 + across;
+        let grip = center + axis * middle;
+        (
+            Vector3::new(grip.x, grip.y, center.z + half.z - RIM_GRIP_DEPTH_M),
+            thickness,
+        )
     }
 
     /// Releases the held body over `target`'s centre, on its top (plus `extra_m` for what
@@ -319,13 +384,28 @@ impl Planner<'_, '_> {
         let from = self.last();
         let yaw = from.yaw + self.manner.turn();
         let tip = self.held.tip_for(center, yaw);
-        let release = Vector3::new(tip.x, tip.y, support_top + DROP_M + self.held.drop_m);
+        let release = Vector3::new(
+            tip.x,
+            tip.y,
+            (support_top + DROP_M + self.held.drop_m).max(self.above_rim(top)),
+        );
         let hover = release.z.max(top + self.held.drop_m) + self.manner.clearance(radius);
         let above = Vector3::new(tip.x, tip.y, hover);
         self.hover(subtask, above, yaw, from.width_m);
         self.go(subtask, release, yaw, from.width_m, true);
         self.go(subtask, release, yaw, OPEN_WIDTH_M, true);
         self.go(subtask, above, yaw, OPEN_WIDTH_M, true);
+    }
+
+    /// The lowest the TCP may release over a target whose top is at `top`: where fingers
+    /// that need room stay clear of its rim (a person drops a tea bag into a cup rather than
+    /// reaching in with the hand); no bound for osil-sim's hand.
+    fn above_rim(&self, top: f64) -> f64 {
+        if self.fingers.clearance_m > 0.0 {
+            top + self.fingers.below_tcp_m + self.fingers.clearance_m
+        } else {
+            f64::NEG_INFINITY
+        }
     }
 
     fn press(&mut self, subtask: usize, button: usize) {
@@ -340,7 +420,8 @@ impl Planner<'_, '_> {
         let yaw = from.yaw + self.manner.turn();
         let at = Vector2::new(center.x + contact.x, center.y + contact.y);
         let above = Vector3::new(at.x, at.y, top + self.manner.clearance(half.xy().norm()));
-        let pushed = Vector3::new(at.x, at.y, top - travel_m - 0.003);
+        // The fingertips go 3 mm past the button's travel.
+        let pushed = Vector3::new(at.x, at.y, top - travel_m - 0.003 + self.fingers.below_tcp_m);
         self.hover(subtask, above, yaw, 0.0);
         self.go(subtask, pushed, yaw, 0.0, true);
         self.go(subtask, above, yaw, 0.0, true);

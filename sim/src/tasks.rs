@@ -9,7 +9,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::SmallRng;
 use rand::Rng;
 
-use crate::physics::Physics;
+use crate::physics::Facts;
 use crate::shape::Shape;
 use crate::world::{Body, BodyKind, Part, Surface, World};
 
@@ -125,7 +125,7 @@ impl Task {
     ///
     /// Long because it is one match over the six tasks, each arm the task's own success rule
     /// written out in full (which body over which, the tolerances).
-    pub fn check(self, world: &World, physics: &Physics) -> Verdict {
+    pub fn check(self, world: &World, physics: &dyn Facts) -> Verdict {
         let body = |name: &str| {
             world
                 .body_index(name)

@@ -21,7 +21,7 @@ use crate::camera::{robot_base, wrist_camera};
 use crate::manner::Manner;
 use crate::physics::Physics;
 use crate::render::{DepthModel, Renderer, View};
-use crate::script::{solution, tcp_pose, KeyPose, OPEN_WIDTH_M};
+use crate::script::{solution, tcp_pose, Fingers, KeyPose, OPEN_WIDTH_M};
 use crate::tasks::{Task, Verdict};
 use crate::world::World;
 
@@ -86,9 +86,58 @@ pub struct GroundTruth {
 
 /// One sample of the performed motion.
 #[derive(Debug, Clone, Copy)]
-struct Sample {
-    t_s: f64,
-    pose: KeyPose,
+pub struct Sample {
+    /// Time since the performance began (s).
+    pub t_s: f64,
+    /// The hand there.
+    pub pose: KeyPose,
+}
+
+/// A task performed like a person, before anything is recorded: the hand's samples at the
+/// camera's rate and each subtask's target.
+#[derive(Debug, Clone)]
+pub struct Performance {
+    /// The hand's motion, one sample per frame period.
+    pub samples: Vec<Sample>,
+    /// Per subtask, the body it interacts with.
+    pub targets: Vec<String>,
+}
+
+/// The start of every performance (and of the trials): the overview pose, the hand open.
+pub fn start_pose() -> KeyPose {
+    KeyPose {
+        tip: OVERVIEW_TIP,
+        yaw: OVERVIEW_YAW,
+        width_m: OPEN_WIDTH_M,
+        subtask: 0,
+        execute: false,
+        hold_s: 0.0,
+    }
+}
+
+/// The amplitude of a person's tremor at the TCP, per sinusoid (m; nine of them, 5–9 Hz, three
+/// per axis): osil-sim's teacher moves the hand itself.
+pub const TREMOR_M: f64 = 0.0004;
+
+/// `task` in `world` performed like a person with a hand of `fingers` and a tremor of
+/// `tremor_m` (see [`TREMOR_M`]), with randomness from `seed` (the manner, the pace, the
+/// tremor's phases): the ground truth's solution humanised.
+pub fn performance(
+    task: Task,
+    world: &World,
+    seed: u64,
+    fingers: Fingers,
+    tremor_m: f64,
+) -> Performance {
+    let mut manner = Manner::person(seed);
+    let plan = solution(task, world, &start_pose(), &mut manner, fingers);
+    let mut rng = SmallRng::seed_from_u64(seed);
+    // The fingertips meet the table 1.5 mm above where they would press into it.
+    let lowest = MIN_TIP_HEIGHT_M.max(fingers.below_tcp_m + 0.0015);
+    Performance {
+        samples: humanise(&plan.poses, manner.tempo(), lowest, tremor_m, &mut rng),
+        targets: plan.targets,
+    }
 }
 
 /// The lowest a demonstrating hand takes the fingertips above the table (m).
@@ -96,12 +145,19 @@ pub const MIN_TIP_HEIGHT_M: f64 = 0.008;
 
 /// Performs the key poses like a person: minimum-jerk segments at a speed drawn per segment
 /// (at the person's `tempo`), sideways bulges on alignment moves, the key poses' holds and
-/// pauses of its own, and tremor.
+/// pauses of its own, and tremor (`tremor_m` per sinusoid); the fingertips never go below
+/// `lowest` (m).
 ///
 /// Long because it is one pass over the key poses that adds every imperfection of a person's motion
 /// in turn (pauses, speed per segment, bulges, tremor); split up, the shared sample state would
 /// have to be threaded through each piece.
-fn humanise(poses: &[KeyPose], tempo: f64, rng: &mut SmallRng) -> Vec<Sample> {
+fn humanise(
+    poses: &[KeyPose],
+    tempo: f64,
+    lowest: f64,
+    tremor_m: f64,
+    rng: &mut SmallRng,
+) -> Vec<Sample> {
     let dt = 1.0 / FRAME_RATE_HZ;
     let tremor: Vec<(f64, f64, usize)> = (0..9)
         .map(|k| {
@@ -115,7 +171,7 @@ fn humanise(poses: &[KeyPose], tempo: f64, rng: &mut SmallRng) -> Vec<Sample> {
     let shake = |t: f64| {
         let mut v = Vector3::zeros();
         for &(f, phase, axis) in &tremor {
-            v[axis] += 0.0004 * (std::f64::consts::TAU * f * t + phase).sin();
+            v[axis] += tremor_m * (std::f64::consts::TAU * f * t + phase).sin();
         }
         v
     };
@@ -144,7 +200,7 @@ fn humanise(poses: &[KeyPose], tempo: f64, rng: &mut SmallRng) -> Vec<Sample> {
             // The fingers meet the table: a person's grip stops above it (a thin object is
             // taken a little above its middle), and so never leaves a workspace whose floor
             // lies at or below that height.
-            tip.z = tip.z.max(MIN_TIP_HEIGHT_M);
+            tip.z = tip.z.max(lowest);
             samples.push(Sample {
                 t_s: t,
                 pose: KeyPose {
@@ -171,7 +227,7 @@ fn humanise(poses: &[KeyPose], tempo: f64, rng: &mut SmallRng) -> Vec<Sample> {
                     pose: KeyPose {
                         tip: {
                             let mut tip = rest.tip - shake(t - dt) + shake(t);
-                            tip.z = tip.z.max(MIN_TIP_HEIGHT_M);
+                            tip.z = tip.z.max(lowest);
                             tip
                         },
                         ..rest
@@ -300,21 +356,11 @@ pub fn perform(
     sink: &mut dyn TeacherSink,
 ) -> Result<(GroundTruth, Verdict), DemoError> {
     let camera = teacher_camera();
-    let start = KeyPose {
-        tip: OVERVIEW_TIP,
-        yaw: OVERVIEW_YAW,
-        width_m: OPEN_WIDTH_M,
-        subtask: 0,
-        execute: false,
-        hold_s: 0.0,
-    };
-    let mut manner = Manner::person(seed);
-    let plan = solution(task, world, &start, &mut manner);
-    let mut rng = SmallRng::seed_from_u64(seed);
-    let samples = humanise(&plan.poses, manner.tempo(), &mut rng);
-    let mut truth = subtask_boundaries(task, &plan.targets, &samples);
+    let Performance { samples, targets } =
+        performance(task, world, seed, Fingers::AT_TCP, TREMOR_M);
+    let mut truth = subtask_boundaries(task, &targets, &samples);
     let mut world = world.clone();
-    let mut physics = Physics::new(&world, &start.hand());
+    let mut physics = Physics::new(&world, &start_pose().hand());
     let mut recorder = FrameRecorder {
         renderer: Renderer::new(&camera),
         sensor: DepthModel::default(),
@@ -447,7 +493,8 @@ fn record_truth(
     Ok(())
 }
 
-fn subtask_name(task: Task, k: usize, target: &str) -> String {
+/// Subtask `k` of `task`'s name: its verb and its target ("pick green_block").
+pub fn subtask_name(task: Task, k: usize, target: &str) -> String {
     let verb = match (task, k % 2) {
         (Task::PressButton, _) => "press",
         (Task::Wipe, 1) => "wipe",
@@ -463,8 +510,9 @@ fn subtask_name(task: Task, k: usize, target: &str) -> String {
     format!("{verb} {target}")
 }
 
-/// Whether body `body` shows in the labels with enough pixels, none near the border.
-fn fully_visible(labels: &[u16], body: usize, camera: &CameraIntrinsics) -> bool {
+/// Whether body `body` shows in the labels with enough pixels, none near the border: a
+/// keyframe candidate's target.
+pub fn fully_visible(labels: &[u16], body: usize, camera: &CameraIntrinsics) -> bool {
     let label = body as u16 + 1;
     let (w, h, m) = (camera.width, camera.height, KEYFRAME_MARGIN_PX);
     let mut count = 0;

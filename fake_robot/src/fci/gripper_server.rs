@@ -54,9 +54,24 @@ struct Pending {
 impl Hand {
     /// Starts the fingers toward `width_m` as `command` for `command_id`.
     fn start(&self, command: u16, command_id: u32, width_m: f64, speed_m_s: f64) -> Pending {
+        self.start_with(command, command_id, width_m, speed_m_s, None)
+    }
+
+    /// [`Hand::start`], squeezing with `force_n` when it is a grasp.
+    fn start_with(
+        &self,
+        command: u16,
+        command_id: u32,
+        width_m: f64,
+        speed_m_s: f64,
+        force_n: Option<f64>,
+    ) -> Pending {
         let job = self.job.fetch_add(1, Ordering::AcqRel) + 1;
         self.grasped.store(false, Ordering::Release);
-        self.fingers.command(width_m, speed_m_s);
+        match force_n {
+            Some(force) => self.fingers.grasp(width_m, speed_m_s, force),
+            None => self.fingers.command(width_m, speed_m_s),
+        }
         Pending {
             command,
             command_id,
@@ -282,7 +297,7 @@ fn handle_request(header: &CommandHeader, body: &[u8], hand: &Hand) -> Answer {
                         .iter()
                         .all(|e| e.is_finite() && *e >= 0.0) =>
             {
-                let mut p = hand.start(cmd, id, g.width, g.speed);
+                let mut p = hand.start_with(cmd, id, g.width, g.speed, Some(g.force));
                 p.grasp = Some(g);
                 started(p)
             }

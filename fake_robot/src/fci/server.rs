@@ -202,6 +202,12 @@ impl FakeFranka {
 
     /// Starts a fake as `config` says (address, protocol version, pacing).
     pub fn start_with(config: &FakeFrankaConfig, sim: &SimArmConfig) -> std::io::Result<Self> {
+        Self::serving(config, SimPanda::with_joints(sim))
+    }
+
+    /// Starts a fake as `config` says around `sim`, a simulated Panda with its joints (its
+    /// own lag, or a physics plant under them).
+    pub fn serving(config: &FakeFrankaConfig, sim: SimPanda) -> std::io::Result<Self> {
         let bind_ip = config.bind.as_str();
         let protocol = Protocol::from_version(config.server_version).ok_or_else(|| {
             std::io::Error::new(
@@ -221,7 +227,6 @@ impl FakeFranka {
         let listener = TcpListener::bind(SocketAddr::new(ip, wire::COMMAND_PORT))?;
         listener.set_nonblocking(true)?;
         let udp = UdpSocket::bind(SocketAddr::new(ip, 0))?;
-        let sim = SimPanda::with_joints(sim);
         let sim_gripper = sim.gripper();
         let shared = Arc::new(Mutex::new(Shared::at_rest(sim, protocol, config.lockstep)));
         let stop = Arc::new(AtomicBool::new(false));
@@ -652,4 +657,12 @@ fn report_arm(s: &mut Shared) {
     s.state.elbow = elbow(&joints.q);
     s.state.elbow_d = elbow(&joints.q_d);
     s.state.elbow_c = s.state.elbow_d;
+    // Under a physics plant the joints feel contact: the torques and the external wrench
+    // are the plant's (zero otherwise, as nothing pushes back).
+    if let Some(r) = s.sim.plant_reading().copied() {
+        s.state.tau_J = r.tau_j;
+        s.state.tau_J_d = r.tau_j;
+        s.state.tau_ext_hat_filtered = r.tau_ext;
+        s.state.O_F_ext_hat_K = r.wrench_ext;
+    }
 }

@@ -9,7 +9,7 @@ use osil_shared::frame_source::FrameSource;
 use osil_shared::ipc::RobotState;
 use osil_shared::se3::isometry_from_franka;
 use osil_sim::score::TrialScorer;
-use osil_sim::SimCamera;
+use osil_sim::SimulatedCamera;
 
 use crate::link::SidecarLink;
 use crate::run::operator::{Approval, Motion};
@@ -18,7 +18,7 @@ use crate::run::rig::{Rig, RigError};
 /// A rig whose camera looks at the simulated world.
 pub trait SimWorld {
     /// The simulated camera and its world.
-    fn sim_camera(&self) -> &SimCamera;
+    fn sim_camera(&self) -> &dyn SimulatedCamera;
     /// How far each frame's exposure, as the camera's own clock stamped it and the rig's
     /// mapping put it on the controller's clock, lay from the true exposure (|µs|); empty
     /// where frames carry the controller's clock already.

@@ -13,7 +13,7 @@ use osil_shared::camera::CameraIntrinsics;
 use osil_shared::clock::{paired_reading, SystemToMonotonic};
 use osil_shared::frame_source::{CaptureError, FrameSource, TimedFrame};
 use osil_shared::ipc::RobotState;
-use osil_sim::SimCamera;
+use osil_sim::{SimCamera, SimulatedCamera};
 
 use super::judged::SimWorld;
 use crate::run::live_rig::LiveRig;
@@ -109,7 +109,7 @@ impl FrameSource for LaggedCamera {
 }
 
 impl SimWorld for LiveRig<LaggedCamera> {
-    fn sim_camera(&self) -> &SimCamera {
+    fn sim_camera(&self) -> &dyn SimulatedCamera {
         &self.source().camera
     }
 

@@ -7,6 +7,8 @@
 
 pub mod judged;
 pub mod lagged_camera;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 pub mod options;
 pub mod report;
 pub mod sim_rig;

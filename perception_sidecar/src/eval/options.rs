@@ -40,6 +40,17 @@ pub enum ClockChoice {
     Wall,
 }
 
+/// Which world the trials run in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WorldChoice {
+    /// osil-sim's own world: kinematic, nothing pushes back (fast, the default).
+    Sim,
+    /// MuJoCo's contact physics with MuJoCo Menagerie's Panda (the `mujoco` feature): a grasp
+    /// is friction, a release falls, the arm feels contact.
+    Mujoco,
+}
+
 /// Which rig the sequencer runs on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -70,6 +81,11 @@ pub struct TrialsOptions {
     pub clock: ClockChoice,
     /// The rig.
     pub rig: RigChoice,
+    /// The world.
+    pub world: WorldChoice,
+    /// The seed each trial's physical parameters are drawn from (the MuJoCo world; None:
+    /// the nominal parameters).
+    pub physics_seed: Option<u64>,
     /// Seed of the (first) demo, the scenes and the sensor noise.
     pub seed: u64,
     /// Output directory.

@@ -15,7 +15,7 @@ use std::path::PathBuf;
 use serde::Serialize;
 
 use super::judged::TraceSample;
-use super::options::{ArmChoice, ClockChoice, PlannerChoice, RigChoice, TrialsOptions};
+use super::options::{ArmChoice, ClockChoice, PlannerChoice, RigChoice, TrialsOptions, WorldChoice};
 use super::sim_rig::LatencyModel;
 use crate::localize::config::LocalizerKind;
 use crate::run::latency::{photon_to_motion, Percentiles, StageLatency};
@@ -74,6 +74,9 @@ pub struct TrialReport {
     pub wall_s: f64,
     /// Its MCAP log, when it keeps one.
     pub log: Option<PathBuf>,
+    /// The physical parameters drawn for it (the MuJoCo world): per object its mass, size
+    /// factor and friction, the button's spring, the seed.
+    pub physics: Option<serde_json::Value>,
 }
 
 /// How the trials on one demonstration went.
@@ -91,6 +94,15 @@ pub struct DemoReport {
     pub failures: std::collections::BTreeMap<String, usize>,
     /// Why the demonstration could not be planned, if it could not.
     pub refused: Option<String>,
+}
+
+/// Failed trials counted by why they failed.
+fn failure_counts(trials: &[TrialReport]) -> std::collections::BTreeMap<String, usize> {
+    let mut failures = std::collections::BTreeMap::new();
+    for why in trials.iter().filter_map(|t| t.failure.clone()) {
+        *failures.entry(why).or_insert(0) += 1;
+    }
+    failures
 }
 
 /// How far the demonstrations' success rates spread.
@@ -131,11 +143,12 @@ pub fn demo_reports(
                     refused: Some(r.why.clone()),
                 };
             }
-            let own: Vec<&TrialReport> = trials.iter().filter(|t| t.demo_seed == seed).collect();
-            let mut failures = std::collections::BTreeMap::new();
-            for why in own.iter().filter_map(|t| t.failure.clone()) {
-                *failures.entry(why).or_insert(0) += 1;
-            }
+            let own: Vec<TrialReport> = trials
+                .iter()
+                .filter(|t| t.demo_seed == seed)
+                .cloned()
+                .collect();
+            let failures = failure_counts(&own);
             let counts: Vec<usize> = own
                 .iter()
                 .flat_map(|t| t.subtasks.iter().map(|s| s.iterations))
@@ -241,6 +254,10 @@ pub struct Report {
     pub max_final_error_m: f64,
     /// Largest final alignment error (degrees).
     pub max_final_error_deg: f64,
+    /// The world: `"sim"` (osil-sim) or `"mujoco"`.
+    pub world: WorldChoice,
+    /// Failed trials by why they failed, over every demonstration.
+    pub failures: std::collections::BTreeMap<String, usize>,
     /// The arm.
     pub arm: ArmChoice,
     /// The rig the sequencer ran on: `"sim"` or `"live"`.
@@ -339,6 +356,8 @@ pub fn assemble(
         mean_final_error_deg: mean(&errors_deg),
         max_final_error_m: errors_m.iter().copied().fold(0.0, f64::max),
         max_final_error_deg: errors_deg.iter().copied().fold(0.0, f64::max),
+        world: options.world,
+        failures: failure_counts(&trials),
         arm: options.arm,
         rig: options.rig,
         hand_eye: HandEyeReport::of(&options.mount),

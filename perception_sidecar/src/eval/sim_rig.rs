@@ -1,7 +1,8 @@
-//! The simulated rig: the simulated wrist camera on the arm (`osil_sim::SimCamera`, which
-//! renders the world from the arm's reported pose and lets the world follow the arm), on the
-//! virtual clock — it grants the controller time step by step and models the camera's and
-//! perception's latency — or on the wall clock, where it just waits.
+//! The simulated rig: a simulated wrist camera on the arm (osil-sim's, which renders its
+//! world from the arm's reported pose and lets the world follow the arm, or the MuJoCo
+//! world's, which renders the physics' own state), on the virtual clock — it grants the
+//! controller time step by step and models the camera's and perception's latency — or on the
+//! wall clock, where it just waits.
 
 use std::time::{Duration, Instant};
 
@@ -9,13 +10,15 @@ use nalgebra::Isometry3;
 use osil_shared::frame::RgbdFrame;
 use osil_shared::frame_source::FrameSource;
 use osil_shared::ipc::RobotState;
-use osil_sim::SimCamera;
+use osil_sim::{SimCamera, SimulatedCamera};
 use serde::{Deserialize, Serialize};
 
 use super::judged::SimWorld;
 use crate::link::SidecarLink;
 use crate::run::rig::{Rig, RigError, STEP_NS};
 
+/// The controller's cycle on the virtual clock (ns).
+const CYCLE_NS: u64 = 1_000_000;
 /// How long to wait on the wall clock for a controller answer before giving up.
 const CONTROLLER_TIMEOUT: Duration = Duration::from_secs(10);
 
@@ -47,19 +50,19 @@ enum SimTime {
     Wall,
 }
 
-/// The simulated camera on the arm, on the virtual or the wall clock.
-pub struct SimRig {
-    camera: SimCamera,
+/// A simulated camera on the arm, on the virtual or the wall clock.
+pub struct SimRig<C = SimCamera> {
+    camera: C,
     time: SimTime,
     latest: RobotState,
     /// The calibration the run uses (the camera's true mount unless told otherwise).
     hand_eye: Isometry3<f64>,
 }
 
-impl SimRig {
+impl<C: SimulatedCamera> SimRig<C> {
     /// A rig around `camera` whose controller serves on the virtual clock (its states carry
     /// virtual time); `latest` is the controller's newest state.
-    pub fn on_virtual_clock(camera: SimCamera, latest: RobotState, latency: LatencyModel) -> Self {
+    pub fn on_virtual_clock(camera: C, latest: RobotState, latency: LatencyModel) -> Self {
         Self {
             hand_eye: camera.hand_eye(),
             camera,
@@ -72,7 +75,7 @@ impl SimRig {
     }
 
     /// A rig around `camera` on the wall clock.
-    pub fn on_wall_clock(camera: SimCamera, latest: RobotState) -> Self {
+    pub fn on_wall_clock(camera: C, latest: RobotState) -> Self {
         Self {
             hand_eye: camera.hand_eye(),
             camera,
@@ -88,13 +91,18 @@ impl SimRig {
         self
     }
 
+    /// The simulated camera (its world, for judging).
+    pub fn sim(&self) -> &C {
+        &self.camera
+    }
+
     fn follow(&mut self, state: RobotState) {
         self.camera.follow(&state);
         self.latest = state;
     }
 }
 
-impl Rig for SimRig {
+impl<C: SimulatedCamera> Rig for SimRig<C> {
     fn camera(&self) -> &dyn FrameSource {
         &self.camera
     }
@@ -112,7 +120,9 @@ impl Rig for SimRig {
 
     fn advance(&mut self, link: &mut SidecarLink, dt_ns: u64) -> Result<RobotState, RigError> {
         if let SimTime::Virtual { now_ns, .. } = self.time {
-            let end = now_ns + dt_ns;
+            // The controller runs whole cycles: time passes to the end of the cycle `dt_ns`
+            // ends in.
+            let end = (now_ns + dt_ns).div_ceil(CYCLE_NS) * CYCLE_NS;
             let mut now = now_ns;
             while now < end {
                 let until = (now + STEP_NS).min(end);
@@ -170,8 +180,8 @@ impl Rig for SimRig {
     }
 }
 
-impl SimWorld for SimRig {
-    fn sim_camera(&self) -> &SimCamera {
+impl<C: SimulatedCamera> SimWorld for SimRig<C> {
+    fn sim_camera(&self) -> &dyn SimulatedCamera {
         &self.camera
     }
 }

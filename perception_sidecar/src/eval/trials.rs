@@ -23,7 +23,7 @@ use rand::SeedableRng;
 
 use super::judged::{Judged, SimWorld, TraceSample};
 use super::lagged_camera::LaggedCamera;
-use super::options::{ArmChoice, ClockChoice, PlannerChoice, RigChoice, TrialsOptions};
+use super::options::{ArmChoice, ClockChoice, PlannerChoice, RigChoice, TrialsOptions, WorldChoice};
 use super::report::{
     assemble, read_correction_to_command, subtask_report, write_figures, Collected, RefusedDemo,
     Report, TrialReport,
@@ -61,6 +61,19 @@ pub enum TrialsError {
     /// from, the demo's ground truth.
     #[error(transparent)]
     File(#[from] FileError),
+    /// The MuJoCo world could not be built, loaded or rendered.
+    #[cfg(feature = "mujoco")]
+    #[error("the MuJoCo world: {0}")]
+    Mujoco(String),
+    /// The teacher's demonstration went wrong in the world (the controller stopped it, a
+    /// phase never ended).
+    #[error("teaching {task}: {why}")]
+    Taught {
+        /// The task.
+        task: &'static str,
+        /// What happened.
+        why: String,
+    },
     /// The teacher's demonstration.
     #[error("teaching {task} into {}: {source}", dir.display())]
     Teach {
@@ -133,7 +146,13 @@ pub enum TrialsError {
 /// Teaches the task with `seed` into its demo directory and plans it into its plan directory
 /// (`out/demo`, `out/plan` for a single demonstration, else under `out/demos/<seed>/`),
 /// replacing what an earlier run of this command left there, but never another recording.
-fn prepare(options: &TrialsOptions, seed: u64) -> Result<(PathBuf, PathBuf), TrialsError> {
+/// In the MuJoCo world the teacher performs through a controller of its own, started from
+/// `table`.
+fn prepare(
+    options: &TrialsOptions,
+    seed: u64,
+    table: &toml::Table,
+) -> Result<(PathBuf, PathBuf), TrialsError> {
     let base = if options.demos == 1 {
         options.out.clone()
     } else {
@@ -149,18 +168,7 @@ fn prepare(options: &TrialsOptions, seed: u64) -> Result<(PathBuf, PathBuf), Tri
             std::fs::remove_dir_all(dir).map_err(|e| FileError::new(dir, e))?;
         }
     }
-    demonstrate_mounted(
-        options.task,
-        &options.task.scene(),
-        &demo,
-        seed,
-        &options.mount,
-    )
-    .map_err(|source| TrialsError::Teach {
-        task: options.task.name(),
-        dir: demo.clone(),
-        source,
-    })?;
+    teach(options, seed, table, &demo)?;
     let draft = match options.planner {
         PlannerChoice::GroundTruth => plan_from_ground_truth(&demo)?,
         PlannerChoice::Offline => plan_offline(&demo, &ProgressBar::hidden())?,
@@ -179,21 +187,92 @@ fn prepare(options: &TrialsOptions, seed: u64) -> Result<(PathBuf, PathBuf), Tri
     Ok((demo, plan))
 }
 
-/// The controller config for this run, and its tracking gain.
-fn controller_table(options: &TrialsOptions) -> Result<(toml::Table, f64), TrialsError> {
-    let mut table = read_table(&options.controller_config)?;
-    let instance = format!("trials-{}-{}", std::process::id(), options.seed);
+/// The teacher demonstrates the task with `seed` into `demo`, in the options' world; a
+/// demonstration that fails the task's own check is refused.
+fn teach(
+    options: &TrialsOptions,
+    seed: u64,
+    table: &toml::Table,
+    demo: &Path,
+) -> Result<(), TrialsError> {
+    let scene = options.task.scene();
+    let (_, verdict) = match options.world {
+        WorldChoice::Sim => demonstrate_mounted(options.task, &scene, demo, seed, &options.mount)
+            .map_err(|source| TrialsError::Teach {
+                task: options.task.name(),
+                dir: demo.to_path_buf(),
+                source,
+            })?,
+        #[cfg(feature = "mujoco")]
+        WorldChoice::Mujoco => {
+            let instance = format!("{}-teach{seed}", instance_of(table));
+            super::mujoco::teacher::demonstrate(
+                options.task,
+                &scene,
+                demo,
+                seed,
+                &options.mount,
+                table,
+                &instance,
+            )?
+        }
+        #[cfg(not(feature = "mujoco"))]
+        WorldChoice::Mujoco => return Err(no_mujoco()),
+    };
+    if options.world == WorldChoice::Mujoco && !verdict.success {
+        return Err(TrialsError::Taught {
+            task: options.task.name(),
+            why: format!("the teacher's own demonstration failed the task's check: {}", verdict.detail),
+        });
+    }
+    Ok(())
+}
+
+/// The refusal of `--world mujoco` by a build without the MuJoCo world.
+#[cfg(not(feature = "mujoco"))]
+pub fn no_mujoco() -> TrialsError {
+    TrialsError::Options(
+        "--world mujoco needs perception_sidecar and rt_controller built with the `mujoco` feature: bash scripts/with_mujoco.sh cargo build --release --features mujoco",
+    )
+}
+
+/// The link instance a controller config names.
+fn instance_of(table: &toml::Table) -> String {
+    table
+        .get("link")
+        .and_then(|l| l.get("instance"))
+        .and_then(|i| i.as_str())
+        .unwrap_or("default")
+        .to_string()
+}
+
+/// The controller config at `config` made to serve `arm` on `clock` (the mock paced by the
+/// virtual clock or the wall clock) on link instance `instance`.
+pub fn serve_table(
+    config: &Path,
+    arm: ArmChoice,
+    clock: ClockChoice,
+    instance: &str,
+) -> Result<toml::Table, TrialsError> {
+    let mut table = read_table(config)?;
     set(&mut table, &["link"], "instance", instance.into());
-    let backend = match options.arm {
+    let backend = match arm {
         ArmChoice::Mock => "mock",
         ArmChoice::FakeFranka => "fake-franka",
     };
     set(&mut table, &["arm"], "backend", backend.into());
-    let pacing = match options.clock {
+    let pacing = match clock {
         ClockChoice::Virtual => "virtual",
         ClockChoice::Wall => "realtime",
     };
     set(&mut table, &["arm", "sim"], "pacing", pacing.into());
+    Ok(table)
+}
+
+/// The controller config for this run, and its tracking gain.
+fn controller_table(options: &TrialsOptions) -> Result<(toml::Table, f64), TrialsError> {
+    let instance = format!("trials-{}-{}", std::process::id(), options.seed);
+    let mut table = serve_table(&options.controller_config, options.arm, options.clock, &instance)?;
     if options.sequencer.update == Update::FullStep {
         set(&mut table, &["tracking"], "gain", 1.0.into());
     }
@@ -286,25 +365,33 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
             "--demos and --trials must be at least 1",
         ));
     }
+    if options.world == WorldChoice::Mujoco && options.rig == RigChoice::Live {
+        return Err(TrialsError::Options(
+            "--world mujoco runs on the simulated rig: drop --rig live",
+        ));
+    }
+    #[cfg(not(feature = "mujoco"))]
+    if options.world == WorldChoice::Mujoco {
+        return Err(no_mujoco());
+    }
+    if options.physics_seed.is_some() && options.world != WorldChoice::Mujoco {
+        return Err(TrialsError::Options(
+            "--physics-seed draws the MuJoCo world's physical parameters: add --world mujoco",
+        ));
+    }
     std::fs::create_dir_all(&options.out).map_err(|e| FileError::new(&options.out, e))?;
-    // 2. Start the controller and connect.
+    // 2. Start the controller and connect: osil-sim's trials share one; in the MuJoCo world
+    //    the physics is the controller's arm, and every trial brings up its own.
     let (table, gain) = controller_table(options)?;
     let max_age_ms = table
         .get("tracking")
         .and_then(|t| t.get("max_age_ms"))
         .and_then(|a| a.as_float().or_else(|| a.as_integer().map(|i| i as f64)))
         .unwrap_or(osil_shared::config::TrackingConfig::default().max_age_ms);
-    let role = Role::Serve {
-        profile: options.clock == ClockChoice::Wall,
-        echo: false,
+    let mut shared = match options.world {
+        WorldChoice::Sim => Some(start_controller(&table, &options.out, options.clock)?),
+        WorldChoice::Mujoco => None,
     };
-    let controller = ControllerProcess::start(&controller_binary()?, &table, &options.out, role)?;
-    let mut link = SidecarLink::connect(&controller.instance)?;
-    link.wait_for_controller(std::time::Duration::from_secs(20))
-        .map_err(|source| TrialsError::ControllerDown {
-            source,
-            log: controller.log_text(),
-        })?;
     // 3. Each demonstration taught, planned and tried, one after the other on the same
     //    controller; with several, one the planner refuses is a result, not an error.
     let bar = progress_bar(options);
@@ -312,15 +399,20 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
     let mut collected = Collected::default();
     for d in 0..options.demos {
         let seed = options.seed + d as u64;
-        let prepared = prepare(options, seed)
+        let prepared = prepare(options, seed, &table)
             .and_then(|(demo, plan)| Setup::new(&demo, &plan, options, max_age_ms));
         match prepared {
-            Ok(setup) => run_demo(seed, &setup, &mut link, options, &bar, &mut collected)?,
+            Ok(setup) => {
+                let link = shared.as_mut().map(|(_, link)| link);
+                let stage = Stage { link, table: &table };
+                run_demo(seed, &setup, stage, options, &bar, &mut collected)?
+            }
             Err(
                 e @ (TrialsError::Plan(_)
                 | TrialsError::Unworkable { .. }
                 | TrialsError::PlanDir(PlanDirError::Keyframe { .. })
                 | TrialsError::Teach { .. }
+                | TrialsError::Taught { .. }
                 | TrialsError::Truth(_)),
             ) if options.demos > 1 => {
                 bar.inc(options.trials as u64);
@@ -334,12 +426,14 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
     }
     bar.finish();
     // 4. Stop the controller; write the report and its figures.
-    drop(link);
-    let profile_dir = options.out.join("controller_profile");
-    let _ = controller.stop();
-    let correction_to_command_us = (options.clock == ClockChoice::Wall)
-        .then(|| read_correction_to_command(&profile_dir.join("latency.json")))
-        .flatten();
+    let correction_to_command_us = shared.and_then(|(controller, link)| {
+        drop(link);
+        let _ = controller.stop();
+        let profile = options.out.join("controller_profile").join("latency.json");
+        (options.clock == ClockChoice::Wall)
+            .then(|| read_correction_to_command(&profile))
+            .flatten()
+    });
     let wall_s = started.elapsed().as_secs_f64();
     let report = assemble(options, gain, &collected, correction_to_command_us, wall_s);
     let path = options.out.join("report.json");
@@ -349,18 +443,45 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
     Ok(report)
 }
 
+/// Starts the controller with `table` (its profile written on the wall clock) and connects.
+fn start_controller(
+    table: &toml::Table,
+    out: &Path,
+    clock: ClockChoice,
+) -> Result<(ControllerProcess, SidecarLink), TrialsError> {
+    let role = Role::Serve {
+        profile: clock == ClockChoice::Wall,
+        echo: false,
+    };
+    let controller = ControllerProcess::start(&controller_binary()?, table, out, role)?;
+    let mut link = SidecarLink::connect(&controller.instance)?;
+    link.wait_for_controller(std::time::Duration::from_secs(20))
+        .map_err(|source| TrialsError::ControllerDown {
+            source,
+            log: controller.log_text(),
+        })?;
+    Ok((controller, link))
+}
+
+/// Where a trial's controller comes from: the run's own (osil-sim's world), or one the
+/// trial starts from `table` over its own scene (the MuJoCo world).
+struct Stage<'a> {
+    link: Option<&'a mut SidecarLink>,
+    table: &'a toml::Table,
+}
+
 /// The trials on the demonstration taught with `seed` (planned into `setup`).
 fn run_demo(
     seed: u64,
     setup: &Setup,
-    link: &mut SidecarLink,
+    mut stage: Stage<'_>,
     options: &TrialsOptions,
     bar: &ProgressBar,
     collected: &mut Collected,
 ) -> Result<(), TrialsError> {
     for index in 0..options.trials {
         let first = collected.trials.is_empty();
-        let run = run_trial(index, seed, setup, link, options, first)?;
+        let run = run_trial(index, seed, setup, &mut stage, options, first)?;
         collected.iterations.extend(run.iterations);
         collected
             .camera_clock_error_us
@@ -399,15 +520,13 @@ fn run_trial(
     index: usize,
     demo_seed: u64,
     setup: &Setup,
-    link: &mut SidecarLink,
+    stage: &mut Stage<'_>,
     options: &TrialsOptions,
     trace: bool,
 ) -> Result<TrialRun, TrialsError> {
     let trial_seed = demo_seed.wrapping_mul(1_000).wrapping_add(index as u64);
     let mut rng = SmallRng::seed_from_u64(trial_seed);
     let world = trial_scene(options.task, &mut rng);
-    let state = link.latest_state().ok_or(RigError::NoState)?;
-    let camera = SimCamera::new(world, &state, trial_seed).mounted_at(options.mount.truth);
     let scorer = TrialScorer::new(setup.truths.clone());
     let trial = Trial {
         index,
@@ -415,6 +534,14 @@ fn run_trial(
         setup,
         options,
     };
+    let Some(link) = stage.link.as_deref_mut() else {
+        #[cfg(feature = "mujoco")]
+        return trial.in_mujoco(world, trial_seed, stage.table, scorer, trace);
+        #[cfg(not(feature = "mujoco"))]
+        return Err(no_mujoco());
+    };
+    let state = link.latest_state().ok_or(RigError::NoState)?;
+    let camera = SimCamera::new(world, &state, trial_seed).mounted_at(options.mount.truth);
     match options.rig {
         RigChoice::Sim => {
             let rig = match options.clock {
@@ -442,6 +569,50 @@ struct Trial<'a> {
 }
 
 impl Trial<'_> {
+    /// The trial in the MuJoCo world: `world` with its physical parameters drawn (or nominal),
+    /// brought up with a controller of its own from `table`, run on the simulated rig.
+    #[cfg(feature = "mujoco")]
+    fn in_mujoco(
+        self,
+        world: osil_sim::World,
+        trial_seed: u64,
+        table: &toml::Table,
+        scorer: TrialScorer,
+        trace: bool,
+    ) -> Result<TrialRun, TrialsError> {
+        use osil_mujoco::PhysicalParams;
+        let options = self.options;
+        let params = match options.physics_seed {
+            Some(seed) => PhysicalParams::drawn(&world, seed.wrapping_mul(1_000_003) ^ trial_seed),
+            None => PhysicalParams::nominal(&world),
+        };
+        let world = params.resize(&world);
+        let name = format!("s{}_{}", self.demo_seed, self.index);
+        let dir = options.out.join("trials").join(&name);
+        let instance = format!("{}-{name}", instance_of(table));
+        let stage = super::mujoco::stage::bring_up(
+            table,
+            &dir,
+            &instance,
+            &world,
+            &params,
+            trial_seed,
+            &options.mount.truth,
+        )?;
+        let (controller, mut link) = (stage.controller, stage.link);
+        let state = link.latest_state().ok_or(RigError::NoState)?;
+        let rig = match options.clock {
+            ClockChoice::Virtual => SimRig::on_virtual_clock(stage.camera, state, options.latency),
+            ClockChoice::Wall => SimRig::on_wall_clock(stage.camera, state),
+        }
+        .calibrated(options.mount.calibration);
+        let mut run = self.run(Judged::new(rig, scorer, trace), &mut link)?;
+        drop(link);
+        let _ = controller.stop();
+        run.report.physics = Some(serde_json::to_value(&params).expect("parameters serialise"));
+        Ok(run)
+    }
+
     /// The arm sent home, the plan run on `rig`, the world judged by the task's check and the
     /// alignments by the truth.
     fn run<R: Rig + SimWorld>(
@@ -493,6 +664,7 @@ impl Trial<'_> {
             time_s: (rig.now_ns() - t0) as f64 / 1e9,
             wall_s: wall.elapsed().as_secs_f64(),
             log,
+            physics: None,
         };
         Ok(TrialRun {
             report: trial,
@@ -524,12 +696,18 @@ impl Trial<'_> {
         let sequencer = trial_sequencer(options, self.index, &setup.home.pose);
         let localizer = setup.localizer.as_ref();
         let outcomes = run_plan(&setup.plan, rig, link, &sequencer, localizer, log)?;
+        // The world left alone until what was released comes to rest, then judged.
+        let settle_s = rig.rig().sim_camera().settle_s();
+        if settle_s > 0.0 {
+            rig.advance(link, (settle_s * 1e9) as u64)?;
+        }
         let camera = rig.rig().sim_camera();
-        let verdict = options.task.check(camera.world(), camera.physics());
+        let verdict = options.task.check(camera.world(), camera.facts());
         let complete = outcomes.len() == setup.plan.plan.subtasks.len()
             && outcomes.iter().all(|o| o.failure.is_none());
+        let physical = camera.physical_failure();
         Ok(Ran {
-            failure: trial_failure(&outcomes, verdict.success),
+            failure: trial_failure(&outcomes, verdict.success, physical),
             success: complete && verdict.success,
             verdict: verdict.detail,
             outcomes,
@@ -572,9 +750,14 @@ fn trial_sequencer(
     }
 }
 
-/// Why a trial failed, by name: its first failed subtask and the failure's kind, or
-/// `task-check` when the subtasks finished but the task's check did not pass.
-fn trial_failure(outcomes: &[SubtaskOutcome], checked: bool) -> Option<String> {
+/// Why a trial failed, by name: its first failed subtask and the failure's kind, or — when
+/// the subtasks finished but the task's check did not pass — the first thing that went
+/// physically wrong (`physical`: `object-dropped: green_block`, …), else `task-check`.
+fn trial_failure(
+    outcomes: &[SubtaskOutcome],
+    checked: bool,
+    physical: Option<String>,
+) -> Option<String> {
     outcomes
         .iter()
         .find_map(|o| {
@@ -582,7 +765,7 @@ fn trial_failure(outcomes: &[SubtaskOutcome], checked: bool) -> Option<String> {
                 .as_ref()
                 .map(|f| format!("{}: {}", o.name, f.name()))
         })
-        .or_else(|| (!checked).then(|| "task-check".to_string()))
+        .or_else(|| (!checked).then(|| physical.unwrap_or_else(|| "task-check".to_string())))
 }
 
 /// Opens the gripper and moves to the demo's start pose. A reflex on the way is returned (its

@@ -152,6 +152,9 @@ fn execute(
     if !rig.approve(&motion)?.goes() {
         return Ok(Some(Failure::Declined(motion.to_string())));
     }
+    if let Some(f) = hand_as_at_keyframe(k, replay, rig, link)? {
+        return Ok(Some(f));
+    }
     let seq = link.replay(k as u32, &samples)?;
     let timeout_ns = ((3.0 * duration_s + REPLAY_SLACK_S) * 1e9) as u64;
     if let Err(f) = await_command(rig, link, seq, &[Phase::Done], timeout_ns)? {
@@ -159,6 +162,33 @@ fn execute(
     }
     let state = rig.advance(link, STEP_NS)?;
     Ok(grasp_failure(replay, state.gripper_width_m).map(Failure::GraspFailed))
+}
+
+/// How far the hand's opening may lie from the demo's at the keyframe before the hand is
+/// set to it for the execution (m): holding the same object a little wider is the same grip.
+const KEYFRAME_OPENING_M: f64 = 0.01;
+
+/// Sets the hand to the opening the demo's hand had at the keyframe — the replay moves the
+/// fingers only where the demo's moved — when it differs (a person closed the fingers to
+/// press a button while aligning; the arm aligned with them open); returns why that failed.
+fn hand_as_at_keyframe(
+    k: usize,
+    replay: &[ReplaySample],
+    rig: &mut dyn Rig,
+    link: &mut SidecarLink,
+) -> Result<Option<Failure>, RigError> {
+    let (Some(first), Some(state)) = (replay.first(), link.latest_state()) else {
+        return Ok(None);
+    };
+    let width = first.gripper_width_m;
+    if (state.gripper_width_m - width).abs() <= KEYFRAME_OPENING_M {
+        return Ok(None);
+    }
+    let seq = link.gripper(k as u32, width, false)?;
+    let timeout_ns = (REPLAY_SLACK_S * 1e9) as u64;
+    Ok(await_command(rig, link, seq, &[Phase::Done], timeout_ns)?
+        .err()
+        .map(|f| controller_failure("the hand's opening at the keyframe", f)))
 }
 
 /// What executing subtask `k` (`name`, its `replay` taking `duration_s`) moves.

@@ -3,6 +3,7 @@
 //! end to end on a machine with no robot.
 
 use osil_fake_robot::fci::FakeFranka;
+use osil_fake_robot::panda::SimPanda;
 use osil_shared::config::{ControllerConfig, FrankaConfig, RealtimePolicy};
 
 use super::{ArmError, BuiltArm, InProcessRobot};
@@ -13,11 +14,11 @@ impl InProcessRobot for FakeFranka {
     }
 }
 
-/// Starts the fake Franka on `[arm.fake_franka] bind` and connects the configured client to it
-/// (the arm and the Hand).
-pub fn connect(config: &ControllerConfig) -> Result<BuiltArm, ArmError> {
+/// Starts the fake Franka on `[arm.fake_franka] bind` around `sim` and connects the
+/// configured client to it (the arm and the Hand).
+pub fn connect(config: &ControllerConfig, sim: SimPanda) -> Result<BuiltArm, ArmError> {
     let fake_cfg = &config.arm.fake_franka;
-    let fake = FakeFranka::start_with(fake_cfg, &config.arm.sim).map_err(|e| {
+    let fake = FakeFranka::serving(fake_cfg, sim).map_err(|e| {
         ArmError::Connection(format!(
             "starting the fake Franka on {}:1337: {e}",
             fake_cfg.bind

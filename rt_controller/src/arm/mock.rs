@@ -9,7 +9,7 @@ use osil_fake_robot::hand::SimGripper;
 use osil_fake_robot::panda::SimPanda;
 use osil_shared::config::{Pacing, SimArmConfig};
 
-use super::gripper::{Gripper, GripperLink, GRIPPER_SPEED_M_S};
+use super::gripper::{Gripper, GripperLink, GRASP_FORCE_N, GRIPPER_SPEED_M_S};
 use super::{Arm, ArmError, ArmState, CycleHandler, CycleOutput};
 use crate::motion::generator::MAX_CATCH_UP_CYCLES;
 use crate::profile::{CycleRecorder, CycleSample};
@@ -31,31 +31,28 @@ pub struct MockArm {
 impl MockArm {
     /// A mock arm from the `[arm.sim]` settings.
     pub fn new(config: &SimArmConfig) -> Self {
-        let sim = SimPanda::new(config);
+        Self::around(SimPanda::new(config), config, &Clock::Monotonic)
+    }
+
+    /// A mock arm on the virtual clock `clock` (`pacing = "virtual"`).
+    pub fn on_virtual_clock(config: &SimArmConfig, clock: Arc<VirtualClock>) -> Self {
+        Self::around(SimPanda::new(config), config, &Clock::Virtual(clock))
+    }
+
+    /// The mock arm driving `sim` (at Cartesian level, with its joints, or in a physics
+    /// plant) on `clock`, paced by `config.pacing` on the wall clock.
+    pub fn around(sim: SimPanda, config: &SimArmConfig, clock: &Clock) -> Self {
         let gripper: Box<dyn Gripper> =
             Box::new(MockGripper::new(sim.gripper(), Duration::from_secs(10)));
         Self {
             sim,
             pacing: config.pacing,
             gripper: Some(gripper),
-            clock: None,
+            clock: match clock {
+                Clock::Virtual(v) => Some(v.clone()),
+                Clock::Monotonic => None,
+            },
             gripper_link: None,
-        }
-    }
-
-    /// A mock arm on the virtual clock `clock` (`pacing = "virtual"`).
-    pub fn on_virtual_clock(config: &SimArmConfig, clock: Arc<VirtualClock>) -> Self {
-        Self {
-            clock: Some(clock),
-            ..Self::new(config)
-        }
-    }
-
-    /// A mock arm on `clock`: the virtual one, or the wall clock paced by `config.pacing`.
-    pub fn on(config: &SimArmConfig, clock: &Clock) -> Self {
-        match clock {
-            Clock::Virtual(v) => Self::on_virtual_clock(config, v.clone()),
-            Clock::Monotonic => Self::new(config),
         }
     }
 
@@ -73,7 +70,11 @@ impl MockArm {
     /// on the hand and reports its width (wait-free).
     fn serve_gripper(link: &GripperLink, hand: &SimGripper) {
         if let Some(request) = link.next_request() {
-            hand.command(request.width_m, GRIPPER_SPEED_M_S);
+            if request.grasp {
+                hand.grasp(request.width_m, GRIPPER_SPEED_M_S, GRASP_FORCE_N);
+            } else {
+                hand.command(request.width_m, GRIPPER_SPEED_M_S);
+            }
         }
         link.report_from_cycle(hand.width_m(), hand.is_idle());
     }
@@ -236,9 +237,11 @@ impl Gripper for MockGripper {
         self.wait()
     }
 
-    fn grasp(&mut self, width_m: f64, speed_m_s: f64, _force_n: f64) -> Result<bool, ArmError> {
-        // No objects in the bare mock: the fingers close to the requested width.
-        self.move_to(width_m, speed_m_s)?;
+    fn grasp(&mut self, width_m: f64, speed_m_s: f64, force_n: f64) -> Result<bool, ArmError> {
+        // The bare mock has no objects (the fingers close to the requested width); under a
+        // physics plant they squeeze what stops them.
+        self.hand.grasp(width_m, speed_m_s, force_n);
+        self.wait()?;
         Ok(true)
     }
 

@@ -130,6 +130,32 @@ pub struct BuiltArm {
     pub robot: Option<Box<dyn InProcessRobot>>,
 }
 
+/// The simulated Panda of `[arm.sim]`: in MuJoCo's physics when `[arm.sim.mujoco]` names a
+/// scene (its world's state published on the link's instance), else with its own lag — with
+/// its joints (`joints`, the fake Franka's) or at Cartesian level (the mock arm's).
+#[cfg(feature = "sim")]
+pub fn simulated_panda(
+    config: &ControllerConfig,
+    joints: bool,
+) -> Result<osil_fake_robot::panda::SimPanda, ArmError> {
+    use osil_fake_robot::panda::SimPanda;
+    let sim = &config.arm.sim;
+    match &sim.mujoco {
+        None if joints => Ok(SimPanda::with_joints(sim)),
+        None => Ok(SimPanda::new(sim)),
+        #[cfg(feature = "mujoco")]
+        Some(mujoco) => {
+            let plant = osil_mujoco::MujocoPlant::load(mujoco, Some(&config.link.instance))
+                .map_err(|e| ArmError::Config(format!("[arm.sim.mujoco]: {e}")))?;
+            Ok(SimPanda::with_plant(sim, Box::new(plant)))
+        }
+        #[cfg(not(feature = "mujoco"))]
+        Some(_) => Err(ArmError::Config(
+            "[arm.sim.mujoco] needs rt_controller built with the `mujoco` feature (cargo build --features mujoco, through scripts/with_mujoco.sh)".into(),
+        )),
+    }
+}
+
 /// Connects to a Franka at `config.address` through `client` (`name` for reports).
 pub fn connect_franka(
     client: FrankaClient,
@@ -157,11 +183,15 @@ pub fn build(config: &ControllerConfig, clock: &Clock) -> Result<BuiltArm, ArmEr
         }
         #[cfg(feature = "sim")]
         Backend::Mock => Ok(BuiltArm {
-            arm: Box::new(mock::MockArm::on(&config.arm.sim, clock)),
+            arm: Box::new(mock::MockArm::around(
+                simulated_panda(config, false)?,
+                &config.arm.sim,
+                clock,
+            )),
             robot: None,
         }),
         #[cfg(feature = "sim")]
-        Backend::FakeFranka => fake::connect(config),
+        Backend::FakeFranka => fake::connect(config, simulated_panda(config, true)?),
         #[cfg(not(feature = "sim"))]
         backend @ (Backend::Mock | Backend::FakeFranka) => {
             let _ = clock;

@@ -442,6 +442,33 @@ pub struct ClockGrant {
     pub until_ns: u64,
 }
 
+/// Joint positions and velocities a [`WorldSnapshot`] carries at most.
+pub const WORLD_STATE_LEN: usize = 64;
+
+/// The MuJoCo world's state after a physics cycle (`sim/world`, controller → sidecar, in
+/// simulation only): everything the world's physics moved, so the sidecar's copy of the model
+/// renders and judges the same scene the robot pushes against.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("osil::WorldSnapshot")]
+#[repr(C)]
+pub struct WorldSnapshot {
+    /// Sender's counter.
+    pub seq: u64,
+    /// The arm's clock (s) at the end of the cycle: the robot state of the same `arm_time_s`
+    /// shows the arm as this snapshot does.
+    pub arm_time_s: f64,
+    /// Valid entries of `qpos`.
+    pub nq: u32,
+    /// Valid entries of `qvel`.
+    pub nv: u32,
+    /// MuJoCo's `qpos` (the first `nq`).
+    pub qpos: [f64; WORLD_STATE_LEN],
+    /// MuJoCo's `qvel` (the first `nv`).
+    pub qvel: [f64; WORLD_STATE_LEN],
+    /// The smudge's cells wiped away so far (bit k: cell k).
+    pub erased: u64,
+}
+
 /// A transport-benchmark probe (`echo/ping` out, `echo/pong` back).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("osil::Probe")]

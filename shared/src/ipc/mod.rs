@@ -73,6 +73,9 @@ pub const CONTROLLER_HEARTBEAT: Topic<Heartbeat> = Topic::new("heartbeat/control
 pub const SIDECAR_HEARTBEAT: Topic<Heartbeat> = Topic::new("heartbeat/sidecar", 4, 0);
 /// Sidecar → controller on the virtual clock: how far the arm may run. The newest counts.
 pub const CLOCK_GRANT: Topic<ClockGrant> = Topic::new("sim/clock", 8, 0);
+/// Controller → sidecar in the MuJoCo world: the physics' state after every cycle. The
+/// sidecar reads the newest; a buffer of a few cycles covers a slow reader's gap.
+pub const WORLD_STATE: Topic<WorldSnapshot> = Topic::new("sim/world", 16, 1);
 /// A wake-up call without payload (an iceoryx2 event service): whoever waits for what a
 /// topic brings blocks on its signal instead of polling, and wakes as soon as it is sent.
 /// Notifications sent while nobody waits are kept (coalesced) until the next wait.

@@ -1,7 +1,9 @@
 //! The command line's words for the library's choices (clap stays out of the library).
 
 use osil_sim::Task;
-use perception_sidecar::eval::options::{ArmChoice, ClockChoice, PlannerChoice, RigChoice};
+use perception_sidecar::eval::options::{
+    ArmChoice, ClockChoice, PlannerChoice, RigChoice, WorldChoice,
+};
 
 /// `--task NAME`.
 pub fn task_named(name: &str) -> anyhow::Result<Task> {
@@ -73,6 +75,25 @@ pub enum RigArg {
     /// The live rig a real arm runs on (wall clock), the simulated camera behind it: frames
     /// with exposure times, paired with the pose at their exposure.
     Live,
+}
+
+/// `--world`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum WorldArg {
+    /// osil-sim's own world: kinematic, nothing pushes back.
+    Sim,
+    /// MuJoCo's contact physics with MuJoCo Menagerie's Panda (a build with the `mujoco`
+    /// feature).
+    Mujoco,
+}
+
+impl From<WorldArg> for WorldChoice {
+    fn from(w: WorldArg) -> Self {
+        match w {
+            WorldArg::Sim => WorldChoice::Sim,
+            WorldArg::Mujoco => WorldChoice::Mujoco,
+        }
+    }
 }
 
 impl From<RigArg> for RigChoice {

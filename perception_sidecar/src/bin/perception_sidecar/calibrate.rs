@@ -173,6 +173,7 @@ fn sim_start(
     name: &str,
     nominal: &nalgebra::Isometry3<f64>,
 ) -> anyhow::Result<nalgebra::Isometry3<f64>> {
+    use osil_sim::SimulatedCamera;
     let world = camera.world();
     let body = world.body_index(name).with_context(|| {
         let names: Vec<_> = world.bodies.iter().map(|b| b.name.as_str()).collect();

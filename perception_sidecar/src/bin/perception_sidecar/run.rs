@@ -543,7 +543,7 @@ mod sim {
             return None;
         }
         let camera = rig.sim_camera();
-        let verdict = task.check(camera.world(), camera.physics());
+        let verdict = task.check(camera.world(), camera.facts());
         Some((verdict.success, verdict.detail))
     }
 }

@@ -5,11 +5,13 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use osil_shared::demo::HandEyeFile;
 use osil_sim::teacher::Mount;
-use perception_sidecar::eval::options::{ArmChoice, ClockChoice, RigChoice, TrialsOptions};
+use perception_sidecar::eval::options::{
+    ArmChoice, ClockChoice, RigChoice, TrialsOptions, WorldChoice,
+};
 use perception_sidecar::eval::report::Report;
 use perception_sidecar::eval::trials::run_trials;
 
-use crate::args::{task_named, ArmArg, ClockArg, PlannerArg, RigArg};
+use crate::args::{task_named, ArmArg, ClockArg, PlannerArg, RigArg, WorldArg};
 use crate::run::SequencerArgs;
 use crate::sim_camera::hand_eye_or_nominal;
 
@@ -46,8 +48,17 @@ pub struct TrialsArgs {
     /// simulated camera behind it; wall clock).
     #[arg(long, value_enum, default_value_t = RigArg::Sim)]
     rig: RigArg,
-    /// The controller config to start from (default config/mock.toml or
-    /// config/fake-franka.toml).
+    /// sim (osil-sim's kinematic world) or mujoco (MuJoCo's contact physics, the Menagerie
+    /// Panda driven by the controller's arm: a build with the `mujoco` feature).
+    #[arg(long, value_enum, default_value_t = WorldArg::Sim)]
+    world: WorldArg,
+    /// Draw each trial's physical parameters (friction, masses, object sizes, the button's
+    /// spring) from this seed, within the ranges of osil_mujoco::physics (the MuJoCo world;
+    /// the nominal ones otherwise).
+    #[arg(long, value_name = "S")]
+    physics_seed: Option<u64>,
+    /// The controller config to start from (default config/mock.toml, config/mujoco.toml in
+    /// the MuJoCo world, or config/fake-franka.toml).
     #[arg(long)]
     config: Option<PathBuf>,
     /// Mount the simulated camera on the hand at this true `T_ee_cam` (`hand_eye.json`, or a
@@ -78,10 +89,12 @@ pub fn trials(args: &TrialsArgs) -> anyhow::Result<bool> {
         },
         ClockChoice::from,
     );
+    let world = WorldChoice::from(args.world);
     let controller_config = args.config.clone().unwrap_or_else(|| {
-        PathBuf::from(match arm {
-            ArmChoice::Mock => "config/mock.toml",
-            ArmChoice::FakeFranka => "config/fake-franka.toml",
+        PathBuf::from(match (arm, world) {
+            (ArmChoice::Mock, WorldChoice::Sim) => "config/mock.toml",
+            (ArmChoice::Mock, WorldChoice::Mujoco) => "config/mujoco.toml",
+            (ArmChoice::FakeFranka, _) => "config/fake-franka.toml",
         })
     });
     let options = TrialsOptions {
@@ -92,6 +105,8 @@ pub fn trials(args: &TrialsArgs) -> anyhow::Result<bool> {
         planner: args.planner.into(),
         clock,
         rig,
+        world,
+        physics_seed: args.physics_seed,
         seed: args.seed,
         out: args.out.clone(),
         controller_config,
