@@ -149,8 +149,11 @@ impl SimGripper {
         }
     }
 
-    /// The opening a plant's fingers measured this cycle (from then on the one reported).
+    /// The opening a plant's fingers measured this cycle (from then on the one reported),
+    /// within the Hand's range: a physics engine's soft limits and contacts let the fingers
+    /// pass them by micrometres, which the Hand never reports.
     pub fn measure(&self, width_m: f64) {
+        let width_m = width_m.clamp(0.0, self.max_width_m);
         let before = self.width_m();
         self.measured.store(true, Ordering::Relaxed);
         Self::store(&self.change_bits, (width_m - before).abs());

@@ -422,7 +422,7 @@ impl SimPanda {
             // As the robot's log says why it stopped (a rare event, off the client's path).
             let p = pose.translation.vector;
             tracing::warn!(
-                "fake Franka: the command at [{:.4}, {:.4}, {:.4}] m has no joint solution \
+                "simulated Panda: the command at [{:.4}, {:.4}, {:.4}] m has no joint solution \
                  from q = {:.3?}: {e}",
                 p.x,
                 p.y,

@@ -69,13 +69,21 @@ impl ViewTruth {
 impl MujocoCamera {
     /// The camera of the scene at `scene_path` (written from `world`), following the world's
     /// state on `instance`'s link; sensor noise from `seed`.
-    pub fn open(scene_path: &std::path::Path, world: World, instance: &str, seed: u64) -> Result<Self, MujocoError> {
+    pub fn open(
+        scene_path: &std::path::Path,
+        world: World,
+        instance: &str,
+        seed: u64,
+    ) -> Result<Self, MujocoError> {
         let scene = SceneModel::load(scene_path)?;
         let camera = CameraIntrinsics::d435_640x480();
         let mut scene = scene;
         let renderer = WristRenderer::new(&mut scene.data, &scene.index, &camera)?;
-        let link = Link::open(instance, "osil-mujoco-camera").map_err(|e| MujocoError::Link(e.to_string()))?;
-        let subscriber = link.subscriber(&WORLD_STATE).map_err(|e| MujocoError::Link(e.to_string()))?;
+        let link = Link::open(instance, "osil-mujoco-camera")
+            .map_err(|e| MujocoError::Link(e.to_string()))?;
+        let subscriber = link
+            .subscriber(&WORLD_STATE)
+            .map_err(|e| MujocoError::Link(e.to_string()))?;
         let smudge = world
             .bodies
             .iter()
@@ -145,7 +153,8 @@ impl MujocoCamera {
                 .collect();
         }
         let hand = self.t_world_o * tcp_pose(data, index);
-        self.facts.observe(data, index, &self.world, &hand, s.erased);
+        self.facts
+            .observe(data, index, &self.world, &hand, s.erased);
         self.latest = Some(*s);
         Ok(())
     }
@@ -156,7 +165,10 @@ impl MujocoCamera {
         let start = Instant::now();
         loop {
             self.drain()?;
-            if self.latest.is_some_and(|s| s.arm_time_s >= arm_time_s - 1e-9) {
+            if self
+                .latest
+                .is_some_and(|s| s.arm_time_s >= arm_time_s - 1e-9)
+            {
                 return Ok(());
             }
             if start.elapsed() > SNAPSHOT_WAIT {
@@ -223,7 +235,8 @@ impl FrameSource for MujocoCamera {
     /// Renders the world in its newest state, exposed at that state's time on the
     /// controller's clock.
     fn capture(&mut self, state: &RobotState) -> Result<Option<TimedFrame>, CaptureError> {
-        self.catch_up(state.arm_time_s).map_err(|e| self.device_error(e))?;
+        self.catch_up(state.arm_time_s)
+            .map_err(|e| self.device_error(e))?;
         let (frame, _) = self.expose().map_err(|e| self.device_error(e))?;
         let ahead_s = self.latest.map_or(0.0, |s| s.arm_time_s - state.arm_time_s);
         Ok(Some(TimedFrame {

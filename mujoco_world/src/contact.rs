@@ -9,7 +9,9 @@ use crate::model::{SceneData, SceneIndex};
 /// One contact's force on each of its two geoms' bodies, in the scene frame: (body of geom 1,
 /// body of geom 2, the force on body 2, the contact point). MuJoCo's contact force acts on
 /// geom 2 along the normal from geom 1; body 1 feels its opposite.
-fn contact_forces(data: &SceneData) -> impl Iterator<Item = (usize, usize, Vector3<f64>, Point3<f64>)> + '_ {
+fn contact_forces(
+    data: &SceneData,
+) -> impl Iterator<Item = (usize, usize, Vector3<f64>, Point3<f64>)> + '_ {
     let model = data.model();
     data.contact().iter().enumerate().map(move |(i, c)| {
         let f = data.contact_force(i);
@@ -44,6 +46,7 @@ pub fn robot_wrench(data: &SceneData, index: &SceneIndex, tcp: &Point3<f64>) -> 
 /// The normal force with which each finger presses on each object it touches: per object (in
 /// the index's order), the left and the right finger's (N, 0 where it does not touch).
 pub fn finger_forces(data: &SceneData, index: &SceneIndex) -> Vec<[f64; 2]> {
+    let model = data.model();
     let mut out = vec![[0.0; 2]; index.objects.len()];
     for (b1, b2, on_2, _) in contact_forces(data) {
         for (finger_side, finger) in index.finger_bodies.iter().enumerate() {
@@ -54,7 +57,8 @@ pub fn finger_forces(data: &SceneData, index: &SceneIndex) -> Vec<[f64; 2]> {
             } else {
                 continue;
             };
-            if let Some(k) = index.objects.iter().position(|o| o.body == other) {
+            let root = model.body_rootid()[other] as usize;
+            if let Some(k) = index.objects.iter().position(|o| o.body == root) {
                 out[k][finger_side] += on_2.norm();
             }
         }
@@ -70,8 +74,12 @@ pub fn table_force(data: &SceneData, index: &SceneIndex, body: usize) -> f64 {
         .enumerate()
         .filter(|(_, c)| {
             let (g1, g2) = (c.geom1 as usize, c.geom2 as usize);
-            let bodies = [model.geom_bodyid()[g1] as usize, model.geom_bodyid()[g2] as usize];
-            (g1 == index.table || g2 == index.table) && bodies.contains(&body)
+            let bodies = [
+                model.geom_bodyid()[g1] as usize,
+                model.geom_bodyid()[g2] as usize,
+            ];
+            let roots = bodies.map(|b| model.body_rootid()[b] as usize);
+            (g1 == index.table || g2 == index.table) && roots.contains(&body)
         })
         .map(|(i, _)| data.contact_force(i)[0].abs())
         .sum()

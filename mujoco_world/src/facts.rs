@@ -15,6 +15,9 @@ use crate::model::{SceneData, SceneIndex};
 const SLIP_M: f64 = 0.01;
 /// See [`SLIP_M`] (rad).
 const SLIP_RAD: f64 = 0.26;
+/// How fast the fingers open when they let go of what they hold (m/s): an object lost while
+/// they open slower than this was dropped.
+const RELEASING_M_S: f64 = 0.005;
 /// How far an object not held may move from where it rested before it counts as pushed (m).
 const PUSHED_M: f64 = 0.02;
 /// Tilt from upright past which an object counts as knocked over (rad).
@@ -168,7 +171,13 @@ impl WorldFacts {
     }
 
     /// Grasps, slips and drops: an object is held while both fingers touch it.
-    fn observe_grasp(&mut self, data: &SceneData, index: &SceneIndex, world: &World, hand: &Isometry3<f64>) {
+    fn observe_grasp(
+        &mut self,
+        data: &SceneData,
+        index: &SceneIndex,
+        world: &World,
+        hand: &Isometry3<f64>,
+    ) {
         let forces = finger_forces(data, index);
         let touching = |t: &Tracked| forces[t.object].iter().all(|&f| f > 0.0);
         let now = self.objects.iter().position(touching);
@@ -190,13 +199,9 @@ impl WorldFacts {
                 }
             }
             (Some((t, _)), _) => {
-                // Let go: dropped if the fingers had not opened past the object.
-                let opening: f64 = index.finger_qpos.iter().map(|&a| data.qpos()[a]).sum();
-                let body = &world.bodies[self.objects[t].world];
-                let width = (0..3)
-                    .map(|axis| osil_sim::physics::grasp_width(world, self.objects[t].world, &Vector3::ith(axis, 1.0)))
-                    .fold(f64::INFINITY, f64::min);
-                if opening < width - 0.002 && body.pose.translation.z > 0.0 {
+                // Let go: dropped unless the fingers were opening.
+                let opening_m_s: f64 = index.finger_dof.iter().map(|&d| data.qvel()[d]).sum();
+                if opening_m_s < RELEASING_M_S {
                     self.events.push(Event::Dropped { body: name(t) });
                 }
                 self.objects[t].still = 0;
@@ -233,7 +238,9 @@ impl WorldFacts {
                 }
                 continue;
             };
-            let moved = (body.pose.translation.vector - rest.translation.vector).xy().norm();
+            let moved = (body.pose.translation.vector - rest.translation.vector)
+                .xy()
+                .norm();
             if !tracked.pushed && moved > PUSHED_M && tracked.still > 0 {
                 tracked.pushed = true;
                 self.events.push(Event::Pushed {

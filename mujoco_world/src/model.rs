@@ -12,10 +12,18 @@ use crate::library::check_library;
 use crate::scene::{BUTTON_JOINT, CAMERA, CAMERA_BODY, SMUDGE_CELL, TABLE_GEOM};
 
 /// The Panda's seven arm joints in the Menagerie model.
-const ARM_JOINTS: [&str; 7] = ["joint1", "joint2", "joint3", "joint4", "joint5", "joint6", "joint7"];
+const ARM_JOINTS: [&str; 7] = [
+    "joint1", "joint2", "joint3", "joint4", "joint5", "joint6", "joint7",
+];
 /// The arm's position actuators, joint by joint.
 const ARM_ACTUATORS: [&str; 7] = [
-    "actuator1", "actuator2", "actuator3", "actuator4", "actuator5", "actuator6", "actuator7",
+    "actuator1",
+    "actuator2",
+    "actuator3",
+    "actuator4",
+    "actuator5",
+    "actuator6",
+    "actuator7",
 ];
 /// The Hand's actuator (on the tendon that splits its force between the fingers).
 const HAND_ACTUATOR: &str = "actuator8";
@@ -30,6 +38,10 @@ pub const FINGERTIPS_BELOW_TCP_M: f64 = 0.008;
 /// Room each open Menagerie finger needs beside an object to come down around it (m): the
 /// Hand opens 80 mm between its pads, and an approach lands a few millimetres off.
 pub const FINGER_CLEARANCE_M: f64 = 0.006;
+
+/// How far below the table a person drives the eraser's bottom while wiping (m): its felt
+/// ([`crate::scene`]'s soft tool contact) gives a few newtons for it.
+pub const WIPE_PRESS_M: f64 = 0.003;
 
 /// An object of the scene: a body on a free joint.
 #[derive(Debug, Clone, PartialEq)]
@@ -57,6 +69,8 @@ pub struct SceneIndex {
     pub hand_actuator: usize,
     /// The two fingers' position addresses.
     pub finger_qpos: [usize; 2],
+    /// The two fingers' velocity addresses.
+    pub finger_dof: [usize; 2],
     /// The two finger bodies.
     pub finger_bodies: [usize; 2],
     /// The Panda's root body (`link0`): every body under it is the robot.
@@ -141,7 +155,9 @@ impl SceneIndex {
             .filter(|&j| model.jnt_type()[j] == MjtJoint::mjJNT_FREE)
             .map(|j| {
                 let b = model.jnt_bodyid()[j] as usize;
-                let name = model.id_to_name(MjtObjBase::mjOBJ_BODY, b).unwrap_or_default();
+                let name = model
+                    .id_to_name(MjtObjBase::mjOBJ_BODY, b)
+                    .unwrap_or_default();
                 ObjectIndex {
                     name: name.to_string(),
                     body: b,
@@ -166,6 +182,7 @@ impl SceneIndex {
             arm_actuators,
             hand_actuator: actuator(HAND_ACTUATOR)?,
             finger_qpos: [qposadr(fingers[0]), qposadr(fingers[1])],
+            finger_dof: [dofadr(fingers[0]), dofadr(fingers[1])],
             finger_bodies: [body("left_finger")?, body("right_finger")?],
             robot_root: body("link0")?,
             hand: body("hand")?,
@@ -182,9 +199,11 @@ impl SceneIndex {
         body != 0 && model.body_rootid()[body] as usize == self.robot_root
     }
 
-    /// The object whose scene body is `body`.
-    pub fn object_of(&self, body: usize) -> Option<&ObjectIndex> {
-        self.objects.iter().find(|o| o.body == body)
+    /// The object scene body `body` belongs to (itself, or a part of it on a joint of its
+    /// own: a soft object's pad).
+    pub fn object_of(&self, model: &MjModel, body: usize) -> Option<&ObjectIndex> {
+        let root = model.body_rootid()[body] as usize;
+        self.objects.iter().find(|o| o.body == root)
     }
 
     /// The object called `name`.

@@ -34,6 +34,8 @@ pub struct BodyPhysics {
     pub size_factor: f64,
     /// Its surfaces' sliding friction.
     pub friction: f64,
+    /// The spring of a soft pad under it (N/m: the eraser's felt); None for a hard body.
+    pub pad_stiffness_n_m: Option<f64>,
 }
 
 /// A scene's physical parameters, as report.json records them.
@@ -45,6 +47,14 @@ pub struct PhysicalParams {
     pub bodies: Vec<BodyPhysics>,
     /// The button's spring (N/m).
     pub button_stiffness_n_m: f64,
+}
+
+/// The eraser's felt: a few newtons for millimetres pressed (N/m).
+pub const FELT_STIFFNESS_N_M: f64 = 1500.0;
+
+/// The spring of a task body's soft pad (N/m), by what it is.
+fn nominal_stiffness_n_m(name: &str) -> Option<f64> {
+    name.contains("eraser").then_some(FELT_STIFFNESS_N_M)
 }
 
 /// The nominal mass of a task body (kg), by what it is: a 5 cm wooden block, a strawberry, a
@@ -97,10 +107,12 @@ impl PhysicalParams {
             .filter(|b| is_object(b))
             .map(|b| BodyPhysics {
                 name: b.name.clone(),
-                mass_kg: nominal_mass_kg(&b.name)
-                    .unwrap_or_else(|| 700.0 * b.parts.iter().map(|p| volume(&p.shape)).sum::<f64>()),
+                mass_kg: nominal_mass_kg(&b.name).unwrap_or_else(|| {
+                    700.0 * b.parts.iter().map(|p| volume(&p.shape)).sum::<f64>()
+                }),
                 size_factor: 1.0,
                 friction: NOMINAL_FRICTION,
+                pad_stiffness_n_m: nominal_stiffness_n_m(&b.name),
             })
             .collect();
         Self {
@@ -150,7 +162,9 @@ fn bottom(body: &Body) -> f64 {
         .iter()
         .map(|p| {
             let pose = body.pose * p.offset;
-            pose.translation.z - p.shape.half_extent_along(&(pose.rotation.inverse() * Vector3::z()))
+            pose.translation.z
+                - p.shape
+                    .half_extent_along(&(pose.rotation.inverse() * Vector3::z()))
         })
         .fold(f64::INFINITY, f64::min)
 }
@@ -201,7 +215,10 @@ mod tests {
     #[test]
     fn draws_stay_in_their_ranges_and_differ_by_seed() {
         let world = Task::Tea.scene();
-        let (a, b) = (PhysicalParams::drawn(&world, 1), PhysicalParams::drawn(&world, 2));
+        let (a, b) = (
+            PhysicalParams::drawn(&world, 1),
+            PhysicalParams::drawn(&world, 2),
+        );
         assert_ne!(a, b);
         let nominal = PhysicalParams::nominal(&world);
         for (d, n) in a.bodies.iter().zip(&nominal.bodies) {
@@ -210,7 +227,11 @@ mod tests {
             let factor = d.mass_kg / (n.mass_kg * d.size_factor.powi(3));
             assert!((MASS_FACTOR_RANGE.0 - 1e-9..=MASS_FACTOR_RANGE.1 + 1e-9).contains(&factor));
         }
-        assert_eq!(PhysicalParams::drawn(&world, 1), a, "a draw is reproducible");
+        assert_eq!(
+            PhysicalParams::drawn(&world, 1),
+            a,
+            "a draw is reproducible"
+        );
     }
 
     #[test]
@@ -221,8 +242,20 @@ mod tests {
         let resized = params.resize(&world);
         let (before, after) = (&world.bodies[0], &resized.bodies[0]);
         assert!((bottom(before) - bottom(after)).abs() < 1e-12);
-        let width = |b: &Body| osil_sim::physics::grasp_width(&World { bodies: vec![b.clone()], ..world.clone() }, 0, &Vector3::x());
+        let width = |b: &Body| {
+            osil_sim::physics::grasp_width(
+                &World {
+                    bodies: vec![b.clone()],
+                    ..world.clone()
+                },
+                0,
+                &Vector3::x(),
+            )
+        };
         assert!((width(after) / width(before) - 1.04).abs() < 1e-9);
-        assert_eq!(resized.bodies[1], world.bodies[1], "the others are untouched");
+        assert_eq!(
+            resized.bodies[1], world.bodies[1],
+            "the others are untouched"
+        );
     }
 }

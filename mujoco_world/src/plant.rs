@@ -140,13 +140,19 @@ impl Plant for MujocoPlant {
         data.forward();
     }
 
-    fn step(&mut self, target: &JointTarget, fingers: FingerDrive, arm_time_s: f64) -> PlantReading {
+    fn step(
+        &mut self,
+        target: &JointTarget,
+        fingers: FingerDrive,
+        arm_time_s: f64,
+    ) -> PlantReading {
         let index = &self.scene.index;
         let (finger_target, finger_force) = Self::finger_servo(fingers);
         {
             let data = &mut self.scene.data;
             for i in 0..7 {
-                data.ctrl_mut()[index.arm_actuators[i]] = target.q[i] + self.lead_s[i] * target.dq[i];
+                data.ctrl_mut()[index.arm_actuators[i]] =
+                    target.q[i] + self.lead_s[i] * target.dq[i];
             }
             data.ctrl_mut()[index.hand_actuator] = finger_target;
             // SAFETY: a force range changes no size, index or address of the model.
@@ -195,14 +201,7 @@ impl Plant for MujocoPlant {
                 tau_ext
             );
         }
-        // Closed on each other, the soft contact lets the fingers pass by a few micrometres:
-        // the Hand reports no negative opening.
-        let gripper_width_m = index
-            .finger_qpos
-            .iter()
-            .map(|&a| data.qpos()[a])
-            .sum::<f64>()
-            .max(0.0);
+        let gripper_width_m = index.finger_qpos.iter().map(|&a| data.qpos()[a]).sum();
         if let Some(smudge) = &mut self.smudge {
             smudge.rub(data, index);
         }

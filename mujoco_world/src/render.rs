@@ -39,7 +39,11 @@ impl WristRenderer {
     /// A renderer of `data`'s scene through the wrist camera of `index` at `camera`'s size.
     /// The world's light is the scene's only one: the Menagerie's own tracking light (`top`)
     /// is switched off in `data`'s model.
-    pub fn new(data: &mut SceneData, index: &SceneIndex, camera: &CameraIntrinsics) -> Result<Self, MujocoError> {
+    pub fn new(
+        data: &mut SceneData,
+        index: &SceneIndex,
+        camera: &CameraIntrinsics,
+    ) -> Result<Self, MujocoError> {
         // SAFETY: switching a light changes no size, index or address of the model.
         unsafe {
             let model = data.model_mut();
@@ -57,7 +61,9 @@ impl WristRenderer {
             .depth(true)
             .camera(MjvCamera::new_fixed(index.camera.1))
             .build(model)
-            .map_err(|e| MujocoError::Renderer { why: format!("{e:?}") })?;
+            .map_err(|e| MujocoError::Renderer {
+                why: format!("{e:?}"),
+            })?;
         let far_m = model.vis().map.zfar * model.stat().extent as f32;
         Ok(Self {
             renderer,
@@ -80,16 +86,22 @@ impl WristRenderer {
         data.mocap_quat_mut()[mocap] = [q.w, q.i, q.j, q.k];
         data.kinematics();
         data.camlight();
-        let failed = |e: mujoco_rs::prelude::RendererError| MujocoError::Renderer { why: format!("{e:?}") };
+        let failed = |e: mujoco_rs::prelude::RendererError| MujocoError::Renderer {
+            why: format!("{e:?}"),
+        };
         self.renderer.sync_data(data).map_err(failed)?;
         self.renderer.render().map_err(failed)?;
         let (w, h) = (self.camera.width, self.camera.height);
-        let rgb = self.renderer.rgb_flat().ok_or_else(|| MujocoError::Renderer {
-            why: "no colour buffer".into(),
-        })?;
-        let color = RgbImage::from_raw(w, h, rgb.to_vec()).ok_or_else(|| MujocoError::Renderer {
-            why: "colour buffer of the wrong size".into(),
-        })?;
+        let rgb = self
+            .renderer
+            .rgb_flat()
+            .ok_or_else(|| MujocoError::Renderer {
+                why: "no colour buffer".into(),
+            })?;
+        let color =
+            RgbImage::from_raw(w, h, rgb.to_vec()).ok_or_else(|| MujocoError::Renderer {
+                why: "colour buffer of the wrong size".into(),
+            })?;
         let far = self.far_m * FAR_FRACTION;
         let z = self
             .renderer
@@ -108,7 +120,12 @@ impl WristRenderer {
 /// depth MuJoCo drew as `z`, which body it shows (0: the table, the robot or nothing; k + 1:
 /// body k): osil-sim's ray caster names the bodies of the world's own geometry, kept where
 /// their surface lies where MuJoCo drew one (the robot's fingers hide them elsewhere).
-pub fn labels(world: &World, t_world_cam: &Isometry3<f64>, camera: &CameraIntrinsics, z: &[f64]) -> Vec<u16> {
+pub fn labels(
+    world: &World,
+    t_world_cam: &Isometry3<f64>,
+    camera: &CameraIntrinsics,
+    z: &[f64],
+) -> Vec<u16> {
     let view = Renderer::new(camera).render(world, t_world_cam, &DepthModel::exact(), 0);
     let scale = camera.depth_scale;
     view.labels

@@ -24,13 +24,38 @@ use crate::physics::{is_object, volume, PhysicalParams};
 /// The control cycle's physics step (s): one MuJoCo step per millisecond, in lock-step with
 /// the controller's cycle.
 pub const TIMESTEP_S: f64 = 0.001;
+/// Iterations of MuJoCo's no-slip solver after each step: without it a held object creeps
+/// down (or up, pressed on) the fingers under a steady load far inside the friction cone
+/// (MuJoCo issue 239), a millimetre a few seconds.
+const NOSLIP_ITERATIONS: u32 = 3;
 /// How far below its rest the button's cap may be pushed (m): past its 6 mm travel, short of
 /// the base it slides into.
 pub const BUTTON_STROKE_M: f64 = 0.011;
+/// The time constant of a contact of an object weighing [`REFERENCE_MASS_KG`] (s, MuJoCo's
+/// default): MuJoCo's soft contact is as stiff as the bodies are heavy — at the default a 4 g
+/// tea bag squeezed with 20 N lets the fingers sink 13 mm into its 36 mm —, so an object's
+/// time constant scales with the square root of its mass (its surface as stiff as the
+/// reference's), within [2 steps, the default].
+const CONTACT_TIMECONST_S: f64 = 0.02;
+/// See [`CONTACT_TIMECONST_S`] (kg).
+const REFERENCE_MASS_KG: f64 = 0.1;
+
+/// The time constant of the contacts of an object of `mass_kg` (see [`CONTACT_TIMECONST_S`]).
+fn contact_timeconst_s(mass_kg: f64) -> f64 {
+    (CONTACT_TIMECONST_S * (mass_kg / REFERENCE_MASS_KG).sqrt())
+        .clamp(2.0 * TIMESTEP_S, CONTACT_TIMECONST_S)
+}
 /// Torsional friction of the objects' contacts (m): what keeps a held object from turning
 /// about the fingers' axis (condim 4).
 const TORSIONAL_FRICTION_M: f64 = 0.02;
 
+/// A soft object's felt pad: its thickness, which is also how far it can be pressed in (m),
+/// its mass (kg) and its spring's damping (N·s/m).
+pub const PAD_THICKNESS_M: f64 = 0.006;
+const PAD_MASS_KG: f64 = 0.003;
+const PAD_DAMPING_N_S_M: f64 = 5.0;
+/// The suffix of a soft object's pad body and joint (`eraser/pad`).
+pub const PAD_SUFFIX: &str = "/pad";
 /// The name of the world's light.
 pub const SUN: &str = "osil/sun";
 /// The name of the table's geom.
@@ -53,7 +78,12 @@ pub fn world_in_base() -> Isometry3<f64> {
 
 /// The scene of `world` (resized and weighed by `params`) with the Panda of `panda_dir`, as
 /// MJCF text.
-pub fn mjcf(world: &World, params: &PhysicalParams, panda_dir: &Path, camera: &CameraIntrinsics) -> String {
+pub fn mjcf(
+    world: &World,
+    params: &PhysicalParams,
+    panda_dir: &Path,
+    camera: &CameraIntrinsics,
+) -> String {
     let dir = panda_dir.display();
     let mut xml = String::new();
     let _ = writeln!(xml, "<mujoco model=\"osil tabletop\">");
@@ -61,7 +91,7 @@ pub fn mjcf(world: &World, params: &PhysicalParams, panda_dir: &Path, camera: &C
     let _ = writeln!(xml, "  <compiler meshdir=\"{dir}/assets\"/>");
     let _ = writeln!(
         xml,
-        "  <option timestep=\"{TIMESTEP_S}\" integrator=\"implicitfast\" cone=\"elliptic\" impratio=\"10\"/>"
+        "  <option timestep=\"{TIMESTEP_S}\" integrator=\"implicitfast\" cone=\"elliptic\" impratio=\"10\" noslip_iterations=\"{NOSLIP_ITERATIONS}\"/>"
     );
     let _ = writeln!(
         xml,
@@ -89,7 +119,11 @@ pub fn mjcf(world: &World, params: &PhysicalParams, panda_dir: &Path, camera: &C
     xml.push_str(&camera_xml(camera));
     xml.push_str("  </worldbody>\n");
     // The cap slides into its base (a static body's child still collides with it).
-    if let Some(button) = world.bodies.iter().find(|b| matches!(b.kind, BodyKind::Button { .. })) {
+    if let Some(button) = world
+        .bodies
+        .iter()
+        .find(|b| matches!(b.kind, BodyKind::Button { .. }))
+    {
         let _ = writeln!(
             xml,
             "  <contact>\n    <exclude body1=\"{}\" body2=\"{BUTTON_CAP}\"/>\n  </contact>",
@@ -176,19 +210,7 @@ fn body_xml(body: &Body, params: &PhysicalParams) -> String {
     let name = &body.name;
     let mut xml = format!("    <body name=\"{name}\" pos=\"{pos}\" quat=\"{rot}\">\n");
     match body.kind {
-        _ if is_object(body) => {
-            let physics = params.body(name);
-            let total: f64 = body.parts.iter().map(|p| volume(&p.shape)).sum();
-            let _ = writeln!(xml, "      <freejoint name=\"{name}/free\"/>");
-            for (k, part) in body.parts.iter().enumerate() {
-                let mass = physics.map_or(0.05, |p| p.mass_kg) * volume(&part.shape) / total;
-                let mu = physics.map_or(crate::physics::NOMINAL_FRICTION, |p| p.friction);
-                let extra = format!(
-                    "mass=\"{mass}\" friction=\"{mu} {TORSIONAL_FRICTION_M} 0.0001\" condim=\"4\" priority=\"1\""
-                );
-                xml.push_str(&geom_xml(&format!("{name}/{k}"), part, &extra));
-            }
-        }
+        _ if is_object(body) => xml.push_str(&object_xml(body, params)),
         BodyKind::Button { .. } => {
             let cap = cap_part(body);
             for (k, part) in body.parts.iter().enumerate().filter(|(k, _)| *k != cap) {
@@ -199,7 +221,11 @@ fn body_xml(body: &Body, params: &PhysicalParams) -> String {
                 "      <body name=\"{BUTTON_CAP}\">\n      <joint name=\"{BUTTON_JOINT}\" type=\"slide\" axis=\"0 0 1\" range=\"-{BUTTON_STROKE_M} 0\" stiffness=\"{}\" springref=\"0\" damping=\"2\"/>",
                 params.button_stiffness_n_m
             );
-            xml.push_str(&geom_xml(&format!("{name}/{cap}"), &body.parts[cap], "mass=\"0.01\""));
+            xml.push_str(&geom_xml(
+                &format!("{name}/{cap}"),
+                &body.parts[cap],
+                "mass=\"0.01\"",
+            ));
             xml.push_str("      </body>\n");
         }
         _ => {
@@ -214,9 +240,86 @@ fn body_xml(body: &Body, params: &PhysicalParams) -> String {
     xml
 }
 
+/// An object's free joint and geoms: each part weighed by its share of the volume, with the
+/// object's friction taking precedence in its contacts (a grasp holds by the object's
+/// surface); a soft object's lowest part (a cuboid: the eraser) has its bottom slice as a felt
+/// pad on a sprung slide joint, so that pressing it on gives a force of the spring's, not of
+/// the arm's stiffness.
+fn object_xml(body: &Body, params: &PhysicalParams) -> String {
+    let name = &body.name;
+    let physics = params.body(name);
+    let total: f64 = body.parts.iter().map(|p| volume(&p.shape)).sum();
+    let mass_kg = physics.map_or(0.05, |p| p.mass_kg);
+    let mu = physics.map_or(crate::physics::NOMINAL_FRICTION, |p| p.friction);
+    let contact = format!(
+        "friction=\"{mu} {TORSIONAL_FRICTION_M} 0.0001\" condim=\"4\" priority=\"1\" solref=\"{} 1\"",
+        contact_timeconst_s(mass_kg)
+    );
+    let mut xml = format!("      <freejoint name=\"{name}/free\"/>\n");
+    let lowest = (0..body.parts.len()).min_by(|&a, &b| {
+        let bottom = |p: &Part| {
+            p.offset.translation.z
+                - p.shape
+                    .half_extent_along(&(p.offset.rotation.inverse() * Vector3::z()))
+        };
+        bottom(&body.parts[a]).total_cmp(&bottom(&body.parts[b]))
+    });
+    let pad = physics.and_then(|p| p.pad_stiffness_n_m).zip(lowest);
+    for (k, part) in body.parts.iter().enumerate() {
+        let mass = mass_kg * volume(&part.shape) / total;
+        let (held, felt) = match (pad, part.shape) {
+            (Some((stiffness, lowest)), Shape::Cuboid { half })
+                if lowest == k && half.z > PAD_THICKNESS_M =>
+            {
+                split_pad(part, half, stiffness)
+            }
+            _ => (*part, None),
+        };
+        xml.push_str(&geom_xml(
+            &format!("{name}/{k}"),
+            &held,
+            &format!("mass=\"{mass}\" {contact}"),
+        ));
+        if let Some((felt, stiffness)) = felt {
+            let _ = writeln!(
+                xml,
+                "      <body name=\"{name}{PAD_SUFFIX}\">\n      <joint name=\"{name}{PAD_SUFFIX}\" type=\"slide\" axis=\"0 0 1\" range=\"0 {PAD_THICKNESS_M}\" stiffness=\"{stiffness}\" springref=\"0\" damping=\"{PAD_DAMPING_N_S_M}\"/>"
+            );
+            xml.push_str(&geom_xml(
+                &format!("{name}{PAD_SUFFIX}"),
+                &felt,
+                &format!("mass=\"{PAD_MASS_KG}\" {contact}"),
+            ));
+            xml.push_str("      </body>\n");
+        }
+    }
+    xml
+}
+
+/// A cuboid part cut into the part above its pad and the pad (its bottom
+/// [`PAD_THICKNESS_M`]), with the pad's spring.
+fn split_pad(part: &Part, half: Vector3<f64>, stiffness: f64) -> (Part, Option<(Part, f64)>) {
+    let t = PAD_THICKNESS_M / 2.0;
+    let shifted = |dz: f64, hz: f64| Part {
+        shape: Shape::Cuboid {
+            half: Vector3::new(half.x, half.y, hz),
+        },
+        offset: part.offset * Isometry3::translation(0.0, 0.0, dz),
+        surface: part.surface,
+    };
+    (
+        shifted(t, half.z - t),
+        Some((shifted(t - half.z, t), stiffness)),
+    )
+}
+
 /// The button's cap: its part with the highest top.
 pub fn cap_part(body: &Body) -> usize {
-    let top = |p: &Part| p.offset.translation.z + p.shape.half_extent_along(&(p.offset.rotation.inverse() * Vector3::z()));
+    let top = |p: &Part| {
+        p.offset.translation.z
+            + p.shape
+                .half_extent_along(&(p.offset.rotation.inverse() * Vector3::z()))
+    };
     (0..body.parts.len())
         .max_by(|&a, &b| top(&body.parts[a]).total_cmp(&top(&body.parts[b])))
         .unwrap_or(0)

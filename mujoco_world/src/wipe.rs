@@ -49,7 +49,7 @@ impl Smudge {
                 continue;
             };
             let body = model.geom_bodyid()[geom] as usize;
-            let Some(object) = index.object_of(body) else {
+            let Some(object) = index.object_of(model, body) else {
                 continue;
             };
             let v = &data.qvel()[object.dof..object.dof + 3];

@@ -14,6 +14,7 @@ use std::hint::black_box;
 use hdrhistogram::Histogram;
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use osil_fake_robot::panda::SimPanda;
+use osil_shared::cli::number_arg;
 use osil_shared::config::{load_toml, ControllerConfig};
 use osil_shared::se3::isometry_from_rows;
 use rsruckig::prelude::*;
@@ -36,15 +37,6 @@ fn arm_state(sim: &SimPanda) -> ArmState {
 fn config() -> ControllerConfig {
     load_toml(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/mock.toml"))
         .unwrap()
-}
-
-fn arg(name: &str, default: usize) -> usize {
-    let args: Vec<String> = std::env::args().collect();
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
 }
 
 /// Times `cycles` calls of the controller's `on_cycle` (the simulated arm ticks outside the
@@ -128,8 +120,8 @@ fn percentiles(times: &[u64]) -> [f64; 4] {
 }
 
 fn main() {
-    let cycles = arg("--cycles", 100_000);
-    let runs = arg("--runs", 5);
+    let cycles = number_arg("--cycles", 100_000);
+    let runs = number_arg("--runs", 5);
     let config = config();
     let start = isometry_from_rows(&config.arm.sim.initial_pose).unwrap();
     let replay = || Job::Replay {

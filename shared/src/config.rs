@@ -205,7 +205,13 @@ impl MujocoConfig {
     /// The thresholds are positive forces and torques.
     fn check(&self) -> Result<(), FieldError> {
         use crate::field::in_range;
-        in_range("collision_force_n", self.collision_force_n, 0.1, 1000.0, " N")?;
+        in_range(
+            "collision_force_n",
+            self.collision_force_n,
+            0.1,
+            1000.0,
+            " N",
+        )?;
         for t in self.collision_torque_nm {
             in_range("collision_torque_nm", t, 0.1, 1000.0, " N·m")?;
         }

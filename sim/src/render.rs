@@ -345,7 +345,7 @@ impl DepthModel {
     /// Applies the model to a `w`×`h` image of exact depths (m; 0 = no surface) and quantises
     /// them to sensor units of `depth_scale` m, with random draws from `seed`: what any
     /// renderer's exact depth becomes on the simulated D435.
-    pub fn spoil(&self, z: &[f64], w: usize, h: usize, depth_scale: f64, seed: u64) -> DepthImage     {
+    pub fn spoil(&self, z: &[f64], w: usize, h: usize, depth_scale: f64, seed: u64) -> DepthImage {
         let mut rng = SmallRng::seed_from_u64(seed);
         let mut out = vec![0u16; w * h];
         // Dropouts as gaps between failures (one draw per dropout, not one per pixel).

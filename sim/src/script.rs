@@ -28,17 +28,12 @@ const DROP_M: f64 = 0.01;
 /// A side approach comes in this much higher than the hover and settles onto it (m).
 const SIDE_APPROACH_RISE_M: f64 = 0.01;
 
-/// Slack kept from either end of the Panda's wrist travel (joint 7, ±2.8973 rad) for the
-/// estimate below (rad). Only the demonstration is kept in range: a trial that turns an object
-/// past what the wrist reaches meets the robot's joint-limit reflex, as it would on the arm.
-const WRIST_MARGIN_RAD: f64 = 0.2;
-
 /// The hand's yaws (world, unwrapped as the hand turns) the Panda's wrist reaches over the
-/// whole scene, [`WRIST_MARGIN_RAD`] inside its limits: a grasp is carried to other bodies, so
-/// its yaw must be reachable from each of them. Pointing down with the elbow held at 0, joint
-/// 7 ≈ π/4 + joint 1 − yaw (exact where joint 5 is 0, which it nearly is over the table), and
-/// joint 1 heads for the hand.
-fn wrist_reaches(world: &World) -> std::ops::RangeInclusive<f64> {
+/// whole scene, `margin` inside its limits (joint 7, ±2.8973 rad): a grasp is carried to
+/// other bodies, so its yaw must be reachable from each of them. Pointing down with the elbow
+/// held at 0, joint 7 ≈ π/4 + joint 1 − yaw (exact where joint 5 is 0, which it nearly is over
+/// the table), and joint 1 heads for the hand.
+fn wrist_reaches(world: &World, margin: f64) -> std::ops::RangeInclusive<f64> {
     let headings = world.bodies.iter().map(|b| {
         let from_base = b.pose.translation.vector - ROBOT_BASE;
         from_base.y.atan2(from_base.x)
@@ -46,28 +41,44 @@ fn wrist_reaches(world: &World) -> std::ops::RangeInclusive<f64> {
     let (low, high) = headings.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), h| {
         (lo.min(h), hi.max(h))
     });
-    let half = Q_MAX[6] - WRIST_MARGIN_RAD;
+    let half = Q_MAX[6] - margin;
     let quarter = std::f64::consts::FRAC_PI_4;
     (quarter + high - half)..=(quarter + low + half)
 }
 
-/// The hand's fingers as a grasp must reckon with them: how far they reach past the
-/// tool-centre point (the point between the fingertips the poses put) — where the hand meets a
-/// button's cap or the table — and how much room each needs beside an object it closes on.
+/// The hand the teacher's script plans for, as the world it acts in sees it: how far the
+/// fingers reach past the tool-centre point (the point between the fingertips the poses put)
+/// — where the hand meets a button's cap or the table —, how much room each finger needs
+/// beside an object it closes on, and how deep a held tool is pressed into what it wipes.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Fingers {
+pub struct HandModel {
     /// How far below the TCP the fingertips end, pointing down (m).
-    pub below_tcp_m: f64,
+    pub fingertips_below_tcp_m: f64,
     /// Room each open finger needs beside an object to come down around it (m): a body
-    /// wider than the open hand less twice this is taken by its rim instead.
-    pub clearance_m: f64,
+    /// wider than the open hand less twice this is taken by its rim instead, and a release
+    /// over a rim keeps the fingers this far above it.
+    pub finger_clearance_m: f64,
+    /// How far below the surface it wipes a held tool's bottom is driven (m): a soft tool
+    /// pressed on, not skimming it.
+    pub wipe_press_m: f64,
+    /// How far apart the wiping strokes lie, in the tool's narrower half-widths (below 2 they
+    /// overlap).
+    pub stroke_spacing: f64,
+    /// Slack the demonstration keeps from either end of the Panda's wrist travel (rad). Only
+    /// the demonstration is kept in range: a trial that turns an object past what the wrist
+    /// reaches meets the robot's joint-limit reflex, as it would on the arm.
+    pub wrist_margin_rad: f64,
 }
 
-impl Fingers {
-    /// osil-sim's hand: the fingertips end at the TCP, and nothing they pass is in their way.
-    pub const AT_TCP: Fingers = Fingers {
-        below_tcp_m: 0.0,
-        clearance_m: 0.0,
+impl HandModel {
+    /// osil-sim's hand: the fingertips end at the TCP, nothing they pass is in their way, and
+    /// a tool wipes what it touches.
+    pub const OSIL_SIM: HandModel = HandModel {
+        fingertips_below_tcp_m: 0.0,
+        finger_clearance_m: 0.0,
+        wipe_press_m: 0.0,
+        stroke_spacing: 1.2,
+        wrist_margin_rad: 0.2,
     };
 }
 
@@ -122,19 +133,19 @@ pub fn tcp_pose(tip: &Vector3<f64>, yaw: f64) -> Isometry3<f64> {
     )
 }
 
-/// Key poses that solve `task` in `world` (ground truth) with a hand of `fingers`, starting
+/// Key poses that solve `task` in `world` (ground truth) with a hand of `hand`, starting
 /// from `start`, performed in `manner`.
 pub fn solution(
     task: Task,
     world: &World,
     start: &KeyPose,
     manner: &mut Manner,
-    fingers: Fingers,
+    hand: HandModel,
 ) -> Solution {
     let mut plan = Planner {
         world,
         manner,
-        fingers,
+        hand,
         poses: vec![*start],
         targets: Vec::new(),
         held: Grip::default(),
@@ -181,7 +192,7 @@ pub fn solution(
 struct Planner<'w, 'm> {
     world: &'w World,
     manner: &'m mut Manner,
-    fingers: Fingers,
+    hand: HandModel,
     poses: Vec<KeyPose>,
     targets: Vec<String>,
     held: Grip,
@@ -275,9 +286,11 @@ impl Planner<'_, '_> {
         let (center, half) = bounds(self.world, body);
         let body_yaw = self.body_yaw(body);
         let from = self.last();
-        let yaw = self
-            .manner
-            .grasp_yaw(body_yaw, from.yaw, &wrist_reaches(self.world));
+        let yaw = self.manner.grasp_yaw(
+            body_yaw,
+            from.yaw,
+            &wrist_reaches(self.world, self.hand.wrist_margin_rad),
+        );
         let finger_axis = tcp_pose(&center, yaw).rotation * Vector3::y();
         let width = grasp_width(self.world, body, &finger_axis);
         let half_xy = self.half_xy(body);
@@ -286,7 +299,7 @@ impl Planner<'_, '_> {
             .contact_offset(&Vector3::new(half_xy.x, half_xy.y, half.z));
         let along = Rotation2::new(body_yaw) * Vector2::x();
         let offset = along * contact.x + finger_axis.xy() * contact.y;
-        let (grasp, width) = if width + 2.0 * self.fingers.clearance_m > OPEN_WIDTH_M {
+        let (grasp, width) = if width + 2.0 * self.hand.finger_clearance_m > OPEN_WIDTH_M {
             self.rim(body, &finger_axis, contact.y)
         } else {
             (center + Vector3::new(offset.x, offset.y, contact.z), width)
@@ -316,7 +329,11 @@ impl Planner<'_, '_> {
         let (center, half) = bounds(self.world, body);
         let b = &self.world.bodies[body];
         let toward_base = (ROBOT_BASE - center).xy();
-        let side = if finger_axis.xy().dot(&toward_base) >= 0.0 { 1.0 } else { -1.0 };
+        let side = if finger_axis.xy().dot(&toward_base) >= 0.0 {
+            1.0
+        } else {
+            -1.0
+        };
         let axis = finger_axis * side;
         // The wall: the part reaching farthest out on that side.
         let reach = |p: &crate::world::Part| {
@@ -330,7 +347,10 @@ impl Planner<'_, '_> {
             .max_by(|p, q| reach(p).total_cmp(&reach(q)))
             .expect("a body has parts");
         let pose = b.pose * wall.offset;
-        let thickness = 2.0 * wall.shape.half_extent_along(&(pose.rotation.inverse() * axis));
+        let thickness = 2.0
+            * wall
+                .shape
+                .half_extent_along(&(pose.rotation.inverse() * axis));
         let middle = reach(wall) - thickness / 2.0 + across;
         let grip = center + axis * middle;
         (
@@ -401,8 +421,8 @@ impl Planner<'_, '_> {
     /// that need room stay clear of its rim (a person drops a tea bag into a cup rather than
     /// reaching in with the hand); no bound for osil-sim's hand.
     fn above_rim(&self, top: f64) -> f64 {
-        if self.fingers.clearance_m > 0.0 {
-            top + self.fingers.below_tcp_m + self.fingers.clearance_m
+        if self.hand.finger_clearance_m > 0.0 {
+            top + self.hand.fingertips_below_tcp_m + self.hand.finger_clearance_m
         } else {
             f64::NEG_INFINITY
         }
@@ -421,22 +441,26 @@ impl Planner<'_, '_> {
         let at = Vector2::new(center.x + contact.x, center.y + contact.y);
         let above = Vector3::new(at.x, at.y, top + self.manner.clearance(half.xy().norm()));
         // The fingertips go 3 mm past the button's travel.
-        let pushed = Vector3::new(at.x, at.y, top - travel_m - 0.003 + self.fingers.below_tcp_m);
+        let pushed = Vector3::new(
+            at.x,
+            at.y,
+            top - travel_m - 0.003 + self.hand.fingertips_below_tcp_m,
+        );
         self.hover(subtask, above, yaw, 0.0);
         self.go(subtask, pushed, yaw, 0.0, true);
         self.go(subtask, above, yaw, 0.0, true);
     }
 
-    /// Sweeps the held body over the smudge in strokes along x, 60 % of the tool's narrower
-    /// footprint apart.
+    /// Sweeps the held body over the smudge in strokes along x, the hand's stroke spacing (in
+    /// the tool's narrower half-widths) apart.
     fn wipe(&mut self, subtask: usize, smudge: usize) {
         self.target(smudge);
         let (center, half) = bounds(self.world, smudge);
         let from = self.last();
-        let contact = center.z + half.z + self.held.drop_m;
+        let contact = center.z + half.z + self.held.drop_m - self.hand.wipe_press_m;
         let tool_half = self.held.half_xy.min();
         let (x0, x1) = (center.x - half.x, center.x + half.x);
-        let step = 1.2 * tool_half;
+        let step = self.hand.stroke_spacing * tool_half;
         let strokes = ((2.0 * half.y) / step).ceil() as usize + 1;
         let y0 = center.y - half.y + tool_half * 0.5;
         let yaw = from.yaw + self.manner.turn();

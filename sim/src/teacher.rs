@@ -21,7 +21,7 @@ use crate::camera::{robot_base, wrist_camera};
 use crate::manner::Manner;
 use crate::physics::Physics;
 use crate::render::{DepthModel, Renderer, View};
-use crate::script::{solution, tcp_pose, Fingers, KeyPose, OPEN_WIDTH_M};
+use crate::script::{solution, tcp_pose, HandModel, KeyPose, OPEN_WIDTH_M};
 use crate::tasks::{Task, Verdict};
 use crate::world::World;
 
@@ -119,21 +119,21 @@ pub fn start_pose() -> KeyPose {
 /// per axis): osil-sim's teacher moves the hand itself.
 pub const TREMOR_M: f64 = 0.0004;
 
-/// `task` in `world` performed like a person with a hand of `fingers` and a tremor of
+/// `task` in `world` performed like a person with a hand of `hand` and a tremor of
 /// `tremor_m` (see [`TREMOR_M`]), with randomness from `seed` (the manner, the pace, the
 /// tremor's phases): the ground truth's solution humanised.
 pub fn performance(
     task: Task,
     world: &World,
     seed: u64,
-    fingers: Fingers,
+    hand: HandModel,
     tremor_m: f64,
 ) -> Performance {
     let mut manner = Manner::person(seed);
-    let plan = solution(task, world, &start_pose(), &mut manner, fingers);
+    let plan = solution(task, world, &start_pose(), &mut manner, hand);
     let mut rng = SmallRng::seed_from_u64(seed);
     // The fingertips meet the table 1.5 mm above where they would press into it.
-    let lowest = MIN_TIP_HEIGHT_M.max(fingers.below_tcp_m + 0.0015);
+    let lowest = MIN_TIP_HEIGHT_M.max(hand.fingertips_below_tcp_m + 0.0015);
     Performance {
         samples: humanise(&plan.poses, manner.tempo(), lowest, tremor_m, &mut rng),
         targets: plan.targets,
@@ -357,7 +357,7 @@ pub fn perform(
 ) -> Result<(GroundTruth, Verdict), DemoError> {
     let camera = teacher_camera();
     let Performance { samples, targets } =
-        performance(task, world, seed, Fingers::AT_TCP, TREMOR_M);
+        performance(task, world, seed, HandModel::OSIL_SIM, TREMOR_M);
     let mut truth = subtask_boundaries(task, &targets, &samples);
     let mut world = world.clone();
     let mut physics = Physics::new(&world, &start_pose().hand());

@@ -3,7 +3,7 @@
 
 use nalgebra::Vector3;
 use osil_sim::manner::Manner;
-use osil_sim::script::{interpolate, solution, Fingers, KeyPose, OPEN_WIDTH_M};
+use osil_sim::script::{interpolate, solution, HandModel, KeyPose, OPEN_WIDTH_M};
 use osil_sim::{randomise, Physics, Task, World};
 use rand::rngs::SmallRng;
 use rand::SeedableRng;
@@ -21,7 +21,7 @@ fn start() -> KeyPose {
 
 /// Plays the solution in `manner` through the physics; returns the verdict.
 fn solve_in(task: Task, mut world: World, manner: &mut Manner) -> (bool, String) {
-    let plan = solution(task, &world, &start(), manner, Fingers::AT_TCP);
+    let plan = solution(task, &world, &start(), manner, HandModel::OSIL_SIM);
     assert_eq!(
         plan.targets.len(),
         task.subtasks(),
@@ -121,7 +121,7 @@ fn every_task_is_solved_in_the_manner_of_any_person() {
 
 /// The last alignment pose of each subtask (where the keyframe is taken).
 fn hovers(task: Task, manner: &mut Manner) -> Vec<KeyPose> {
-    let plan = solution(task, &task.scene(), &start(), manner, Fingers::AT_TCP);
+    let plan = solution(task, &task.scene(), &start(), manner, HandModel::OSIL_SIM);
     plan.poses
         .windows(2)
         .filter(|w| !w[0].execute && w[1].execute)
@@ -162,9 +162,15 @@ fn ten_people_demonstrate_a_task_as_differently_as_people_do() {
     );
     let poses = |manner: &mut Manner| {
         let scene = Task::StackBlocks.scene();
-        solution(Task::StackBlocks, &scene, &start(), manner, Fingers::AT_TCP)
-            .poses
-            .len()
+        solution(
+            Task::StackBlocks,
+            &scene,
+            &start(),
+            manner,
+            HandModel::OSIL_SIM,
+        )
+        .poses
+        .len()
     };
     let nominal = poses(&mut Manner::exact());
     // A side approach adds a key pose on the way in.

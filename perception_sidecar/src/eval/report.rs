@@ -15,7 +15,9 @@ use std::path::PathBuf;
 use serde::Serialize;
 
 use super::judged::TraceSample;
-use super::options::{ArmChoice, ClockChoice, PlannerChoice, RigChoice, TrialsOptions, WorldChoice};
+use super::options::{
+    ArmChoice, ClockChoice, PlannerChoice, RigChoice, TrialsOptions, WorldChoice,
+};
 use super::sim_rig::LatencyModel;
 use crate::localize::config::LocalizerKind;
 use crate::run::latency::{photon_to_motion, Percentiles, StageLatency};

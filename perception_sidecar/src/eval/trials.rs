@@ -23,15 +23,16 @@ use rand::SeedableRng;
 
 use super::judged::{Judged, SimWorld, TraceSample};
 use super::lagged_camera::LaggedCamera;
-use super::options::{ArmChoice, ClockChoice, PlannerChoice, RigChoice, TrialsOptions, WorldChoice};
+use super::options::{
+    ArmChoice, ClockChoice, PlannerChoice, RigChoice, TrialsOptions, WorldChoice,
+};
 use super::report::{
     assemble, read_correction_to_command, subtask_report, write_figures, Collected, RefusedDemo,
     Report, TrialReport,
 };
+use super::serving::serve;
 use super::sim_rig::SimRig;
-use crate::controller_process::{
-    controller_binary, read_table, set, ControllerProcess, ProcessError, Role,
-};
+use crate::controller_process::{read_table, set, ProcessError};
 use crate::link::{LinkClientError, SidecarLink};
 use crate::localize::TargetLocalizer;
 use crate::models::runtime::ModelError;
@@ -111,13 +112,8 @@ pub enum TrialsError {
     #[error(transparent)]
     Process(#[from] ProcessError),
     /// The controller did not come up.
-    #[error("the controller did not come up: {source}; its log:\n{log}")]
-    ControllerDown {
-        /// What the link saw.
-        source: LinkClientError,
-        /// The controller's log.
-        log: String,
-    },
+    #[error(transparent)]
+    Serve(#[from] super::serving::ServeError),
     /// The link failed.
     #[error(transparent)]
     Link(#[from] LinkClientError),
@@ -199,20 +195,29 @@ fn teach(
     let (_, verdict) = match options.world {
         WorldChoice::Sim => demonstrate_mounted(options.task, &scene, demo, seed, &options.mount)
             .map_err(|source| TrialsError::Teach {
-                task: options.task.name(),
-                dir: demo.to_path_buf(),
-                source,
-            })?,
+            task: options.task.name(),
+            dir: demo.to_path_buf(),
+            source,
+        })?,
         #[cfg(feature = "mujoco")]
         WorldChoice::Mujoco => {
+            // The demonstration is offline, whatever arm the trials run on: the mock arm on
+            // the virtual clock, with the run's controller config.
             let instance = format!("{}-teach{seed}", instance_of(table));
+            let arm = ArmChoice::Mock;
+            let teacher = serve_table(
+                &options.controller_config,
+                arm,
+                ClockChoice::Virtual,
+                &instance,
+            )?;
             super::mujoco::teacher::demonstrate(
                 options.task,
                 &scene,
                 demo,
                 seed,
                 &options.mount,
-                table,
+                &teacher,
                 &instance,
             )?
         }
@@ -222,7 +227,10 @@ fn teach(
     if options.world == WorldChoice::Mujoco && !verdict.success {
         return Err(TrialsError::Taught {
             task: options.task.name(),
-            why: format!("the teacher's own demonstration failed the task's check: {}", verdict.detail),
+            why: format!(
+                "the teacher's own demonstration failed the task's check: {}",
+                verdict.detail
+            ),
         });
     }
     Ok(())
@@ -272,7 +280,12 @@ pub fn serve_table(
 /// The controller config for this run, and its tracking gain.
 fn controller_table(options: &TrialsOptions) -> Result<(toml::Table, f64), TrialsError> {
     let instance = format!("trials-{}-{}", std::process::id(), options.seed);
-    let mut table = serve_table(&options.controller_config, options.arm, options.clock, &instance)?;
+    let mut table = serve_table(
+        &options.controller_config,
+        options.arm,
+        options.clock,
+        &instance,
+    )?;
     if options.sequencer.update == Update::FullStep {
         set(&mut table, &["tracking"], "gain", 1.0.into());
     }
@@ -389,7 +402,11 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
         .and_then(|a| a.as_float().or_else(|| a.as_integer().map(|i| i as f64)))
         .unwrap_or(osil_shared::config::TrackingConfig::default().max_age_ms);
     let mut shared = match options.world {
-        WorldChoice::Sim => Some(start_controller(&table, &options.out, options.clock)?),
+        WorldChoice::Sim => Some(serve(
+            &table,
+            &options.out,
+            options.clock == ClockChoice::Wall,
+        )?),
         WorldChoice::Mujoco => None,
     };
     // 3. Each demonstration taught, planned and tried, one after the other on the same
@@ -404,7 +421,10 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
         match prepared {
             Ok(setup) => {
                 let link = shared.as_mut().map(|(_, link)| link);
-                let stage = Stage { link, table: &table };
+                let stage = Stage {
+                    link,
+                    table: &table,
+                };
                 run_demo(seed, &setup, stage, options, &bar, &mut collected)?
             }
             Err(
@@ -441,26 +461,6 @@ pub fn run_trials(options: &TrialsOptions) -> Result<Report, TrialsError> {
     std::fs::write(&path, json).map_err(|e| FileError::new(&path, e))?;
     write_figures(&options.out, &report, &collected.trace)?;
     Ok(report)
-}
-
-/// Starts the controller with `table` (its profile written on the wall clock) and connects.
-fn start_controller(
-    table: &toml::Table,
-    out: &Path,
-    clock: ClockChoice,
-) -> Result<(ControllerProcess, SidecarLink), TrialsError> {
-    let role = Role::Serve {
-        profile: clock == ClockChoice::Wall,
-        echo: false,
-    };
-    let controller = ControllerProcess::start(&controller_binary()?, table, out, role)?;
-    let mut link = SidecarLink::connect(&controller.instance)?;
-    link.wait_for_controller(std::time::Duration::from_secs(20))
-        .map_err(|source| TrialsError::ControllerDown {
-            source,
-            log: controller.log_text(),
-        })?;
-    Ok((controller, link))
 }
 
 /// Where a trial's controller comes from: the run's own (osil-sim's world), or one the

@@ -41,6 +41,13 @@ pub struct CalibrateArgs {
     #[cfg(feature = "sim")]
     #[arg(long)]
     start_at: Option<String>,
+    /// With `--camera sim`: sim (osil-sim's world, seen through the controller serving
+    /// `--config`) or mujoco (the MuJoCo world: the calibration brings up its own controller
+    /// from `--config` over the scene, its files beside `--out` in OUT.world/; a build with
+    /// the `mujoco` feature).
+    #[cfg(feature = "sim")]
+    #[arg(long, value_enum, default_value_t = crate::args::WorldArg::Sim)]
+    world: crate::args::WorldArg,
     /// Poses to visit besides the first.
     #[arg(long, default_value_t = VisitPlan::default().poses)]
     poses: usize,
@@ -82,6 +89,15 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         align,
         save_frames: args.save_frames.clone(),
     };
+    #[cfg(feature = "sim")]
+    if args.world == crate::args::WorldArg::Mujoco {
+        if args.source.camera != CameraChoice::Sim {
+            anyhow::bail!("--world mujoco is the simulated camera's world: add --camera sim");
+        }
+        let calibration = in_mujoco(args, &config)?;
+        write_calibration(&args.out, &calibration.transform())?;
+        return report(args, &calibration);
+    }
     let mut link = SidecarLink::open(&controller.link)?;
     let state = link
         .wait_for_controller(Duration::from_secs(5))
@@ -165,15 +181,67 @@ fn solve(
     Ok(calibrate(&mut rig, link, config)?)
 }
 
+/// The calibration in the MuJoCo world: its own controller from `--config` on the virtual
+/// clock, over `--task`'s scene as demonstrated, the camera truly at `--sim-hand-eye`.
+#[cfg(feature = "mujoco")]
+fn in_mujoco(args: &CalibrateArgs, config: &CalibrationConfig) -> anyhow::Result<Calibration> {
+    use perception_sidecar::eval::mujoco::stage::bring_up;
+    use perception_sidecar::eval::options::{ArmChoice, ClockChoice};
+    use perception_sidecar::eval::sim_rig::{LatencyModel, SimRig};
+    use perception_sidecar::eval::trials::serve_table;
+    let task = crate::args::task_named(&args.task)?;
+    let world = task.scene();
+    let instance = format!("calibrate-{}", std::process::id());
+    let table = serve_table(
+        &args.config,
+        ArmChoice::Mock,
+        ClockChoice::Virtual,
+        &instance,
+    )?;
+    let truth = crate::sim_camera::hand_eye_or_nominal(args.source.sim_hand_eye.as_deref())?;
+    let nominal = crate::sim_camera::hand_eye_or_nominal(args.source.hand_eye.as_deref())?;
+    let dir = args.out.with_extension("world");
+    let params = osil_mujoco::PhysicalParams::nominal(&world);
+    let stage = bring_up(
+        &table,
+        &dir,
+        &instance,
+        &world,
+        &params,
+        args.source.seed,
+        &truth,
+    )?;
+    let mut link = stage.link;
+    let state = link
+        .latest_state()
+        .context("no robot state from the MuJoCo world's controller")?;
+    let start = match &args.start_at {
+        Some(name) => Some(sim_start(&stage.camera, name, &nominal)?),
+        None => None,
+    };
+    let mut rig =
+        SimRig::on_virtual_clock(stage.camera, state, LatencyModel::default()).calibrated(nominal);
+    move_to_start(&mut rig, &mut link, start)?;
+    let calibration = calibrate(&mut rig, &mut link, config)?;
+    drop(link);
+    let _ = stage.controller.stop();
+    Ok(calibration)
+}
+
+/// Without the MuJoCo world, `--world mujoco` is refused by name.
+#[cfg(all(feature = "sim", not(feature = "mujoco")))]
+fn in_mujoco(_args: &CalibrateArgs, _config: &CalibrationConfig) -> anyhow::Result<Calibration> {
+    Err(perception_sidecar::eval::trials::no_mujoco().into())
+}
+
 /// Where the simulated operator brings the hand: the camera (as mounted at `nominal`) 32 cm
 /// from the body `name` of `camera`'s world, looking at it.
 #[cfg(feature = "sim")]
 fn sim_start(
-    camera: &osil_sim::SimCamera,
+    camera: &dyn osil_sim::SimulatedCamera,
     name: &str,
     nominal: &nalgebra::Isometry3<f64>,
 ) -> anyhow::Result<nalgebra::Isometry3<f64>> {
-    use osil_sim::SimulatedCamera;
     let world = camera.world();
     let body = world.body_index(name).with_context(|| {
         let names: Vec<_> = world.bodies.iter().map(|b| b.name.as_str()).collect();

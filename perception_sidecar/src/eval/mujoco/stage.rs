@@ -3,7 +3,6 @@
 //! link to it, and the wrist camera on the sidecar's copy of the scene.
 
 use std::path::Path;
-use std::time::Duration;
 
 use nalgebra::Isometry3;
 use osil_mujoco::library::panda_dir;
@@ -12,7 +11,8 @@ use osil_shared::camera::CameraIntrinsics;
 use osil_shared::file_error::FileError;
 use osil_sim::World;
 
-use crate::controller_process::{controller_binary, set, ControllerProcess, Role};
+use crate::controller_process::{set, ControllerProcess};
+use crate::eval::serving::serve;
 use crate::eval::trials::TrialsError;
 use crate::link::SidecarLink;
 
@@ -44,7 +44,12 @@ pub fn bring_up(
     std::fs::create_dir_all(dir).map_err(|e| FileError::new(dir, e))?;
     let path = dir.join(SCENE_FILE);
     let mujoco = |e: osil_mujoco::MujocoError| TrialsError::Mujoco(e.to_string());
-    let xml = scene::mjcf(world, params, &panda_dir().map_err(mujoco)?, &CameraIntrinsics::d435_640x480());
+    let xml = scene::mjcf(
+        world,
+        params,
+        &panda_dir().map_err(mujoco)?,
+        &CameraIntrinsics::d435_640x480(),
+    );
     scene::write(&path, &xml)?;
     let mut table = base.clone();
     set(&mut table, &["link"], "instance", instance.into());
@@ -55,17 +60,7 @@ pub fn bring_up(
     let camera = MujocoCamera::open(&path, world.clone(), instance, seed)
         .map_err(mujoco)?
         .mounted_at(*t_ee_cam);
-    let role = Role::Serve {
-        profile: false,
-        echo: false,
-    };
-    let controller = ControllerProcess::start(&controller_binary()?, &table, dir, role)?;
-    let mut link = SidecarLink::connect(instance)?;
-    link.wait_for_controller(Duration::from_secs(30))
-        .map_err(|source| TrialsError::ControllerDown {
-            source,
-            log: controller.log_text(),
-        })?;
+    let (controller, link) = serve(&table, dir, false)?;
     Ok(Stage {
         controller,
         link,

@@ -12,18 +12,17 @@ use std::path::Path;
 
 use nalgebra::Isometry3;
 use osil_mujoco::camera::ViewTruth;
-use osil_mujoco::model::{FINGERTIPS_BELOW_TCP_M, FINGER_CLEARANCE_M};
+use osil_mujoco::model::{FINGERTIPS_BELOW_TCP_M, FINGER_CLEARANCE_M, WIPE_PRESS_M};
 use osil_mujoco::{MujocoCamera, PhysicalParams};
 use osil_shared::demo::{write_json, DemoError, DemoSample, DemoSink, DEMO_VERSION};
 use osil_shared::ipc::Phase;
 use osil_shared::se3::{isometry_from_franka, isometry_to_rows};
 use osil_sim::camera::robot_base;
 use osil_sim::render::mask_of;
-use osil_sim::script::Fingers;
+use osil_sim::script::HandModel;
 use osil_sim::teacher::{
     fully_visible, performance, subtask_name, teacher_camera, GroundTruth, Mount, Sample,
-    SubtaskTruth, TeacherDir, TeacherSink, FRAME_RATE_HZ, TRUTH_MASK_AFTER_S,
-    TRUTH_MASK_WINDOW_S,
+    SubtaskTruth, TeacherDir, TeacherSink, FRAME_RATE_HZ, TRUTH_MASK_AFTER_S, TRUTH_MASK_WINDOW_S,
 };
 use osil_sim::{SimulatedCamera, Task, Verdict, World};
 
@@ -162,7 +161,12 @@ impl TruthRecorder {
     }
 
     /// Frame `index` of the execution phase: its target's mask early in it.
-    fn executing(&mut self, index: u64, camera: &MujocoCamera, sink: &mut dyn TeacherSink) -> Result<(), DemoError> {
+    fn executing(
+        &mut self,
+        index: u64,
+        camera: &MujocoCamera,
+        sink: &mut dyn TeacherSink,
+    ) -> Result<(), DemoError> {
         self.truth.end_frame = index;
         let after = (TRUTH_MASK_AFTER_S * FRAME_RATE_HZ) as u64;
         if let (Some(target), Some(view)) = (self.target, camera.view_truth()) {
@@ -200,23 +204,48 @@ pub fn demonstrate(
         dir: out.to_path_buf(),
         source,
     };
-    let fingers = Fingers {
-        below_tcp_m: FINGERTIPS_BELOW_TCP_M,
-        clearance_m: FINGER_CLEARANCE_M,
+    let hand = HandModel {
+        fingertips_below_tcp_m: FINGERTIPS_BELOW_TCP_M,
+        finger_clearance_m: FINGER_CLEARANCE_M,
+        wipe_press_m: WIPE_PRESS_M,
+        // Strokes half the tool's width apart: a person wipes on until the board is clean.
+        stroke_spacing: 1.0,
+        // A trial turns each object up to 30° and moves it 10 cm (its heading from the base
+        // by up to 0.2 rad): the demonstration's wrist keeps that much in hand on joints that
+        // are the Panda's (osil-sim's mock arm has none).
+        wrist_margin_rad: 0.75,
     };
-    let perf = performance(task, world, seed, fingers, GUIDED_TREMOR_M);
+    let perf = performance(task, world, seed, hand, GUIDED_TREMOR_M);
     let t_o_world = robot_base().inverse();
-    let first = perf.samples.first().ok_or_else(|| TrialsError::Options("the performance is empty"))?;
+    let first = perf
+        .samples
+        .first()
+        .ok_or_else(|| TrialsError::Options("the performance is empty"))?;
     let mut table = base.clone();
     let start = isometry_to_rows(&waypoint(first, &t_o_world).pose);
     let rows = toml::Value::try_from(start).expect("a 4×4 matrix is TOML");
     set(&mut table, &["arm", "sim"], "initial_pose", rows);
-    set(&mut table, &["arm", "sim"], "gripper_width_m", first.pose.width_m.into());
+    set(
+        &mut table,
+        &["arm", "sim"],
+        "gripper_width_m",
+        first.pose.width_m.into(),
+    );
     let mut dir = TeacherDir::create(out, task, seed, &mount.calibration).map_err(teach)?;
     let params = PhysicalParams::nominal(world);
-    let stage = bring_up(&table, &out.join("mujoco"), instance, world, &params, seed, &mount.truth)?;
+    let stage = bring_up(
+        &table,
+        &out.join("mujoco"),
+        instance,
+        world,
+        &params,
+        seed,
+        &mount.truth,
+    )?;
     let (controller, mut link) = (stage.controller, stage.link);
-    let state = link.latest_state().ok_or(crate::run::rig::RigError::NoState)?;
+    let state = link
+        .latest_state()
+        .ok_or(crate::run::rig::RigError::NoState)?;
     let mut rig = SimRig::on_virtual_clock(stage.camera, state, LatencyModel::default());
     let frame_ns = (1e9 / FRAME_RATE_HZ) as u64;
     let t0 = rig.now_ns();
@@ -226,7 +255,13 @@ pub fn demonstrate(
     for phase in phases(&perf.samples) {
         if recorders.len() <= phase.subtask {
             let target = &perf.targets[phase.subtask];
-            recorders.push(TruthRecorder::new(task, phase.subtask, target, world, frames));
+            recorders.push(TruthRecorder::new(
+                task,
+                phase.subtask,
+                target,
+                world,
+                frames,
+            ));
         }
         let recorder = &mut recorders[phase.subtask];
         if phase.execute {
@@ -244,14 +279,18 @@ pub fn demonstrate(
         loop {
             rig.advance(&mut link, frame_ns)?;
             let (frame, state) = rig.capture(&mut link)?;
-            let pose = isometry_from_franka(&state.o_t_ee).map_err(|_| crate::run::rig::RigError::Camera(
-                osil_shared::frame_source::CaptureError::NotRigid,
-            ))?;
+            let pose = isometry_from_franka(&state.o_t_ee).map_err(|_| {
+                crate::run::rig::RigError::Camera(osil_shared::frame_source::CaptureError::NotRigid)
+            })?;
             let t_s = (rig.now_ns() - t0) as f64 / 1e9;
-            let index = dir.append(t_s, &pose, state.gripper_width_m, &frame).map_err(teach)?;
+            let index = dir
+                .append(t_s, &pose, state.gripper_width_m, &frame)
+                .map_err(teach)?;
             frames = index + 1;
             if phase.execute {
-                recorder.executing(index, rig.sim(), &mut dir).map_err(teach)?;
+                recorder
+                    .executing(index, rig.sim(), &mut dir)
+                    .map_err(teach)?;
             } else {
                 recorder.aligning(index, rig.sim());
             }
