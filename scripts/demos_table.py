@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """The README's "over many demonstrations" table from `trials --demos K` reports: one row per
-report (task, planner and localiser, success over every trial — a refused demonstration's counted failed —,
+report (task, planner and localiser — and "MuJoCo" for a MuJoCo world's —, success over every trial — a refused demonstration's counted failed —,
 the spread per demonstration, ΔT estimates per subtask, final error, the demonstrations below
 100 % with their failures, wall time).
 
@@ -26,7 +26,8 @@ def row(path):
     spread = r["demo_spread"]
     return "| {} | {} | **{:.0f} %** | {:.0f}–{:.0f} % | {:.2f} | {:.2f} mm / {:.2f}° ({:.1f} mm / {:.2f}°) | {} | {:.0f} s |".format(
         r["task"],
-        f'{r["planner"]}, {r.get("localizer", "geometric")}',
+        f'{r["planner"]}, {r.get("localizer", "geometric")}'
+        + (", MuJoCo" if r.get("world") == "mujoco" else ""),
         r["success_rate"] * 100,
         spread["min_success_rate"] * 100,
         spread["max_success_rate"] * 100,

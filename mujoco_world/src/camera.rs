@@ -159,7 +159,7 @@ impl MujocoCamera {
         Ok(())
     }
 
-    /// Waits (on the wall clock, at most [`SNAPSHOT_WAIT`]) until the world's state of the
+    /// Waits (on the wall clock, at most 2 s) until the world's state of the
     /// arm's clock `arm_time_s` or a later one has been taken in.
     pub fn catch_up(&mut self, arm_time_s: f64) -> Result<(), MujocoError> {
         let start = Instant::now();

@@ -41,6 +41,8 @@ pub struct MujocoPlant {
     /// Where the world's state is published (None: nowhere, in tests).
     instance: Option<String>,
     seq: u64,
+    /// Whether publishing failed once (said once).
+    publish_failed: bool,
     /// The arm servos' damping over stiffness (s): the commanded velocity fed forward.
     lead_s: [f64; 7],
     /// The filtered external wrench on the end effector and external joint torques.
@@ -87,6 +89,7 @@ impl MujocoPlant {
             collision_torque_nm: config.collision_torque_nm,
             instance: instance.map(str::to_string),
             seq: 0,
+            publish_failed: false,
             lead_s,
             wrench_ext: [0.0; 6],
             tau_ext: [0.0; 7],
@@ -113,6 +116,80 @@ impl MujocoPlant {
         }
     }
 
+    /// One physics step with the robot's controllers driving: the arm's servos toward
+    /// `target` (its velocity fed forward, gravity and Coriolis compensated from the model),
+    /// the Hand's toward `fingers`.
+    fn drive(&mut self, target: &JointTarget, fingers: FingerDrive) {
+        let index = &self.scene.index;
+        let data = &mut self.scene.data;
+        let (finger_target, finger_force) = Self::finger_servo(fingers);
+        for (i, &actuator) in index.arm_actuators.iter().enumerate() {
+            data.ctrl_mut()[actuator] = target.q[i] + self.lead_s[i] * target.dq[i];
+        }
+        data.ctrl_mut()[index.hand_actuator] = finger_target;
+        // SAFETY: a force range changes no size, index or address of the model.
+        unsafe {
+            data.model_mut().actuator_forcerange_mut()[index.hand_actuator] =
+                [-2.0 * finger_force, 2.0 * finger_force];
+        }
+        data.step1();
+        for dof in index.arm_dof {
+            let bias = data.qfrc_bias()[dof];
+            data.qfrc_applied_mut()[dof] = bias;
+        }
+        data.step2();
+    }
+
+    /// The external wrench on the end effector (about the TCP, base frame) and the external
+    /// joint torques this step, filtered as the Franka's estimates are.
+    fn sense_external(&mut self) -> ([f64; 6], Joints) {
+        let (data, index) = (&self.scene.data, &self.scene.index);
+        let alpha = TIMESTEP_S / (EXTERNAL_FILTER_S + TIMESTEP_S);
+        for (i, f) in self.tau_ext.iter_mut().enumerate() {
+            *f += alpha * (data.qfrc_constraint()[index.arm_dof[i]] - *f);
+        }
+        let tcp = tcp_pose(data, index);
+        let wrench = robot_wrench(data, index, &Point3::from(tcp.translation.vector));
+        for (f, w) in self.wrench_ext.iter_mut().zip(wrench) {
+            *f += alpha * (w - *f);
+        }
+        (self.wrench_ext, self.tau_ext)
+    }
+
+    /// Says why the robot stopped, as its log does (a rare event: the motion ends with it).
+    fn log_collision(&self, wrench_ext: &[f64; 6], tau_ext: &Joints) {
+        let (data, index) = (&self.scene.data, &self.scene.index);
+        let (a, b, f) = strongest_on_robot(data, index).unwrap_or_default();
+        let p = tcp_pose(data, index).translation.vector;
+        tracing::warn!(
+            "MuJoCo: a contact beyond the collision thresholds at TCP [{:.4}, {:.4}, {:.4}] m: \
+             force on the hand {:.1?} N, external joint torques {:.1?} N·m; hardest {a} on {b} \
+             ({f:.1} N)",
+            p.x,
+            p.y,
+            p.z,
+            &wrench_ext[..3],
+            tau_ext
+        );
+    }
+
+    /// Publishes the world's state at the arm's clock `arm_time_s` (when it has a link); says
+    /// once if it cannot.
+    fn publish(&mut self, arm_time_s: f64) {
+        let Some(instance) = &self.instance else {
+            return;
+        };
+        self.seq += 1;
+        let erased = self.smudge.as_ref().map_or(0, Smudge::erased);
+        let snapshot = snapshot::capture(&self.scene.data, self.seq, arm_time_s, erased);
+        if let Err(e) = snapshot::publish(instance, snapshot) {
+            if !self.publish_failed {
+                tracing::warn!("MuJoCo world: the sidecar will not see it: {e}");
+                self.publish_failed = true;
+            }
+        }
+    }
+
     /// Whether a contact wrench or external joint torques pass the collision thresholds.
     fn collision(&self, wrench: &[f64; 6], tau_ext: &Joints) -> bool {
         wrench[..3].iter().any(|f| f.abs() > self.collision_force_n)
@@ -127,10 +204,10 @@ impl Plant for MujocoPlant {
     fn place(&mut self, q: &Joints, gripper_width_m: f64) {
         let index = &self.scene.index;
         let data = &mut self.scene.data;
-        for i in 0..7 {
-            data.qpos_mut()[index.arm_qpos[i]] = q[i];
+        for (i, &angle) in q.iter().enumerate() {
+            data.qpos_mut()[index.arm_qpos[i]] = angle;
             data.qvel_mut()[index.arm_dof[i]] = 0.0;
-            data.ctrl_mut()[index.arm_actuators[i]] = q[i];
+            data.ctrl_mut()[index.arm_actuators[i]] = angle;
         }
         let finger = (gripper_width_m / 2.0).clamp(0.0, 0.04);
         for adr in index.finger_qpos {
@@ -146,80 +223,28 @@ impl Plant for MujocoPlant {
         fingers: FingerDrive,
         arm_time_s: f64,
     ) -> PlantReading {
-        let index = &self.scene.index;
-        let (finger_target, finger_force) = Self::finger_servo(fingers);
-        {
-            let data = &mut self.scene.data;
-            for i in 0..7 {
-                data.ctrl_mut()[index.arm_actuators[i]] =
-                    target.q[i] + self.lead_s[i] * target.dq[i];
-            }
-            data.ctrl_mut()[index.hand_actuator] = finger_target;
-            // SAFETY: a force range changes no size, index or address of the model.
-            unsafe {
-                data.model_mut().actuator_forcerange_mut()[index.hand_actuator] =
-                    [-2.0 * finger_force, 2.0 * finger_force];
-            }
-            data.step1();
-            // The robot's controller compensates gravity and Coriolis from its model.
-            for dof in index.arm_dof {
-                let bias = data.qfrc_bias()[dof];
-                data.qfrc_applied_mut()[dof] = bias;
-            }
-            data.step2();
-        }
-        let data = &self.scene.data;
-        let q: Joints = std::array::from_fn(|i| data.qpos()[index.arm_qpos[i]]);
-        let dq: Joints = std::array::from_fn(|i| data.qvel()[index.arm_dof[i]]);
-        let tau_j: Joints = std::array::from_fn(|i| {
-            let dof = index.arm_dof[i];
-            data.qfrc_actuator()[dof] + data.qfrc_applied()[dof]
-        });
-        let alpha = TIMESTEP_S / (EXTERNAL_FILTER_S + TIMESTEP_S);
-        for (i, f) in self.tau_ext.iter_mut().enumerate() {
-            *f += alpha * (data.qfrc_constraint()[index.arm_dof[i]] - *f);
-        }
-        let tcp = tcp_pose(data, index);
-        let wrench = robot_wrench(data, index, &Point3::from(tcp.translation.vector));
-        for (f, w) in self.wrench_ext.iter_mut().zip(wrench) {
-            *f += alpha * (w - *f);
-        }
-        let (wrench_ext, tau_ext) = (self.wrench_ext, self.tau_ext);
+        self.drive(target, fingers);
+        let (wrench_ext, tau_ext) = self.sense_external();
         let collision = self.collision(&wrench_ext, &tau_ext);
         if collision {
-            // As the robot's log says why it stopped (a rare event: the motion ends with it).
-            let (a, b, f) = strongest_on_robot(data, index).unwrap_or_default();
-            let p = tcp.translation.vector;
-            tracing::warn!(
-                "MuJoCo: a contact beyond the collision thresholds at TCP [{:.4}, {:.4}, {:.4}] m: \
-                 force on the hand {:.1?} N, external joint torques {:.1?} N·m; hardest {a} on \
-                 {b} ({f:.1} N)",
-                p.x,
-                p.y,
-                p.z,
-                &wrench_ext[..3],
-                tau_ext
-            );
+            self.log_collision(&wrench_ext, &tau_ext);
         }
-        let gripper_width_m = index.finger_qpos.iter().map(|&a| data.qpos()[a]).sum();
+        let (data, index) = (&self.scene.data, &self.scene.index);
         if let Some(smudge) = &mut self.smudge {
             smudge.rub(data, index);
         }
-        if let Some(instance) = &self.instance {
-            self.seq += 1;
-            let erased = self.smudge.as_ref().map_or(0, Smudge::erased);
-            let snapshot = snapshot::capture(data, self.seq, arm_time_s, erased);
-            if let Err(e) = snapshot::publish(instance, snapshot) {
-                tracing::warn!("MuJoCo world: {e}");
-            }
-        }
+        self.publish(arm_time_s);
+        let (data, index) = (&self.scene.data, &self.scene.index);
         PlantReading {
-            q,
-            dq,
-            tau_j,
+            q: std::array::from_fn(|i| data.qpos()[index.arm_qpos[i]]),
+            dq: std::array::from_fn(|i| data.qvel()[index.arm_dof[i]]),
+            tau_j: std::array::from_fn(|i| {
+                let dof = index.arm_dof[i];
+                data.qfrc_actuator()[dof] + data.qfrc_applied()[dof]
+            }),
             tau_ext,
             wrench_ext,
-            gripper_width_m,
+            gripper_width_m: index.finger_qpos.iter().map(|&a| data.qpos()[a]).sum(),
             collision,
         }
     }

@@ -49,7 +49,7 @@ impl WristRenderer {
             let model = data.model_mut();
             for light in 0..model.light_active().len() {
                 if model.id_to_name(MjtObjBase::mjOBJ_LIGHT, light) != Some(SUN) {
-                    model.light_active_mut()[light] = false.into();
+                    model.light_active_mut()[light] = false;
                 }
             }
         }

@@ -4,10 +4,11 @@
 //! task once, plan it and run it on randomised scenes against the real controller
 //! ([`trials`], asked by [`options`], each controller brought up by [`serving`]), and their
 //! report ([`report`]: `report.json` and the figures); in the MuJoCo world (the `mujoco`
-//! feature) a controller per scene and the teacher through it ([`mujoco`]). The worlds, their
+//! feature) a controller per scene and the teacher through it (`mujoco`). The worlds, their
 //! truth and the scoring are `osil_sim`'s and `osil_mujoco`'s; this module is the glue that
 //! drives the product's sequencer through them.
 
+pub mod error;
 pub mod judged;
 pub mod lagged_camera;
 #[cfg(feature = "mujoco")]

@@ -9,18 +9,19 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Isometry3;
 use osil_shared::config::{load_toml, ControllerConfig};
-use osil_shared::demo::{read_trajectory, DemoError, DemoSample, TrajectoryError};
+use osil_shared::demo::{read_trajectory, DemoSample, TrajectoryError};
 use osil_shared::file_error::FileError;
 use osil_shared::ipc::{Phase, Reason};
 use osil_shared::se3::isometry_from_rows;
 use osil_sim::camera::robot_base;
-use osil_sim::ground_truth::{plan_from_ground_truth, read_truth, GroundTruthError};
+use osil_sim::ground_truth::{plan_from_ground_truth, read_truth};
 use osil_sim::score::{AlignmentTruth, TrialScorer};
 use osil_sim::teacher::demonstrate_mounted;
 use osil_sim::{trial_scene, SimCamera};
 use rand::rngs::SmallRng;
 use rand::SeedableRng;
 
+pub use super::error::TrialsError;
 use super::judged::{Judged, SimWorld, TraceSample};
 use super::lagged_camera::LaggedCamera;
 use super::options::{
@@ -32,112 +33,19 @@ use super::report::{
 };
 use super::serving::serve;
 use super::sim_rig::SimRig;
-use crate::controller_process::{read_table, set, ProcessError};
-use crate::link::{LinkClientError, SidecarLink};
+use crate::controller_process::{read_table, set};
+use crate::link::SidecarLink;
 use crate::localize::TargetLocalizer;
-use crate::models::runtime::ModelError;
 use crate::plan_dir::{LoadedPlan, PlanDirError};
 use crate::planner::offline::plan_offline;
-use crate::planner::PlanError;
 use crate::run::latency::latency_json;
 use crate::run::live_rig::LiveRig;
 use crate::run::rig::{await_command, move_to, CommandFailure, Rig, RigError};
-use crate::run::SequencerError;
 use crate::run::{run_plan, Iteration, SequencerConfig, SubtaskOutcome, Update};
-use crate::runlog::{LogError, LogSink, LoggedRun};
+use crate::runlog::{LogSink, LoggedRun};
 
 /// How long the controller may take to open the gripper or move home before a trial (ns).
 const HOME_TIMEOUT_NS: u64 = 30_000_000_000;
-
-/// Why the trials could not run (a failed trial is a result, not an error).
-#[derive(Debug, thiserror::Error)]
-pub enum TrialsError {
-    /// The options contradict each other.
-    #[error("{0}")]
-    Options(&'static str),
-    /// The output directory holds something `trials` did not write.
-    #[error("{} exists and was not written by `trials`: choose another --out", .0.display())]
-    NotOurs(PathBuf),
-    /// A file: of the output (made or replaced), the controller config the trials start
-    /// from, the demo's ground truth.
-    #[error(transparent)]
-    File(#[from] FileError),
-    /// The MuJoCo world could not be built, loaded or rendered.
-    #[cfg(feature = "mujoco")]
-    #[error("the MuJoCo world: {0}")]
-    Mujoco(String),
-    /// The teacher's demonstration went wrong in the world (the controller stopped it, a
-    /// phase never ended).
-    #[error("teaching {task}: {why}")]
-    Taught {
-        /// The task.
-        task: &'static str,
-        /// What happened.
-        why: String,
-    },
-    /// The teacher's demonstration.
-    #[error("teaching {task} into {}: {source}", dir.display())]
-    Teach {
-        /// The task.
-        task: &'static str,
-        /// The demo directory.
-        dir: PathBuf,
-        /// Why.
-        source: DemoError,
-    },
-    /// The ground-truth plan or the truth to judge by.
-    #[error(transparent)]
-    Truth(#[from] GroundTruthError),
-    /// The offline plan.
-    #[error(transparent)]
-    Plan(#[from] PlanError),
-    /// The plan cannot work on the controller's rig (its workspace, its hand).
-    #[error("{}: plan.json: {why}", plan.display())]
-    Unworkable {
-        /// The plan directory.
-        plan: PathBuf,
-        /// The waypoint at fault, and why.
-        why: osil_shared::field::FieldError,
-    },
-    /// The controller config the trials start from.
-    #[error(transparent)]
-    Config(#[from] osil_shared::config::ConfigError),
-    /// The plan directory.
-    #[error(transparent)]
-    PlanDir(#[from] PlanDirError),
-    /// The demo's trajectory.
-    #[error(transparent)]
-    Trajectory(#[from] TrajectoryError),
-    /// The controller could not be started.
-    #[error(transparent)]
-    Process(#[from] ProcessError),
-    /// The controller did not come up.
-    #[error(transparent)]
-    Serve(#[from] super::serving::ServeError),
-    /// The link failed.
-    #[error(transparent)]
-    Link(#[from] LinkClientError),
-    /// The localiser's models.
-    #[error(transparent)]
-    Model(#[from] ModelError),
-    /// A trial's log could not be written.
-    #[error(transparent)]
-    Log(#[from] LogError),
-    /// Moving home before a trial failed.
-    #[error("{what}: {failure:?}")]
-    Home {
-        /// Opening the gripper or moving home.
-        what: &'static str,
-        /// How.
-        failure: crate::run::rig::CommandFailure,
-    },
-    /// The rig.
-    #[error(transparent)]
-    Rig(#[from] RigError),
-    /// The sequencer.
-    #[error(transparent)]
-    Sequencer(#[from] SequencerError),
-}
 
 /// Teaches the task with `seed` into its demo directory and plans it into its plan directory
 /// (`out/demo`, `out/plan` for a single demonstration, else under `out/demos/<seed>/`),
@@ -222,7 +130,10 @@ fn teach(
             )?
         }
         #[cfg(not(feature = "mujoco"))]
-        WorldChoice::Mujoco => return Err(no_mujoco()),
+        WorldChoice::Mujoco => {
+            let _ = table;
+            return Err(no_mujoco());
+        }
     };
     if options.world == WorldChoice::Mujoco && !verdict.success {
         return Err(TrialsError::Taught {
@@ -245,6 +156,7 @@ pub fn no_mujoco() -> TrialsError {
 }
 
 /// The link instance a controller config names.
+#[cfg(feature = "mujoco")]
 fn instance_of(table: &toml::Table) -> String {
     table
         .get("link")
@@ -538,7 +450,10 @@ fn run_trial(
         #[cfg(feature = "mujoco")]
         return trial.in_mujoco(world, trial_seed, stage.table, scorer, trace);
         #[cfg(not(feature = "mujoco"))]
-        return Err(no_mujoco());
+        {
+            let _ = (stage.table, scorer);
+            return Err(no_mujoco());
+        }
     };
     let state = link.latest_state().ok_or(RigError::NoState)?;
     let camera = SimCamera::new(world, &state, trial_seed).mounted_at(options.mount.truth);

@@ -12,8 +12,8 @@ use osil_shared::file_error::FileError;
 use osil_sim::World;
 
 use crate::controller_process::{set, ControllerProcess};
+use crate::eval::error::TrialsError;
 use crate::eval::serving::serve;
-use crate::eval::trials::TrialsError;
 use crate::link::SidecarLink;
 
 /// The scene file of a stage, in its directory.

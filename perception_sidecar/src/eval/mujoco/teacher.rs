@@ -28,8 +28,8 @@ use osil_sim::{SimulatedCamera, Task, Verdict, World};
 
 use super::stage::bring_up;
 use crate::controller_process::set;
+use crate::eval::error::TrialsError;
 use crate::eval::sim_rig::{LatencyModel, SimRig};
-use crate::eval::trials::TrialsError;
 use crate::link::client::command_answer;
 use crate::run::rig::Rig;
 
