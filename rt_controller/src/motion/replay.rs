@@ -3,13 +3,14 @@
 //!
 //! A [`ReplayPlan`] is built off the real-time thread (it allocates): it composes the relative
 //! motions, stretches every segment the demo moved faster than [`REPLAY_SPEED_FRACTION`] of the
-//! velocity limits allow, then every stretch of it that turned or reversed harder than
-//! [`REPLAY_ACCELERATION_FRACTION`] of the acceleration limits allow (a person's quick tap on
-//! a button: a tracker that cannot follow such a reversal cuts it short, and the press never
-//! reaches the bottom), and turns the width signal into gripper events (a change from one
+//! velocity limits allow, then every stretch of it that sped up, slowed down, turned or
+//! reversed harder than [`REPLAY_ACCELERATION_FRACTION`] of the acceleration limits allow, on
+//! the side where slowing lessens the change (a person's quick tap on a button: a tracker that
+//! cannot follow such a reversal cuts it short, and the press never reaches the bottom), and
+//! turns the width signal into gripper events (a change from one
 //! plateau to the next). A [`ReplayCursor`] then samples it once per cycle without allocating.
 
-use nalgebra::{Isometry3, Translation3};
+use nalgebra::{Isometry3, Translation3, Vector3};
 use osil_shared::config::WorkspaceBox;
 use osil_shared::demo::DemoSample;
 use osil_shared::limits::CartesianLimits;
@@ -256,9 +257,10 @@ impl ReplayPlan {
 
 /// Stretches `durations` (segment j runs from waypoint j to j + 1 of `relative`) wherever the
 /// reference's acceleration, measured over [`ACCELERATION_WINDOW_S`] on either side of a
-/// waypoint, exceeds [`REPLAY_ACCELERATION_FRACTION`] of the limits: every segment within the
-/// window is slowed by the square root of the excess (an acceleration scales with the square of
-/// the time taken). Stretching only ever slows the reference, so the velocity bound holds.
+/// waypoint, exceeds [`REPLAY_ACCELERATION_FRACTION`] of the limits: the window's segments on
+/// each side whose slowing lessens the change ([`stretched_sides`]) are slowed by the square
+/// root of the excess (an acceleration scales with the square of the time taken). Stretching
+/// only ever slows the reference, so the velocity bound holds.
 fn ease_accelerations(
     relative: &[Isometry3<f64>],
     durations: &mut [f64],
@@ -287,21 +289,22 @@ fn ease_accelerations(
             while hi < n && times[hi] - times[j] < ACCELERATION_WINDOW_S {
                 hi += 1;
             }
-            let (h_before, h_after) = (times[j] - times[lo], times[hi] - times[j]);
-            let (a, b, c) = (&relative[lo], &relative[j], &relative[hi]);
-            let mut velocity_change = (c.translation.vector - b.translation.vector) / h_after;
-            let mut turn_change = (b.rotation.inverse() * c.rotation).scaled_axis() / h_after;
-            if j > 0 {
-                velocity_change -= (b.translation.vector - a.translation.vector) / h_before;
-                turn_change -= (a.rotation.inverse() * b.rotation).scaled_axis() / h_before;
-            }
-            let mean_h = (h_before + h_after) / 2.0;
-            let excess = (velocity_change.norm() / mean_h / a_max)
-                .max(turn_change.norm() / mean_h / alpha_max);
+            let w = WindowVelocities::around(relative, &times, [lo, j, hi]);
+            let translation_excess = (w.v_after - w.v_before).norm() / w.mean_h / a_max;
+            let rotation_excess = (w.w_after - w.w_before).norm() / w.mean_h / alpha_max;
+            let excess = translation_excess.max(rotation_excess);
             if excess > 1.0 + 1e-9 {
                 stretched = true;
-                for s in &mut scale[lo..hi] {
-                    *s = s.max(excess.sqrt());
+                let [by_before, by_after] = if translation_excess >= rotation_excess {
+                    stretched_sides(&w.v_before, &w.v_after, excess.sqrt())
+                } else {
+                    stretched_sides(&w.w_before, &w.w_after, excess.sqrt())
+                };
+                for s in &mut scale[lo..j] {
+                    *s = s.max(by_before);
+                }
+                for s in &mut scale[j..hi] {
+                    *s = s.max(by_after);
                 }
             }
         }
@@ -311,6 +314,70 @@ fn ease_accelerations(
         for (dt, s) in durations.iter_mut().zip(&scale) {
             *dt *= s;
         }
+    }
+}
+
+/// The reference's mean velocities over the windows before and after a waypoint.
+struct WindowVelocities {
+    /// Linear velocity from the window's first waypoint to this one (m/s; zero at the start).
+    v_before: Vector3<f64>,
+    /// Linear velocity from this waypoint to the window's last (m/s).
+    v_after: Vector3<f64>,
+    /// Angular velocity before the waypoint (rad/s, in the moving frame; zero at the start).
+    w_before: Vector3<f64>,
+    /// Angular velocity after the waypoint (rad/s, in the moving frame).
+    w_after: Vector3<f64>,
+    /// Mean of the two windows' durations (s): the time over which the velocity changes.
+    mean_h: f64,
+}
+
+impl WindowVelocities {
+    /// The velocities around waypoint `j` of `relative` (reached at `times`), the windows
+    /// reaching back to waypoint `lo` and on to `hi`; the arm is at rest before waypoint 0.
+    fn around(relative: &[Isometry3<f64>], times: &[f64], [lo, j, hi]: [usize; 3]) -> Self {
+        let (h_before, h_after) = (times[j] - times[lo], times[hi] - times[j]);
+        let (a, b, c) = (&relative[lo], &relative[j], &relative[hi]);
+        let (v_before, w_before) = if j > 0 {
+            (
+                (b.translation.vector - a.translation.vector) / h_before,
+                (a.rotation.inverse() * b.rotation).scaled_axis() / h_before,
+            )
+        } else {
+            (Vector3::zeros(), Vector3::zeros())
+        };
+        Self {
+            v_before,
+            v_after: (c.translation.vector - b.translation.vector) / h_after,
+            w_before,
+            w_after: (b.rotation.inverse() * c.rotation).scaled_axis() / h_after,
+            mean_h: (h_before + h_after) / 2.0,
+        }
+    }
+}
+
+/// How much to slow the window before and after a waypoint whose velocity changes from
+/// `before` to `after` too fast (`by`: the square root of the excess), as `[before, after]`:
+/// each side whose slowing lessens the change — a speed-up's side after the waypoint, a
+/// slow-down's before it, both sides of a turn or a reversal —, a side slowed alone no further
+/// than to the other side's speed. Slowing the slow side of a speed-up too left the reference
+/// slower there than on either side: a lift that set off slowly and then sped up paused 2 cm
+/// up.
+fn stretched_sides(before: &Vector3<f64>, after: &Vector3<f64>, by: f64) -> [f64; 2] {
+    let change = after - before;
+    // change·after − change·before = |change|² > 0: at least one side lessens it.
+    let (slow_before, slow_after) = (change.dot(before) < 0.0, change.dot(after) > 0.0);
+    let to_speed_of = |side: &Vector3<f64>, other: &Vector3<f64>| {
+        let other = other.norm();
+        if other > 0.0 {
+            by.min(side.norm() / other).max(1.0)
+        } else {
+            by
+        }
+    };
+    match (slow_before, slow_after) {
+        (false, true) => [1.0, to_speed_of(after, before)],
+        (true, false) => [to_speed_of(before, after), 1.0],
+        _ => [by, by],
     }
 }
 
@@ -417,7 +484,6 @@ impl ReplayCursor {
 mod tests {
     use super::*;
     use crate::motion::test_limits;
-    use nalgebra::Vector3;
 
     fn step(dx: f64, dt: f64, width: f64) -> ReplayStep {
         ReplayStep {
@@ -459,6 +525,34 @@ mod tests {
             (plan.duration_s() - 1.0).abs() < 1e-12,
             "{}",
             plan.duration_s()
+        );
+    }
+
+    #[test]
+    fn a_slow_start_then_a_fast_lift_ramps_up_without_a_pause() {
+        // 1 mm per frame at 30 Hz, then 3.3 mm per frame: the jump is 2.1 m/s², beyond the
+        // 0.58 m/s² the reference may use. Slowing the jump's neighbourhood alike left the
+        // reference slower there than on either side: the arm paused 2 cm into a lift.
+        let frame = 1.0 / 30.0;
+        let mut steps = vec![step(0.001, frame, 0.08); 6];
+        steps.extend(vec![step(0.0033, frame, 0.08); 20]);
+        let limits = test_limits();
+        let plan = ReplayPlan::new(&steps, 0.08, &limits).unwrap();
+        let v = speeds(&plan);
+        for j in 1..v.len() - 1 {
+            let before = v[..j].iter().cloned().fold(0.0, f64::max);
+            let after = v[j + 1..].iter().cloned().fold(0.0, f64::max);
+            assert!(
+                v[j] >= before.min(after) - 1e-9,
+                "segment {j} at {:.4} m/s, between {before:.4} and {after:.4} m/s: {v:.4?}",
+                v[j]
+            );
+        }
+        assert!(
+            plan.duration_s() < 2.0 * plan.demo_duration_s(),
+            "{:.2} s for a {:.2} s demo",
+            plan.duration_s(),
+            plan.demo_duration_s()
         );
     }
 
