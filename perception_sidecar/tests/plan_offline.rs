@@ -104,3 +104,68 @@ fn an_object_held_above_a_flat_target_is_not_taken_for_it() {
     let problems = judge(Task::Wipe, 4);
     assert!(problems.is_empty(), "{problems:#?}");
 }
+
+/// Where every late frame of the approach shows the target running off the image (a long
+/// object's end beyond the border at the hover, as in a MuJoCo screwdriver demonstration),
+/// the keyframe comes from earlier on the approach, showing the target whole, rather than
+/// the demonstration being refused. The late frames are doctored: each row of the target is
+/// continued to the left border at the target's own colour and depth.
+#[test]
+fn a_target_cut_off_late_in_the_approach_takes_its_keyframe_from_earlier() {
+    use osil_shared::frame::RgbdFrame;
+
+    let task = Task::PickScrewdriver;
+    let root = std::env::temp_dir().join(format!("osil-plan-cut-off-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let demo = root.join("demo");
+    let (truth, _) = demonstrate(task, &task.scene(), &demo, 1).unwrap();
+    let mut doctored = Vec::new();
+    for entry in std::fs::read_dir(demo.join(TRUTH_MASKS_DIR)).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        let frame_index: u64 = name.trim_end_matches(".mask.png").parse().unwrap();
+        let mask = load_mask(&path, 640, 480).unwrap();
+        let stem = demo.join("frames").join(frame_index.to_string());
+        let mut frame = RgbdFrame::load(&stem).unwrap();
+        for v in 0..mask.height {
+            let Some(u0) = (0..mask.width).find(|&u| mask.get(u, v)) else {
+                continue;
+            };
+            let (color, depth) = (*frame.color.get_pixel(u0, v), *frame.depth.get_pixel(u0, v));
+            for u in 0..u0 {
+                frame.color.put_pixel(u, v, color);
+                frame.depth.put_pixel(u, v, depth);
+            }
+        }
+        frame.save(&stem).unwrap();
+        doctored.push(frame_index);
+    }
+    let first_doctored = *doctored.iter().min().unwrap();
+    let draft = plan_offline(&demo, &ProgressBar::hidden())
+        .unwrap_or_else(|e| panic!("the cut-off demonstration was refused: {e:#}"));
+    let subtask = &draft.plan.subtasks[0];
+    // The planner's alignment phase ends within the doctored span, so every frame it looks at
+    // late in it is cut off.
+    let execute = subtask.execute_frames[0];
+    assert!(
+        execute > first_doctored + 2 * FRAME_RATE_HZ as u64,
+        "the execution starts at frame {execute}, the doctored frames at {first_doctored} (truth: {})",
+        truth.subtasks[0].execute_frame
+    );
+    assert!(
+        subtask.keyframe < first_doctored,
+        "keyframe {} is among the doctored frames",
+        subtask.keyframe
+    );
+    let plan_dir = root.join("plan");
+    perception_sidecar::plan_dir::write(&plan_dir, &draft).unwrap();
+    let mask = load_mask(&plan_dir.join("keyframes/0.mask.png"), 640, 480).unwrap();
+    assert!(
+        mask.count() >= 300 && !mask.touches_border(8),
+        "keyframe {}: {} pixels, at the border: {}",
+        subtask.keyframe,
+        mask.count(),
+        mask.touches_border(8)
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -161,6 +161,11 @@ impl<'a> MotionReading<'a> {
         self.speed[i] < self.params.rest_speed_m_s
     }
 
+    /// Whether the hand is at least [`MotionParams::hover_above_m`] above `it` at frame `i`.
+    fn above(&self, it: &Interaction, i: usize) -> bool {
+        self.position(i).z >= it.point[2] + self.params.hover_above_m
+    }
+
     /// The runs of frames in which the gripper width changes, with the width before and after.
     fn gripper_runs(&self) -> Vec<([usize; 2], [f64; 2])> {
         let n = self.samples.len();
@@ -298,14 +303,15 @@ impl<'a> MotionReading<'a> {
                 .final_approach(it, &footprint, start)
                 .max(start + 1)
                 .min(c0);
-            // The retreat: up to the first rest after the hand has moved away again, or to
-            // where it leaves the footprint (a lift that flows into the carry never rests).
+            // The retreat: up to the first rest, at least hover_above_m above the
+            // interaction, after the hand has moved away again (a hesitation as the load comes
+            // onto the arm a centimetre into a lift is not the end), or to where it leaves the
+            // footprint (a lift that flows into the carry never rests).
             let moving = (c1 + 1..n).find(|&i| self.speed[i] >= self.params.move_speed_m_s);
+            let done = |i: usize| self.rests(i) && self.above(it, i);
             let end = moving
-                .and_then(|m| {
-                    (m..n).find(|&i| self.rests(i) || !footprint.holds(&self.position(i)))
-                })
-                .map_or(n - 1, |i| if self.rests(i) { i } else { i - 1 });
+                .and_then(|m| (m..n).find(|&i| done(i) || !footprint.holds(&self.position(i))))
+                .map_or(n - 1, |i| if done(i) { i } else { i - 1 });
             phases.push(Phases {
                 start,
                 execute,
@@ -331,7 +337,7 @@ impl<'a> MotionReading<'a> {
         }
         // The rest at the interaction itself (the hand still while the fingers start to close)
         // is part of the execution, not a hover.
-        let hovering = |i: usize| self.position(i).z >= it.point[2] + self.params.hover_above_m;
+        let hovering = |i: usize| self.above(it, i);
         let resting = |i: usize| self.rests(i) && hovering(i);
         let t = |i: usize| self.samples[i].t_s;
         // The rests as [first, last] frames, across the moments a hand's jitter broke one for.
@@ -443,6 +449,28 @@ mod tests {
         assert!((155..=170).contains(&phases[0].end), "{phases:?}");
         assert_eq!(phases[1].start, phases[0].end + 1);
         assert!((225..=235).contains(&phases[1].execute), "{phases:?}");
+    }
+
+    #[test]
+    fn a_hesitation_early_in_the_lift_does_not_end_the_pick() {
+        // The hand stops for 0.3 s 1.5 cm into the lift (the load coming onto the arm), then
+        // lifts on and rests 12 cm up.
+        let s = demo(&[
+            ([0.0, 0.0, 0.4], 0.08, 0.5),
+            ([0.2, 0.1, 0.15], 0.08, 2.0),
+            ([0.2, 0.1, 0.03], 0.08, 1.0),
+            ([0.2, 0.1, 0.03], 0.05, 1.0),
+            ([0.2, 0.1, 0.045], 0.05, 0.4),
+            ([0.2, 0.1, 0.045], 0.05, 0.3),
+            ([0.2, 0.1, 0.15], 0.05, 1.0),
+            ([0.2, 0.1, 0.15], 0.05, 1.0),
+        ]);
+        let reading = MotionReading::new(&s, MotionParams::default());
+        let found = reading.interactions();
+        assert_eq!(found.len(), 1, "{found:?}");
+        // Legs end at frames 14, 74, 104, 134, 146, 155, 185, 215.
+        let end = reading.phases(&found)[0].end;
+        assert!((175..=190).contains(&end), "the pick ends at frame {end}");
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! The offline planner: one demonstration to a plan with no network, no model and no
 //! annotation. The motion gives the subtasks and their phases ([`super::motion`]); the
 //! keyframe is the latest view late in each alignment phase that shows the whole target with
-//! margin; the target is found in it by projecting the tool-centre point of the interaction
+//! margin (or, where none does, the latest earlier one on the approach); the target is found in it by projecting the tool-centre point of the interaction
 //! ([`super::source_mask`]); its description comes from its colour and size
 //! ([`super::describe`]). Every decision goes into `evidence.json`.
 
@@ -190,8 +190,8 @@ fn rules() -> Value {
     json!({
         "subtasks": "a gripper closing on something (ending wider than empty_width_m) is a pick, an opening of what it holds a place; a dip of the hand at least contact_rise_m deep on both sides without a gripper event is a press, or a wipe where it slides more than press_slide_m; pauses are not events",
         "execute": "the final approach begins after the first rest (speed below rest_speed_m_s) on the path that stays within the interaction's footprint (widened by footprint_margin_m) up to it",
-        "end": "the subtask ends where the retreat from the interaction first comes to rest; the next alignment starts on the next frame",
-        "keyframe": format!("latest of the frames at {KEYFRAME_RATE_HZ} fps in the last {KEYFRAME_WINDOW_S} s of the alignment phase whose target mask keeps {KEYFRAME_MARGIN_PX} px from the border, has {KEYFRAME_MIN_PIXELS}+ pixels and at most {:.0} % of its outline next to a nearer surface (or that much more than the least hidden candidate), and shows at least {:.0} % of the most pixels such a frame shows", KEYFRAME_MAX_OCCLUDED * 100.0, KEYFRAME_VISIBLE_SHARE * 100.0),
+        "end": "the subtask ends where the retreat from the interaction first comes to rest at least hover_above_m above it (or leaves its footprint); the next alignment starts on the next frame",
+        "keyframe": format!("latest of the frames at {KEYFRAME_RATE_HZ} fps in the last {KEYFRAME_WINDOW_S} s of the alignment phase whose target mask keeps {KEYFRAME_MARGIN_PX} px from the border, has {KEYFRAME_MIN_PIXELS}+ pixels and at most {:.0} % of its outline next to a nearer surface (or that much more than the least hidden candidate), and shows at least {:.0} % of the most pixels such a frame shows; where none does, the latest earlier frame of the alignment phase (at {KEYFRAME_RATE_HZ} fps) that keeps the margin and the pixels", KEYFRAME_MAX_OCCLUDED * 100.0, KEYFRAME_VISIBLE_SHARE * 100.0),
         "source_mask": "the tool-centre point at the interaction projected into the keyframe; the object standing on the support plane there (or, on the plane, the region of its colour); cut to the seed's colour where that is the colour of an object picked earlier",
     })
 }
@@ -206,24 +206,42 @@ fn keyframe(
 ) -> Result<(Candidate, Vec<CandidateEvidence>), String> {
     let anchor = anchor(demo, it, ph)?;
     let inside = it.kind == InteractionKind::Pick;
+    let t_end = demo.samples[ph.execute - 1].t_s;
+    let (late, earlier): (Vec<usize>, Vec<usize>) = candidate_samples(demo, ph)
+        .into_iter()
+        .partition(|&i| t_end - demo.samples[i].t_s <= KEYFRAME_WINDOW_S);
     let mut judged: Vec<Candidate> = Vec::new();
     let mut evidence = Vec::new();
-    for i in candidate_samples(demo, ph) {
+    for i in late {
         let (candidate, judgement) = judge(demo, i, (&anchor, inside), table, moved)?;
         judged.extend(candidate);
         evidence.push(judgement);
     }
     drop_occluded(demo, &mut judged, &mut evidence);
+    // None late in the alignment shows the whole target (a long object's end at the border of
+    // the hover's view): the latest earlier one that does, on the approach. The replay starts
+    // at the keyframe, so the rest of the approach is replayed.
+    for &i in &earlier {
+        if !judged.is_empty() {
+            break;
+        }
+        let (candidate, judgement) = judge(demo, i, (&anchor, inside), table, moved)?;
+        judged.extend(candidate);
+        evidence.push(judgement);
+    }
     let most = judged.iter().map(|c| c.segmentation.mask.count()).max();
     let Some(most) = most else {
         let last = ph.execute - 1;
         return Err(format!(
-            "no frame in the last {KEYFRAME_WINDOW_S} s of the alignment phase (frames {}–{}) shows the whole target: {}",
+            "no frame of the alignment phase (frames {}–{}) shows the whole target: {}",
             demo.samples[ph.start].index,
             demo.samples[last].index,
             evidence
                 .iter()
-                .filter_map(|c| c.rejected.as_ref().map(|r| format!("frame {}: {r}", c.frame)))
+                .filter_map(|c| c
+                    .rejected
+                    .as_ref()
+                    .map(|r| format!("frame {}: {r}", c.frame)))
                 .collect::<Vec<_>>()
                 .join("; ")
         ));
@@ -236,18 +254,14 @@ fn keyframe(
     Ok((best, evidence))
 }
 
-/// The samples looked at as keyframes, latest first: the alignment phase's last frame and
-/// others at [`KEYFRAME_RATE_HZ`] back to [`KEYFRAME_WINDOW_S`] before it.
+/// The samples that may become keyframes, latest first: the alignment phase's last frame and
+/// others at [`KEYFRAME_RATE_HZ`] back to its start.
 fn candidate_samples(demo: &Demo, ph: &Phases) -> Vec<usize> {
     let last = ph.execute - 1;
-    let t_end = demo.samples[last].t_s;
     let step_s = 1.0 / KEYFRAME_RATE_HZ;
     let mut picks = vec![last];
     for i in (ph.start..last).rev() {
         let t = demo.samples[i].t_s;
-        if t_end - t > KEYFRAME_WINDOW_S {
-            break;
-        }
         let previous = demo.samples[*picks.last().unwrap_or(&last)].t_s;
         if previous - t >= step_s - 1e-9 {
             picks.push(i);
