@@ -159,7 +159,10 @@ pub fn calibrate(
     config: &CalibrationConfig,
 ) -> Result<Calibration, CalibrationError> {
     let nominal = rig.hand_eye();
-    let start = await_rest(rig, link, REST_TIMEOUT_NS)?;
+    let start = await_rest(rig, link, REST_TIMEOUT_NS)?.map_err(|f| CalibrationError::Move {
+        pose: 0,
+        why: format!("coming to rest where the calibration starts: {f:?}"),
+    })?;
     let home = pose_of(&start.o_t_ee_c)?;
     let (first, at0) = rig.capture(link)?;
     keep(config, 0, &first)?;
@@ -532,7 +535,12 @@ fn go_to(
             why: format!("{f:?}"),
         });
     }
-    await_rest(rig, link, REST_TIMEOUT_NS)?;
+    if let Err(f) = await_rest(rig, link, REST_TIMEOUT_NS)? {
+        return Err(CalibrationError::Move {
+            pose: index,
+            why: format!("coming to rest: {f:?}"),
+        });
+    }
     Ok(())
 }
 

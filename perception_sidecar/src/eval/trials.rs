@@ -476,6 +476,7 @@ fn run_trial(
 }
 
 /// One trial, before it runs.
+#[derive(Clone, Copy)]
 struct Trial<'a> {
     index: usize,
     demo_seed: u64,
@@ -485,7 +486,9 @@ struct Trial<'a> {
 
 impl Trial<'_> {
     /// The trial in the MuJoCo world: `world` with its physical parameters drawn (or nominal),
-    /// brought up with a controller of its own from `table`, run on the simulated rig.
+    /// brought up with a controller of its own from `table`, run on the simulated rig. A
+    /// controller that exits mid-trial (its reflex recoveries spent on an arm pressed against
+    /// something) fails this trial, not the run: the next trial has a controller of its own.
     #[cfg(feature = "mujoco")]
     fn in_mujoco(
         self,
@@ -514,18 +517,56 @@ impl Trial<'_> {
             trial_seed,
             &options.mount.truth,
         )?;
-        let (controller, mut link) = (stage.controller, stage.link);
+        let (mut controller, mut link) = (stage.controller, stage.link);
         let state = link.latest_state().ok_or(RigError::NoState)?;
         let rig = match options.clock {
             ClockChoice::Virtual => SimRig::on_virtual_clock(stage.camera, state, options.latency),
             ClockChoice::Wall => SimRig::on_wall_clock(stage.camera, state),
         }
         .calibrated(options.mount.calibration);
-        let mut run = self.run(Judged::new(rig, scorer, trace), &mut link)?;
+        let wall = Instant::now();
+        let ran = self.run(Judged::new(rig, scorer, trace), &mut link);
+        let arm_time_s = link.latest_state().map_or(0.0, |s| s.arm_time_s);
         drop(link);
+        let exited = (!controller.is_running()).then(|| controller.log_text());
         let _ = controller.stop();
+        let mut run = match (ran, exited) {
+            (Ok(run), _) => run,
+            (Err(_), Some(log)) => self.controller_exited(&log, arm_time_s, wall),
+            (Err(e), None) => return Err(e),
+        };
         run.report.physics = Some(serde_json::to_value(&params).expect("parameters serialise"));
         Ok(run)
+    }
+
+    /// The trial failed by its controller's exit (`log`: what the controller printed), after
+    /// `arm_time_s` of the controller's clock and since `wall`; its subtasks' outcomes went
+    /// with the sequencer, its MCAP log (if kept) holds them.
+    #[cfg(feature = "mujoco")]
+    fn controller_exited(self, log: &str, arm_time_s: f64, wall: Instant) -> TrialRun {
+        let last_words = log
+            .lines()
+            .rev()
+            .find_map(|line| line.strip_prefix("error: "))
+            .unwrap_or("no error printed");
+        let path = self.options.out.join(self.log_name());
+        TrialRun {
+            report: TrialReport {
+                index: self.index,
+                demo_seed: self.demo_seed,
+                failure: Some(format!("controller-exited: {last_words}")),
+                success: false,
+                verdict: format!("the trial's controller exited: {last_words}"),
+                subtasks: Vec::new(),
+                time_s: arm_time_s,
+                wall_s: wall.elapsed().as_secs_f64(),
+                log: path.is_file().then_some(path),
+                physics: None,
+            },
+            iterations: Vec::new(),
+            camera_clock_error_us: Vec::new(),
+            trace: Vec::new(),
+        }
     }
 
     /// The arm sent home, the plan run on `rig`, the world judged by the task's check and the
@@ -594,9 +635,13 @@ impl Trial<'_> {
         let Some(every) = self.options.log_state_every else {
             return Ok(None);
         };
-        let name = format!("trial_s{}_{}.mcap", self.demo_seed, self.index);
-        let path = self.options.out.join(name);
+        let path = self.options.out.join(self.log_name());
         Ok(Some(LoggedRun::start(&path, link, every)?))
+    }
+
+    /// The file name of the trial's MCAP log.
+    fn log_name(&self) -> String {
+        format!("trial_s{}_{}.mcap", self.demo_seed, self.index)
     }
 
     /// The plan run from home on `rig` (logged into `log`), and the task's check of the world

@@ -74,8 +74,9 @@ enum Look {
     /// The operator approved the alignment from this estimate: look again with a fresh frame
     /// (this one aged while they answered) and correct from that.
     Approved,
-    /// The operator did not approve the alignment.
-    Declined(String),
+    /// The alignment cannot go on: the operator did not approve it, or the arm did not come
+    /// to rest after a correction (a reflex, a contact holding it off the commanded pose).
+    Failed(Failure),
 }
 
 /// How long a look took before its correction (ms).
@@ -235,7 +236,7 @@ impl<'p> AlignLoop<'p> {
                             State::Settling
                         }
                         Look::Corrected { converged: false } | Look::Approved => State::Aligning,
-                        Look::Declined(what) => return Ok(Some(Failure::Declined(what))),
+                        Look::Failed(failure) => return Ok(Some(failure)),
                         Look::Missed(why, live) => match self.after_miss(why, &live) {
                             Ok(Some(pose)) => State::Searching(pose),
                             Ok(None) => State::Aligning,
@@ -330,8 +331,7 @@ impl<'p> AlignLoop<'p> {
             capture_ms,
             exposure_to_estimate_ms: estimated_ns.saturating_sub(at.time_ns) as f64 / 1e6,
         };
-        let converged = self.correct(rig, link, &alignment, &at, timing, outcome)?;
-        Ok(Look::Corrected { converged })
+        self.correct(rig, link, &alignment, &at, timing, outcome)
     }
 
     /// Logs one look: the frame (exposed at `at`), what the alignment saw in it, and its
@@ -413,7 +413,7 @@ impl<'p> AlignLoop<'p> {
                 rig.processed(link, at.time_ns)?;
                 Some(Look::Approved)
             }
-            Approval::Declined => Some(Look::Declined(motion.to_string())),
+            Approval::Declined => Some(Look::Failed(Failure::Declined(motion.to_string()))),
         })
     }
 
@@ -444,7 +444,8 @@ impl<'p> AlignLoop<'p> {
 
     /// Sends the correction `alignment` asks for (only a centring step when the border cuts
     /// the target off, from farther back at each further cut-off look), lets the arm follow
-    /// it, and records the estimate; returns whether it was the converged one.
+    /// it, and records the estimate; returns whether it was the converged one, or why the arm
+    /// did not come to rest after it.
     fn correct(
         &mut self,
         rig: &mut dyn Rig,
@@ -453,7 +454,7 @@ impl<'p> AlignLoop<'p> {
         at: &RobotState,
         timing: Timing,
         outcome: &mut SubtaskOutcome,
-    ) -> Result<bool, SequencerError> {
+    ) -> Result<Look, SequencerError> {
         let converged = !alignment.cut_off && self.last_error < self.subtask.convergence_threshold;
         self.cut_off = if alignment.cut_off {
             self.cut_off + 1
@@ -474,14 +475,7 @@ impl<'p> AlignLoop<'p> {
         rig.processed(link, at.time_ns)?;
         let rejected_before = at.corrections_rejected;
         let seq = link.send_correction(self.k as u32, &delta_ee, at.time_ns, converged)?;
-        let state = match self.config.update {
-            Update::FullStep if !converged => {
-                // The arm rests before the correction reaches it, too: wait for it first.
-                await_taken(rig, link, seq, rejected_before, TAKEN_TIMEOUT_NS)?;
-                await_rest(rig, link, REST_TIMEOUT_NS)?
-            }
-            _ => rig.advance(link, STEP_NS)?,
-        };
+        let (state, unrest) = self.follow(rig, link, seq, rejected_before, converged)?;
         outcome.iterations.push(Iteration {
             frobenius: self.last_error,
             fitness: alignment.fitness,
@@ -493,7 +487,38 @@ impl<'p> AlignLoop<'p> {
                 .then(|| Reason::from_code(state.last_rejection).map_or("unknown", Reason::name)),
             cut_off: alignment.cut_off,
         });
-        Ok(converged)
+        Ok(match unrest {
+            Some(failure) => Look::Failed(failure),
+            None => Look::Corrected { converged },
+        })
+    }
+
+    /// Lets the arm follow correction `seq` (sent when the controller had refused
+    /// `rejected_before`): with full steps, until it rests after it — or why it did not —,
+    /// else one step on. Returns the state then.
+    fn follow(
+        &self,
+        rig: &mut dyn Rig,
+        link: &mut SidecarLink,
+        seq: u64,
+        rejected_before: u64,
+        converged: bool,
+    ) -> Result<(RobotState, Option<Failure>), RigError> {
+        if self.config.update != Update::FullStep || converged {
+            return Ok((rig.advance(link, STEP_NS)?, None));
+        }
+        // The arm rests before the correction reaches it, too: wait for it first.
+        await_taken(rig, link, seq, rejected_before, TAKEN_TIMEOUT_NS)?;
+        Ok(match await_rest(rig, link, REST_TIMEOUT_NS)? {
+            Ok(state) => (state, None),
+            Err(f) => {
+                let what = format!("coming to rest after correction {seq}");
+                (
+                    rig.advance(link, STEP_NS)?,
+                    Some(controller_failure(&what, f)),
+                )
+            }
+        })
     }
 
     /// After a frame without the target (`why`, seen in `live`): keep looking from here for

@@ -48,12 +48,6 @@ pub enum RigError {
     /// A frame could not be paired with the arm's pose at its exposure.
     #[error("no arm pose at the frame's exposure: {0}")]
     Pairing(PoseLookupError),
-    /// The arm kept moving.
-    #[error("the arm did not come to rest within {seconds} s")]
-    NotAtRest {
-        /// How long it was given (s).
-        seconds: f64,
-    },
     /// The operator stopped the run (Ctrl-C, SIGTERM).
     #[error("stopped by the operator ({0})")]
     Interrupted(&'static str),
@@ -142,21 +136,30 @@ pub fn move_to(
 }
 
 /// Lets rig time pass until the arm rests: over at least one step of the arm's own clock
-/// the commanded pose has not moved, and the measured pose is within 0.5 mm of it; fails
-/// after `timeout_ns`. Arm time, not rig time, spaces the two readings compared: a state
-/// stream that stalls (a descheduled controller on a busy host) repeats its last state,
-/// which would otherwise read as an arm at rest in mid-motion.
+/// the commanded pose has not moved, and the measured pose is within 0.5 mm of it. Arm
+/// time, not rig time, spaces the two readings compared: a state stream that stalls (a
+/// descheduled controller on a busy host) repeats its last state, which would otherwise read
+/// as an arm at rest in mid-motion. A reflex raised meanwhile (an arm pushed against
+/// something) is a [`CommandFailure::Fault`], an arm still off its commanded pose after
+/// `timeout_ns` (held there by a contact) a [`CommandFailure::Timeout`]; link trouble is an
+/// `Err`.
 pub fn await_rest(
     rig: &mut dyn Rig,
     link: &mut SidecarLink,
     timeout_ns: u64,
-) -> Result<RobotState, RigError> {
+) -> Result<Result<RobotState, CommandFailure>, RigError> {
+    use osil_shared::ipc::error_bits::REFLEX;
     use osil_shared::se3::{isometry_from_franka, rotation_distance, translation_distance};
     let step_s = STEP_NS as f64 / 1e9;
     let deadline = rig.now_ns() + timeout_ns;
     let mut previous = rig.advance(link, STEP_NS)?;
+    let reflexes_before = previous.error_bits & REFLEX;
     loop {
         let state = rig.advance(link, STEP_NS)?;
+        if state.error_bits & REFLEX != reflexes_before {
+            let detail = "while the arm came to rest".to_string();
+            return Ok(Err(CommandFailure::Fault(Reason::Reflex, detail)));
+        }
         if state.arm_time_s - previous.arm_time_s >= step_s {
             let pose =
                 |m: &[f64; 16]| isometry_from_franka(m).unwrap_or_else(|_| Isometry3::identity());
@@ -170,14 +173,12 @@ pub fn await_rest(
                 && translation_distance(&c1, &m1) < 5e-4
             {
                 rig.settled(&state);
-                return Ok(state);
+                return Ok(Ok(state));
             }
             previous = state;
         }
         if rig.now_ns() > deadline {
-            return Err(RigError::NotAtRest {
-                seconds: timeout_ns as f64 / 1e9,
-            });
+            return Ok(Err(CommandFailure::Timeout));
         }
     }
 }
