@@ -132,8 +132,8 @@ pub fn performance(
     let mut manner = Manner::person(seed);
     let plan = solution(task, world, &start_pose(), &mut manner, hand);
     let mut rng = SmallRng::seed_from_u64(seed);
-    // The fingertips meet the table 1.5 mm above where they would press into it.
-    let lowest = MIN_TIP_HEIGHT_M.max(hand.fingertips_below_tcp_m + 0.0015);
+    // A hand whose fingertips reach below the TCP keeps them TABLE_CLEARANCE_M above the table.
+    let lowest = MIN_TIP_HEIGHT_M.max(hand.fingertips_below_tcp_m + TABLE_CLEARANCE_M);
     Performance {
         samples: humanise(&plan.poses, manner.tempo(), lowest, tremor_m, &mut rng),
         targets: plan.targets,
@@ -142,6 +142,12 @@ pub fn performance(
 
 /// The lowest a demonstrating hand takes the fingertips above the table (m).
 pub const MIN_TIP_HEIGHT_M: f64 = 0.008;
+
+/// How far above the table a physical hand's fingertips stay (m): a replay lands a millimetre
+/// or so off the demonstration (the alignment's error, the arm's lag on the way down), and
+/// fingertips driven into the table raise the robot's reflex. With 1.5 mm, four of 25 MuJoCo
+/// tea trials pressed the fingers into the table under the flat tea bag.
+pub const TABLE_CLEARANCE_M: f64 = 0.004;
 
 /// Performs the key poses like a person: minimum-jerk segments at a speed drawn per segment
 /// (at the person's `tempo`), sideways bulges on alignment moves, the key poses' holds and
