@@ -34,7 +34,8 @@ pub struct MotionParams {
     pub contact_band_m: f64,
     /// A contact that slides further than this is a wipe, not a press (m).
     pub press_slide_m: f64,
-    /// The final approach stays within the interaction's footprint widened by this (m).
+    /// The final approach stays within the interaction's footprint widened by this (m): a
+    /// hover up to 2.5 cm off the target's centre, over a grasp up to 1.2 cm along it.
     pub footprint_margin_m: f64,
     /// A hover over the target is at least this far above where the interaction happens (m).
     pub hover_above_m: f64,
@@ -54,7 +55,7 @@ impl Default for MotionParams {
             contact_rise_m: 0.04,
             contact_band_m: 0.005,
             press_slide_m: 0.02,
-            footprint_margin_m: 0.02,
+            footprint_margin_m: 0.04,
             hover_above_m: 0.03,
             rest_gap_s: 0.2,
         }
@@ -323,7 +324,8 @@ impl<'a> MotionReading<'a> {
     }
 
     /// Where the final approach to `it` begins: after the longest rest inside the
-    /// interaction's `footprint`, at least [`MotionParams::hover_above_m`] above it (the hand
+    /// interaction's `footprint` (not one the phase begins with), at least
+    /// [`MotionParams::hover_above_m`] above it (the hand
     /// holding still over its target before it commits; a side approach or a wipe's move to
     /// its first stroke may pause there too, but briefly), on the path that stays in the
     /// footprint up to the interaction; where the hand never rests there, after the moment it
@@ -348,8 +350,11 @@ impl<'a> MotionReading<'a> {
                 _ => rests.push([i, i]),
             }
         }
+        // A rest the phase begins with (the overview, or where the last subtask left the hand)
+        // is where the hand came from, not a hover over this target.
         if let Some([_, last]) = rests
             .iter()
+            .filter(|rest| rest[0] > start)
             .max_by(|a, b| (t(a[1]) - t(a[0])).total_cmp(&(t(b[1]) - t(b[0]))))
         {
             return last + 1;
