@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The README's "over many demonstrations" table from `trials --demos K` reports: one row per
+"""The "over many demonstrations" tables (docs/closed_loop.md, docs/mujoco_world.md) from `trials --demos K` reports: one row per
 report (task, planner and localiser — and "MuJoCo" for a MuJoCo world's —, success over every trial — a refused demonstration's counted failed —,
 the spread per demonstration, ΔT estimates per subtask, final error, the demonstrations below
 100 % with their failures, wall time).

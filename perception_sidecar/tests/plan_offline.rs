@@ -3,7 +3,7 @@
 //! target, and a source mask with IoU ≥ 0.8 against the renderer's.
 //!
 //! `cargo test --release -p perception_sidecar --test plan_offline -- --nocapture` prints the
-//! table the README quotes.
+//! table docs/planning.md quotes.
 
 use indicatif::ProgressBar;
 use osil_shared::frame::load_mask;

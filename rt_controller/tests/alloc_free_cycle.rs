@@ -275,7 +275,7 @@ fn under_libfranka_our_cycle_allocates_nothing_and_libfranka_is_measured() {
     );
     assert!(
         total >= cycles,
-        "libfranka-rs allocates per cycle; if this changed, update the README"
+        "libfranka-rs allocates per cycle; if this changed, update docs/latency_and_benchmarks.md"
     );
 }
 

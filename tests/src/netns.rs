@@ -98,7 +98,7 @@ impl TwoHosts {
             inside(&["ip", "addr", "add", &cidr, "dev", &host.veth])?;
             inside(&["ip", "link", "set", &host.veth, "up"])?;
             inside(&["ip", "link", "set", "lo", "up"])?;
-            // As README "Two machines" advises for the link's cable: TCP's 200 ms minimum
+            // As docs/link.md "Two machines" advises for the link's cable: TCP's 200 ms minimum
             // retransmission timeout is longer than the controller's 100 ms watchdog, so one
             // lost segment retransmitted by timeout would brake the arm.
             let subnet = format!("{}.0/24", host.address.rsplit_once('.').expect("a.b.c.d").0);

@@ -61,7 +61,7 @@ fn assert_successful(report: &Value, task: &str, trials: usize) {
             assert_eq!(s["converged"], true, "{s:#}");
             assert!(s["iterations"].as_u64().unwrap() >= 1);
             assert!(s["final_error_m"].as_f64().unwrap() <= 0.005, "{s:#}");
-            // 1.5°: over 20 trials a subtask's rotation error reaches 1.28–1.33° (README's
+            // 1.5°: over 20 trials a subtask's rotation error reaches 1.28–1.33° (docs/closed_loop.md's
             // tables). Stack seed 1's last place ends 0.98° and 1.27° off in these two trials
             // since the base frame stands 12 cm lower (0.73° at most before): the same world
             // in other coordinates, so presumably a grid aligned with them moved.
