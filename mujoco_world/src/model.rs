@@ -43,6 +43,19 @@ pub const FINGER_CLEARANCE_M: f64 = 0.006;
 /// ([`crate::scene`]'s soft tool contact) gives a few newtons for it.
 pub const WIPE_PRESS_M: f64 = 0.003;
 
+/// The Menagerie Hand as the teacher's script uses it: the constants above, strokes half the
+/// tool's width apart (a person wipes on until the board is clean), and the wrist kept
+/// 0.75 rad inside its travel — a trial turns each object up to 30° and moves it 10 cm (its
+/// heading from the base by up to 0.2 rad), and the demonstration keeps that much in hand on
+/// joints that are the Panda's (osil-sim's mock arm has none).
+pub const MENAGERIE_HAND: osil_sim::script::HandModel = osil_sim::script::HandModel {
+    fingertips_below_tcp_m: FINGERTIPS_BELOW_TCP_M,
+    finger_clearance_m: FINGER_CLEARANCE_M,
+    wipe_press_m: WIPE_PRESS_M,
+    stroke_spacing: 1.0,
+    wrist_margin_rad: 0.75,
+};
+
 /// An object of the scene: a body on a free joint.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObjectIndex {

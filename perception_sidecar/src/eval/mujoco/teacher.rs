@@ -12,14 +12,13 @@ use std::path::Path;
 
 use nalgebra::Isometry3;
 use osil_mujoco::camera::ViewTruth;
-use osil_mujoco::model::{FINGERTIPS_BELOW_TCP_M, FINGER_CLEARANCE_M, WIPE_PRESS_M};
+use osil_mujoco::model::MENAGERIE_HAND;
 use osil_mujoco::{MujocoCamera, PhysicalParams};
 use osil_shared::demo::{write_json, DemoError, DemoSample, DemoSink, DEMO_VERSION};
 use osil_shared::ipc::Phase;
 use osil_shared::se3::{isometry_from_franka, isometry_to_rows};
 use osil_sim::camera::robot_base;
 use osil_sim::render::mask_of;
-use osil_sim::script::HandModel;
 use osil_sim::teacher::{
     fully_visible, performance, subtask_name, teacher_camera, GroundTruth, Mount, Sample,
     SubtaskTruth, TeacherDir, TeacherSink, FRAME_RATE_HZ, TRUTH_MASK_AFTER_S, TRUTH_MASK_WINDOW_S,
@@ -204,18 +203,7 @@ pub fn demonstrate(
         dir: out.to_path_buf(),
         source,
     };
-    let hand = HandModel {
-        fingertips_below_tcp_m: FINGERTIPS_BELOW_TCP_M,
-        finger_clearance_m: FINGER_CLEARANCE_M,
-        wipe_press_m: WIPE_PRESS_M,
-        // Strokes half the tool's width apart: a person wipes on until the board is clean.
-        stroke_spacing: 1.0,
-        // A trial turns each object up to 30° and moves it 10 cm (its heading from the base
-        // by up to 0.2 rad): the demonstration's wrist keeps that much in hand on joints that
-        // are the Panda's (osil-sim's mock arm has none).
-        wrist_margin_rad: 0.75,
-    };
-    let perf = performance(task, world, seed, hand, GUIDED_TREMOR_M);
+    let perf = performance(task, world, seed, MENAGERIE_HAND, GUIDED_TREMOR_M);
     let t_o_world = robot_base().inverse();
     let first = perf
         .samples
