@@ -479,6 +479,54 @@ mod tests {
     }
 
     #[test]
+    fn a_hover_3_cm_beside_the_grasp_is_still_the_hover() {
+        // The hand holds still 3 cm off the object's side of the grasp, then comes down
+        // sideways onto it: a person hovers over the object, not over the exact grasp point.
+        let s = demo(&[
+            ([0.0, 0.0, 0.4], 0.08, 0.5),
+            ([0.2, 0.13, 0.15], 0.08, 2.0),
+            ([0.2, 0.13, 0.15], 0.08, 1.0),
+            ([0.2, 0.1, 0.03], 0.08, 1.0),
+            ([0.2, 0.1, 0.03], 0.05, 1.0),
+            ([0.2, 0.1, 0.15], 0.05, 1.0),
+            ([0.2, 0.1, 0.15], 0.05, 1.0),
+        ]);
+        let reading = MotionReading::new(&s, MotionParams::default());
+        let found = reading.interactions();
+        assert_eq!(found.len(), 1, "{found:?}");
+        // Legs end at frames 14, 74, 104, 134, 164, 194, 224: the hover is 74–104.
+        let execute = reading.phases(&found)[0].execute;
+        assert!(
+            (100..=110).contains(&execute),
+            "execution from frame {execute}"
+        );
+    }
+
+    #[test]
+    fn the_rest_a_phase_begins_with_is_not_its_hover() {
+        // The hand starts at rest right above the object for 1 s, comes down to hover for
+        // 0.5 s, then takes it: the longer rest it started from is where it came from.
+        let s = demo(&[
+            ([0.2, 0.1, 0.4], 0.08, 1.0),
+            ([0.2, 0.1, 0.15], 0.08, 1.0),
+            ([0.2, 0.1, 0.15], 0.08, 0.5),
+            ([0.2, 0.1, 0.03], 0.08, 1.0),
+            ([0.2, 0.1, 0.03], 0.05, 1.0),
+            ([0.2, 0.1, 0.15], 0.05, 1.0),
+            ([0.2, 0.1, 0.15], 0.05, 1.0),
+        ]);
+        let reading = MotionReading::new(&s, MotionParams::default());
+        let found = reading.interactions();
+        assert_eq!(found.len(), 1, "{found:?}");
+        // Legs end at frames 29, 59, 74, 104, …: the hover is 59–74.
+        let execute = reading.phases(&found)[0].execute;
+        assert!(
+            (70..=80).contains(&execute),
+            "execution from frame {execute}"
+        );
+    }
+
+    #[test]
     fn closing_on_nothing_is_not_a_pick_and_a_dip_is_a_press() {
         let s = demo(&[
             ([0.0, 0.0, 0.4], 0.08, 0.5),
