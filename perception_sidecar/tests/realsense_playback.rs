@@ -10,6 +10,7 @@ mod recording_truth;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::time::Duration;
 
 use nalgebra::Isometry3;
 use osil_shared::demo::Demo;
@@ -33,6 +34,29 @@ fn plays_db3() -> bool {
     std::env::var("OSIL_LIBREALSENSE").is_ok_and(|v| v.as_str() >= "2.58")
 }
 
+/// Each frame `name` plays, checked against its truth, as (recorded frame, its timestamp in
+/// ms, its exposure in ns), the reader pausing `pause` before each.
+fn play_through(name: &str, pause: Duration) -> Vec<(usize, f64, u64)> {
+    let mut source = RealSenseSource::play(&fixture(name), Isometry3::identity())
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    let camera = source.intrinsics();
+    check_camera(name, &camera);
+    let mut taken = Vec::new();
+    let mut now_ns = 5_000_000_000;
+    loop {
+        std::thread::sleep(pause);
+        let Some(timed) = source.capture(&state(now_ns)).unwrap() else {
+            return taken;
+        };
+        let time = timed
+            .camera_time
+            .expect("a RealSense frame has its timestamp");
+        let k = check_frame(name, &camera, &time, &timed.frame);
+        taken.push((k, time.timestamp_ms, timed.exposure_ns));
+        now_ns += 1_000_000_000;
+    }
+}
+
 #[test]
 fn librealsense_plays_each_recording_it_wrote_to_its_truth() {
     for name in READABLE {
@@ -45,20 +69,7 @@ fn librealsense_plays_each_recording_it_wrote_to_its_truth() {
             assert!(e.contains(name), "{e}");
             continue;
         }
-        let mut source = RealSenseSource::play(&fixture(name), Isometry3::identity())
-            .unwrap_or_else(|e| panic!("{name}: {e}"));
-        let camera = source.intrinsics();
-        check_camera(name, &camera);
-        let mut taken = Vec::new();
-        let mut now_ns = 5_000_000_000;
-        while let Some(timed) = source.capture(&state(now_ns)).unwrap() {
-            let time = timed
-                .camera_time
-                .expect("a RealSense frame has its timestamp");
-            let k = check_frame(name, &camera, &time, &timed.frame);
-            taken.push((k, time.timestamp_ms, timed.exposure_ns));
-            now_ns += 1_000_000_000;
-        }
+        let taken = play_through(name, Duration::ZERO);
         // librealsense's pipeline may drop a frameset (its syncer waits for a pair); the
         // frames given are distinct, in order, and exposed as far apart as recorded.
         let given: Vec<usize> = taken.iter().map(|t| t.0).collect();
@@ -70,6 +81,26 @@ fn librealsense_plays_each_recording_it_wrote_to_its_truth() {
             let apart_ms = (e1 - e0) as f64 / 1e6;
             assert!((apart_ms - (t1 - t0)).abs() < 1e-3, "{name}: {taken:?}");
         }
+    }
+}
+
+/// A reader slower than the recording (a busy machine: here 1 s before each frame of a
+/// 30 fps recording) gets the frames a prompt one does: the playback waits for its reader.
+#[test]
+fn a_slow_reader_loses_no_frame_of_a_playback() {
+    for name in READABLE
+        .iter()
+        .filter(|n| plays_db3() || !n.ends_with(".db3"))
+    {
+        let frames = |pause| {
+            play_through(name, pause)
+                .iter()
+                .map(|t| t.0)
+                .collect::<Vec<_>>()
+        };
+        let (prompt, slow) = (frames(Duration::ZERO), frames(Duration::from_secs(1)));
+        println!("{name}: prompt reader {prompt:?}, slow reader {slow:?}");
+        assert_eq!(slow, prompt, "{name}");
     }
 }
 

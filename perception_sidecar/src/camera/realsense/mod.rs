@@ -1,6 +1,6 @@
 //! The RealSense through librealsense (cargo feature `realsense`, `realsense-rust`): a live
-//! camera, or a recording (`.bag`, `.db3`) played by librealsense itself — one code path but
-//! for where the frames come from. Colour and depth, depth aligned to colour by librealsense's
+//! camera, or a recording (`.bag`, `.db3`) played by librealsense itself, every frame of it at
+//! the reader's pace ([`playback`]) — one code path but for where the frames come from. Colour and depth, depth aligned to colour by librealsense's
 //! align block, intrinsics from the colour stream's profile and the depth units from the depth
 //! sensor. Every frame keeps its timestamp and time domain. A live frame's exposure is its
 //! own timestamp in librealsense's global time domain (the camera's clock converted to the
@@ -21,12 +21,15 @@ use osil_shared::frame_source::{CameraTime, CaptureError, FrameSource, TimeDomai
 use osil_shared::ipc::RobotState;
 use realsense_rust::config::Config;
 use realsense_rust::context::Context;
-use realsense_rust::frame::{ColorFrame, DepthFrame, FrameEx, PixelKind};
+use realsense_rust::frame::{ColorFrame, CompositeFrame, DepthFrame, FrameEx, PixelKind};
 use realsense_rust::kind::{Rs2Format, Rs2StreamKind, Rs2TimestampDomain};
-use realsense_rust::pipeline::{ActivePipeline, FrameWaitError, InactivePipeline};
+use realsense_rust::pipeline::{ActivePipeline, InactivePipeline};
 use realsense_rust::processing_blocks::align::Align;
 
 use super::replayed_time::ReplayedTime;
+use playback::Playback;
+
+mod playback;
 
 /// How long a frame may take to arrive; a recording that sends none for this long has ended.
 const FRAME_TIMEOUT: Duration = Duration::from_secs(1);
@@ -50,11 +53,25 @@ fn device(problem: String) -> CaptureError {
 enum Feed {
     /// A camera streaming now.
     Live {
+        pipeline: ActivePipeline,
         clock: SystemToMonotonic,
         frame_period_ns: u64,
     },
-    /// A recording librealsense plays.
-    Playback { time: ReplayedTime },
+    /// A recording librealsense plays, at the reader's pace.
+    Playback {
+        playback: Playback,
+        time: ReplayedTime,
+    },
+}
+
+impl Feed {
+    /// The next frameset; `None` at a recording's end (none for [`FRAME_TIMEOUT`]).
+    fn wait(&mut self) -> Result<Option<CompositeFrame>, CaptureError> {
+        match self {
+            Feed::Live { pipeline, .. } => pipeline.wait(Some(FRAME_TIMEOUT)).map(Some).map_err(rs),
+            Feed::Playback { playback, .. } => playback.wait(FRAME_TIMEOUT).map_err(rs),
+        }
+    }
 }
 
 /// A colour frame with the depth aligned to it.
@@ -62,7 +79,6 @@ type Pair = (ColorFrame, DepthFrame);
 
 /// A RealSense (live or played back) giving colour and aligned depth.
 pub struct RealSenseSource {
-    pipeline: ActivePipeline,
     align: Align,
     camera: CameraIntrinsics,
     t_ee_cam: Isometry3<f64>,
@@ -97,11 +113,15 @@ impl RealSenseSource {
                 .map_err(rs)?;
         }
         let feed = Feed::Live {
+            pipeline: InactivePipeline::try_from(&context)
+                .map_err(rs)?
+                .start(Some(config))
+                .map_err(rs)?,
             clock: SystemToMonotonic::new(),
             frame_period_ns: 1_000_000_000 / fps.max(1) as u64,
         };
         let name = format!("realsense {width}×{height} at {fps} fps");
-        Self::start(&context, config, feed, name, t_ee_cam)
+        Self::start(feed, name, t_ee_cam)
     }
 
     /// Plays the recording at `path` (every stream it holds, once), as mounted at `t_ee_cam`.
@@ -109,31 +129,19 @@ impl RealSenseSource {
     /// error naming the file.
     pub fn play(path: &Path, t_ee_cam: Isometry3<f64>) -> Result<Self, CaptureError> {
         let played = || {
-            let context = Context::new().map_err(rs)?;
-            let mut config = Config::new();
-            config.enable_device_from_file(path, false).map_err(rs)?;
             let feed = Feed::Playback {
+                playback: Playback::open(path).map_err(rs)?,
                 time: ReplayedTime::default(),
             };
             let name = format!("realsense playback of {}", path.display());
-            Self::start(&context, config, feed, name, t_ee_cam)
+            Self::start(feed, name, t_ee_cam)
         };
         played().map_err(|e| device(format!("{}: {e}", path.display())))
     }
 
-    fn start(
-        context: &Context,
-        config: Config,
-        feed: Feed,
-        name: String,
-        t_ee_cam: Isometry3<f64>,
-    ) -> Result<Self, CaptureError> {
-        let pipeline = InactivePipeline::try_from(context)
-            .map_err(rs)?
-            .start(Some(config))
-            .map_err(rs)?;
+    /// The source on `feed`, its intrinsics from the first pair (kept as the first frame).
+    fn start(feed: Feed, name: String, t_ee_cam: Isometry3<f64>) -> Result<Self, CaptureError> {
         let mut source = Self {
-            pipeline,
             align: Align::new(Rs2StreamKind::Color, 10).map_err(rs)?,
             camera: CameraIntrinsics::d435_640x480(),
             t_ee_cam,
@@ -154,14 +162,8 @@ impl RealSenseSource {
     /// recording's end.
     fn next_pair(&mut self) -> Result<Option<Pair>, CaptureError> {
         for _ in 0..MAX_REPEATS {
-            let frames = match self.pipeline.wait(Some(FRAME_TIMEOUT)) {
-                Ok(frames) => frames,
-                Err(FrameWaitError::DidTimeoutBeforeFrameArrival)
-                    if matches!(self.feed, Feed::Playback { .. }) =>
-                {
-                    return Ok(None)
-                }
-                Err(e) => return Err(rs(e)),
+            let Some(frames) = self.feed.wait()? else {
+                return Ok(None);
             };
             self.align.queue(frames).map_err(rs)?;
             let aligned = self.align.wait(FRAME_TIMEOUT).map_err(rs)?;
@@ -187,7 +189,7 @@ impl RealSenseSource {
     fn exposure_ns(&mut self, time: &CameraTime, now_ns: u64) -> Result<u64, CaptureError> {
         let stamp_ns = (time.timestamp_ms * 1e6).round() as i128;
         match (&mut self.feed, time.domain) {
-            (Feed::Playback { time: replayed }, _) => {
+            (Feed::Playback { time: replayed, .. }, _) => {
                 Ok(replayed.exposure_ns(time.timestamp_ms / 1e3, now_ns))
             }
             (Feed::Live { clock, .. }, TimeDomain::GlobalTime) => Ok(clock.to_monotonic(stamp_ns)),
@@ -197,6 +199,7 @@ impl RealSenseSource {
                 Feed::Live {
                     clock,
                     frame_period_ns,
+                    ..
                 },
                 TimeDomain::SystemTime,
             ) => Ok(clock
