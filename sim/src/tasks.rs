@@ -177,8 +177,11 @@ impl Task {
                 verdict(
                     on_coaster && in_cup,
                     format!(
-                        "cup {:.1} mm from the coaster's centre (on it: {on_coaster}); bag in the cup: {in_cup}",
-                        (cup.xy() - coaster.xy()).norm() * 1e3
+                        "cup {:.1} mm from the coaster's centre (on it: {on_coaster}); bag {:.1} mm \
+                         from the cup's axis, {:.1} mm below its rim (in the cup: {in_cup})",
+                        (cup.xy() - coaster.xy()).norm() * 1e3,
+                        (bag.xy() - cup.xy()).norm() * 1e3,
+                        (cup.z + CUP_HEIGHT_M - bag.z) * 1e3
                     ),
                 )
             }
