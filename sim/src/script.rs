@@ -108,8 +108,19 @@ pub struct KeyPose {
 pub struct Solution {
     /// The key poses, from the start pose on.
     pub poses: Vec<KeyPose>,
-    /// Per subtask, the name of the body it interacts with (picked, placed on, pressed, wiped).
-    pub targets: Vec<String>,
+    /// Per subtask, the body it interacts with (picked, placed on, pressed, wiped).
+    pub targets: Vec<Target>,
+}
+
+/// A subtask's target as the script planned around it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Target {
+    /// The body's name.
+    pub name: String,
+    /// Where the script took its centre to be (world xy, its bounding box's middle): where it
+    /// lay, or where an earlier subtask released it. A world whose bodies land elsewhere than
+    /// released (physics) finds the subtask's poses this far off.
+    pub centre: Vector2<f64>,
 }
 
 impl KeyPose {
@@ -148,6 +159,7 @@ pub fn solution(
         hand,
         poses: vec![*start],
         targets: Vec::new(),
+        released: vec![None; world.bodies.len()],
         held: Grip::default(),
     };
     let idx = |name: &str| {
@@ -194,13 +206,17 @@ struct Planner<'w, 'm> {
     manner: &'m mut Manner,
     hand: HandModel,
     poses: Vec<KeyPose>,
-    targets: Vec<String>,
+    targets: Vec<Target>,
     held: Grip,
+    /// Per body, where the plan released it (its centre, world xy).
+    released: Vec<Option<Vector2<f64>>>,
 }
 
 /// Where the held body sits in the hand.
 #[derive(Debug, Clone, Copy, Default)]
 struct Grip {
+    /// The body.
+    body: Option<usize>,
     /// Its centre from the fingertips, horizontally, in the hand's yaw frame (m).
     center_in_hand: Vector2<f64>,
     /// The fingertips' height above its bottom (m).
@@ -257,13 +273,35 @@ impl Planner<'_, '_> {
     }
 
     fn target(&mut self, body: usize) {
-        self.targets.push(self.world.bodies[body].name.clone());
+        let target = self.target_of(body);
+        self.targets.push(target);
     }
 
     /// Names `body` as subtask `subtask`'s target (where the geometry came from another body:
     /// the green block stands on the red one by then).
     fn retarget(&mut self, subtask: usize, body: usize) {
-        self.targets[subtask] = self.world.bodies[body].name.clone();
+        self.targets[subtask] = self.target_of(body);
+    }
+
+    /// `body` as a target now: where it lies, or where the plan released it.
+    fn target_of(&self, body: usize) -> Target {
+        Target {
+            name: self.world.bodies[body].name.clone(),
+            centre: self.released[body].unwrap_or_else(|| bounds(self.world, body).0.xy()),
+        }
+    }
+
+    /// The yaws the wrist reaches over the whole scene, the hand's margin inside its limits.
+    fn wrist_reaches(&self) -> std::ops::RangeInclusive<f64> {
+        wrist_reaches(self.world, self.hand.wrist_margin_rad)
+    }
+
+    /// `yaw` turned by a person's `turn`, as far as the wrist reaches with its margin: a turn
+    /// on the way never takes the demonstration's wrist nearer its limit than a grasp may.
+    fn turned(&self, yaw: f64, turn: f64) -> f64 {
+        let reaches = self.wrist_reaches();
+        let (low, high) = (reaches.start().min(yaw), reaches.end().max(yaw));
+        (yaw + turn).clamp(low, high)
     }
 
     fn body_yaw(&self, body: usize) -> f64 {
@@ -286,11 +324,9 @@ impl Planner<'_, '_> {
         let (center, half) = bounds(self.world, body);
         let body_yaw = self.body_yaw(body);
         let from = self.last();
-        let yaw = self.manner.grasp_yaw(
-            body_yaw,
-            from.yaw,
-            &wrist_reaches(self.world, self.hand.wrist_margin_rad),
-        );
+        let yaw = self
+            .manner
+            .grasp_yaw(body_yaw, from.yaw, &self.wrist_reaches());
         let finger_axis = tcp_pose(&center, yaw).rotation * Vector3::y();
         let width = grasp_width(self.world, body, &finger_axis);
         let half_xy = self.half_xy(body);
@@ -311,11 +347,12 @@ impl Planner<'_, '_> {
         let closed = (width - SQUEEZE_M).max(0.0);
         self.go(subtask, up, from.yaw, OPEN_WIDTH_M, false);
         let late = self.manner.turn();
-        self.hover(subtask, above, yaw + late, OPEN_WIDTH_M);
+        self.hover(subtask, above, self.turned(yaw, late), OPEN_WIDTH_M);
         self.go(subtask, grasp, yaw, OPEN_WIDTH_M, true);
         self.go(subtask, grasp, yaw, closed, true);
         self.go(subtask, above, yaw, closed, true);
         self.held = Grip {
+            body: Some(body),
             center_in_hand: Rotation2::new(-yaw) * (center - grasp).xy(),
             drop_m: grasp.z - (center.z - half.z),
             half_xy,
@@ -402,8 +439,12 @@ impl Planner<'_, '_> {
         (top, radius): (f64, f64),
     ) {
         let from = self.last();
-        let yaw = from.yaw + self.manner.turn();
+        let turn = self.manner.turn();
+        let yaw = self.turned(from.yaw, turn);
         let tip = self.held.tip_for(center, yaw);
+        if let Some(body) = self.held.body {
+            self.released[body] = Some(center);
+        }
         let release = Vector3::new(
             tip.x,
             tip.y,
@@ -437,7 +478,8 @@ impl Planner<'_, '_> {
         let contact = self.manner.contact_offset(&half);
         let top = center.z + half.z;
         let from = self.last();
-        let yaw = from.yaw + self.manner.turn();
+        let turn = self.manner.turn();
+        let yaw = self.turned(from.yaw, turn);
         let at = Vector2::new(center.x + contact.x, center.y + contact.y);
         let above = Vector3::new(at.x, at.y, top + self.manner.clearance(half.xy().norm()));
         // The fingertips go 3 mm past the button's travel.
@@ -463,7 +505,8 @@ impl Planner<'_, '_> {
         let step = self.hand.stroke_spacing * tool_half;
         let strokes = ((2.0 * half.y) / step).ceil() as usize + 1;
         let y0 = center.y - half.y + tool_half * 0.5;
-        let yaw = from.yaw + self.manner.turn();
+        let turn = self.manner.turn();
+        let yaw = self.turned(from.yaw, turn);
         let w = from.width_m;
         let clearance = self.manner.clearance(half.xy().norm());
         let grip = self.held;
@@ -526,4 +569,43 @@ pub fn interpolate(poses: &[KeyPose], step_m: f64) -> Vec<KeyPose> {
     }
     out.extend(poses.last().copied());
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::rngs::SmallRng;
+    use rand::SeedableRng;
+
+    use super::*;
+    use crate::tasks::{randomise, TRIAL_SHIFT_M, TRIAL_YAW_DEG};
+    use crate::teacher::start_pose;
+
+    /// Every yaw of a demonstration (grasps, the late turn of a hover, what a carried object
+    /// is turned by) keeps the hand's margin from the wrist's limits, for many people on
+    /// randomised scenes: the margin is what a trial's turned objects may use.
+    #[test]
+    fn no_key_pose_takes_the_wrist_past_its_margin() {
+        let hand = HandModel {
+            wrist_margin_rad: 0.75,
+            ..HandModel::OSIL_SIM
+        };
+        let mut rng = SmallRng::seed_from_u64(3);
+        for task in Task::ALL {
+            for seed in 0..20 {
+                let world =
+                    randomise(&task.scene(), TRIAL_SHIFT_M, TRIAL_YAW_DEG.to_radians(), &mut rng);
+                let reaches = wrist_reaches(&world, hand.wrist_margin_rad);
+                let mut manner = Manner::person(seed);
+                let plan = solution(task, &world, &start_pose(), &mut manner, hand);
+                for pose in &plan.poses[1..] {
+                    assert!(
+                        reaches.contains(&pose.yaw),
+                        "{} (person {seed}): yaw {:.3} outside {reaches:?}",
+                        task.name(),
+                        pose.yaw
+                    );
+                }
+            }
+        }
+    }
 }

@@ -21,7 +21,7 @@ use crate::camera::{robot_base, wrist_camera};
 use crate::manner::Manner;
 use crate::physics::Physics;
 use crate::render::{DepthModel, Renderer, View};
-use crate::script::{solution, tcp_pose, HandModel, KeyPose, OPEN_WIDTH_M};
+use crate::script::{solution, tcp_pose, HandModel, KeyPose, Target, OPEN_WIDTH_M};
 use crate::tasks::{Task, Verdict};
 use crate::world::World;
 
@@ -100,7 +100,7 @@ pub struct Performance {
     /// The hand's motion, one sample per frame period.
     pub samples: Vec<Sample>,
     /// Per subtask, the body it interacts with.
-    pub targets: Vec<String>,
+    pub targets: Vec<Target>,
 }
 
 /// The start of every performance (and of the trials): the overview pose, the hand open.
@@ -398,7 +398,7 @@ pub fn perform(
 
 /// Each subtask's frames (frame i is sample i, so the boundaries are known before anything
 /// is rendered); keyframe candidates and target poses are filled in as the frames are.
-fn subtask_boundaries(task: Task, targets: &[String], samples: &[Sample]) -> Vec<SubtaskTruth> {
+fn subtask_boundaries(task: Task, targets: &[Target], samples: &[Sample]) -> Vec<SubtaskTruth> {
     targets
         .iter()
         .enumerate()
@@ -413,8 +413,8 @@ fn subtask_boundaries(task: Task, targets: &[String], samples: &[Sample]) -> Vec
                 frames().find(|(_, s)| pred(s)).map_or(0, |(i, _)| i as u64)
             };
             SubtaskTruth {
-                name: subtask_name(task, k, target),
-                target: target.clone(),
+                name: subtask_name(task, k, &target.name),
+                target: target.name.clone(),
                 start_frame: first(&|_| true),
                 execute_frame: first(&|s| s.pose.execute),
                 end_frame: frames().next_back().map_or(0, |(i, _)| i as u64),

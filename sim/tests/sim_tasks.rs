@@ -184,3 +184,44 @@ fn ten_people_demonstrate_a_task_as_differently_as_people_do() {
         "{dwells} of 40 hovers held still before committing"
     );
 }
+
+/// Each subtask's target lies where the script planned around it when the subtask begins,
+/// in a world where a released body lands below where it was let go: a body an earlier
+/// subtask moved (the cup on the coaster, the green block on the red one) is taken where it
+/// was released, not where it first lay.
+#[test]
+fn each_subtask_finds_its_target_where_the_script_took_it_to_be() {
+    let mut rng = SmallRng::seed_from_u64(5);
+    for task in Task::ALL {
+        for _ in 0..3 {
+            let mut world = randomise(&task.scene(), 0.1, 30f64.to_radians(), &mut rng);
+            let plan = solution(
+                task,
+                &world,
+                &start(),
+                &mut Manner::exact(),
+                HandModel::OSIL_SIM,
+            );
+            let poses = interpolate(&plan.poses, 0.002);
+            let mut physics = Physics::new(&world, &poses[0].hand());
+            let mut checked = 0;
+            for pose in &poses {
+                if pose.subtask == checked {
+                    let target = &plan.targets[checked];
+                    let body = world.body_index(&target.name).unwrap();
+                    let lies = osil_sim::physics::bounds(&world, body).0.xy();
+                    assert!(
+                        (lies - target.centre).norm() < 1e-3,
+                        "{}: subtask {checked}'s {} lies {:.1} mm from where the script took it",
+                        task.name(),
+                        target.name,
+                        (lies - target.centre).norm() * 1e3
+                    );
+                    checked += 1;
+                }
+                physics.step(&mut world, &pose.hand());
+            }
+            assert_eq!(checked, task.subtasks(), "{}", task.name());
+        }
+    }
+}

@@ -3,14 +3,16 @@
 //! controller on the MuJoCo Panda — each phase of each subtask sent as a replay of the
 //! performed motion — and recorded at the camera's rate from the MuJoCo wrist camera, with
 //! the arm's measured pose and the fingers' measured opening. The grasps are the physics'
-//! own: a demonstration whose task's check fails is refused. Its ground truth (subtask
+//! own: a demonstration whose task's check fails is refused. Like a person, the teacher
+//! looks where each subtask's target is before it goes there: a cup the physics set down
+//! 15 mm off where the script released it is where the tea bag goes ([`Offset`]). Its ground truth (subtask
 //! boundaries, keyframe candidates, the targets' masks and poses) comes from the recorded
 //! frames themselves.
 
 use std::collections::VecDeque;
 use std::path::Path;
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Vector2};
 use osil_mujoco::camera::ViewTruth;
 use osil_mujoco::model::MENAGERIE_HAND;
 use osil_mujoco::{MujocoCamera, PhysicalParams};
@@ -18,7 +20,9 @@ use osil_shared::demo::{write_json, DemoError, DemoSample, DemoSink, DEMO_VERSIO
 use osil_shared::ipc::Phase;
 use osil_shared::se3::{isometry_from_franka, isometry_to_rows};
 use osil_sim::camera::robot_base;
+use osil_sim::physics::bounds;
 use osil_sim::render::mask_of;
+use osil_sim::script::Target;
 use osil_sim::teacher::{
     fully_visible, performance, subtask_name, teacher_camera, GroundTruth, Mount, Sample,
     SubtaskTruth, TeacherDir, TeacherSink, FRAME_RATE_HZ, TRUTH_MASK_AFTER_S, TRUTH_MASK_WINDOW_S,
@@ -71,6 +75,55 @@ fn phases(samples: &[Sample]) -> Vec<PhaseSamples<'_>> {
         }
     }
     out
+}
+
+/// How far the hand's path is moved (world xy) to where the targets are: from the previous
+/// subtask's offset at the start of an alignment phase to its own target's by the keyframe
+/// window, held through the execution.
+#[derive(Debug, Clone, Copy, Default)]
+struct Offset {
+    from: Vector2<f64>,
+    to: Vector2<f64>,
+}
+
+impl Offset {
+    /// The next subtask's: from this one's to how far `target` lies in `world` from where the
+    /// script took it to be.
+    fn towards(self, target: &Target, world: &World) -> Self {
+        let lies = world
+            .body_index(&target.name)
+            .map_or(target.centre, |b| bounds(world, b).0.xy());
+        Self {
+            from: self.to,
+            to: lies - target.centre,
+        }
+    }
+
+    /// `phase`'s samples moved: an alignment phase eases from `from` to `to` (smoothstep)
+    /// until [`KEYFRAME_WINDOW_S`] before its end; an execution is moved by `to`.
+    fn apply(&self, phase: &PhaseSamples<'_>) -> Vec<Sample> {
+        let (Some(first), Some(last)) = (phase.samples.first(), phase.samples.last()) else {
+            return Vec::new();
+        };
+        let ease_s = (last.t_s - first.t_s - KEYFRAME_WINDOW_S).max(f64::EPSILON);
+        phase
+            .samples
+            .iter()
+            .map(|s| {
+                let w = if phase.execute {
+                    1.0
+                } else {
+                    let x = ((s.t_s - first.t_s) / ease_s).clamp(0.0, 1.0);
+                    x * x * (3.0 - 2.0 * x)
+                };
+                let by = self.from + (self.to - self.from) * w;
+                let mut moved = *s;
+                moved.pose.tip.x += by.x;
+                moved.pose.tip.y += by.y;
+                moved
+            })
+            .collect()
+    }
 }
 
 /// A performed sample as a replay's waypoint: the hand in the robot base frame.
@@ -240,13 +293,15 @@ pub fn demonstrate(
     let mut recorders: Vec<TruthRecorder> = Vec::new();
     let mut frames = 0u64;
     let mut last: Option<DemoSample> = None;
+    let mut offset = Offset::default();
     for phase in phases(&perf.samples) {
         if recorders.len() <= phase.subtask {
             let target = &perf.targets[phase.subtask];
+            offset = offset.towards(target, rig.sim().world());
             recorders.push(TruthRecorder::new(
                 task,
                 phase.subtask,
-                target,
+                &target.name,
                 world,
                 frames,
             ));
@@ -256,7 +311,7 @@ pub fn demonstrate(
             recorder.executing_from(frames, &mut dir).map_err(teach)?;
         }
         let mut replay: Vec<DemoSample> = last.into_iter().collect();
-        replay.extend(phase.samples.iter().map(|s| waypoint(s, &t_o_world)));
+        replay.extend(offset.apply(&phase).iter().map(|s| waypoint(s, &t_o_world)));
         last = replay.last().copied();
         if replay.len() < 2 {
             continue;
