@@ -592,8 +592,12 @@ mod tests {
         let mut rng = SmallRng::seed_from_u64(3);
         for task in Task::ALL {
             for seed in 0..20 {
-                let world =
-                    randomise(&task.scene(), TRIAL_SHIFT_M, TRIAL_YAW_DEG.to_radians(), &mut rng);
+                let world = randomise(
+                    &task.scene(),
+                    TRIAL_SHIFT_M,
+                    TRIAL_YAW_DEG.to_radians(),
+                    &mut rng,
+                );
                 let reaches = wrist_reaches(&world, hand.wrist_margin_rad);
                 let mut manner = Manner::person(seed);
                 let plan = solution(task, &world, &start_pose(), &mut manner, hand);

@@ -478,11 +478,21 @@ mod tests {
         assert!((175..=190).contains(&end), "the pick ends at frame {end}");
     }
 
+    /// The frame the one interaction in a demonstration of `legs` is executed from.
+    fn execution_start(legs: &[([f64; 3], f64, f64)]) -> usize {
+        let s = demo(legs);
+        let reading = MotionReading::new(&s, MotionParams::default());
+        let found = reading.interactions();
+        assert_eq!(found.len(), 1, "{found:?}");
+        reading.phases(&found)[0].execute
+    }
+
     #[test]
     fn a_hover_3_cm_beside_the_grasp_is_still_the_hover() {
         // The hand holds still 3 cm off the object's side of the grasp, then comes down
         // sideways onto it: a person hovers over the object, not over the exact grasp point.
-        let s = demo(&[
+        // Legs end at frames 14, 74, 104, 134, 164, 194, 224: the hover is 74–104.
+        let execute = execution_start(&[
             ([0.0, 0.0, 0.4], 0.08, 0.5),
             ([0.2, 0.13, 0.15], 0.08, 2.0),
             ([0.2, 0.13, 0.15], 0.08, 1.0),
@@ -491,11 +501,6 @@ mod tests {
             ([0.2, 0.1, 0.15], 0.05, 1.0),
             ([0.2, 0.1, 0.15], 0.05, 1.0),
         ]);
-        let reading = MotionReading::new(&s, MotionParams::default());
-        let found = reading.interactions();
-        assert_eq!(found.len(), 1, "{found:?}");
-        // Legs end at frames 14, 74, 104, 134, 164, 194, 224: the hover is 74–104.
-        let execute = reading.phases(&found)[0].execute;
         assert!(
             (100..=110).contains(&execute),
             "execution from frame {execute}"
@@ -506,7 +511,8 @@ mod tests {
     fn the_rest_a_phase_begins_with_is_not_its_hover() {
         // The hand starts at rest right above the object for 1 s, comes down to hover for
         // 0.5 s, then takes it: the longer rest it started from is where it came from.
-        let s = demo(&[
+        // Legs end at frames 29, 59, 74, 104, …: the hover is 59–74.
+        let execute = execution_start(&[
             ([0.2, 0.1, 0.4], 0.08, 1.0),
             ([0.2, 0.1, 0.15], 0.08, 1.0),
             ([0.2, 0.1, 0.15], 0.08, 0.5),
@@ -515,11 +521,6 @@ mod tests {
             ([0.2, 0.1, 0.15], 0.05, 1.0),
             ([0.2, 0.1, 0.15], 0.05, 1.0),
         ]);
-        let reading = MotionReading::new(&s, MotionParams::default());
-        let found = reading.interactions();
-        assert_eq!(found.len(), 1, "{found:?}");
-        // Legs end at frames 29, 59, 74, 104, …: the hover is 59–74.
-        let execute = reading.phases(&found)[0].execute;
         assert!(
             (70..=80).contains(&execute),
             "execution from frame {execute}"
