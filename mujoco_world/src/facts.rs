@@ -24,10 +24,6 @@ const PUSHED_M: f64 = 0.02;
 const TOPPLED_RAD: f64 = 0.8;
 /// Cycles an object must lie still after a release before where it lies counts as its rest.
 const SETTLE_SNAPSHOTS: u32 = 300;
-/// Cycles a held object must go without both fingers' touch before it counts as let go: a
-/// finger's contact on a rim or a curved side comes and goes for a cycle or two while the
-/// grasp holds.
-const LET_GO_SNAPSHOTS: u32 = 20;
 
 /// A physical event of a trial.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -96,9 +92,6 @@ pub struct WorldFacts {
     objects: Vec<Tracked>,
     /// The held object (tracked index) and its pose in the hand when grasped.
     held: Option<(usize, Isometry3<f64>)>,
-    /// Since the fingers stopped both touching the held object: cycles, and whether they
-    /// were opening (a release, not a drop).
-    letting_go: Option<(u32, bool)>,
     slipped: bool,
     pressed: Vec<bool>,
     button: Option<usize>,
@@ -138,7 +131,6 @@ impl WorldFacts {
         Self {
             objects,
             held: None,
-            letting_go: None,
             slipped: false,
             pressed: vec![false; world.bodies.len()],
             button: kind(|k| matches!(k, BodyKind::Button { .. })),
@@ -198,7 +190,6 @@ impl WorldFacts {
                 self.events.push(Event::Grasped { body: name(t) });
             }
             (Some((t, in_hand)), Some(u)) if t == u => {
-                self.letting_go = None;
                 let now_in_hand = hand.inverse() * world.bodies[self.objects[t].world].pose;
                 let moved = (now_in_hand.translation.vector - in_hand.translation.vector).norm();
                 let turned = now_in_hand.rotation.angle_to(&in_hand.rotation);
@@ -208,18 +199,11 @@ impl WorldFacts {
                 }
             }
             (Some((t, _)), _) => {
-                // Letting go: dropped unless the fingers were opening.
+                // Let go: dropped unless the fingers were opening.
                 let opening_m_s: f64 = index.finger_dof.iter().map(|&d| data.qvel()[d]).sum();
-                let (cycles, released) = self.letting_go.get_or_insert((0, false));
-                *cycles += 1;
-                *released |= opening_m_s >= RELEASING_M_S;
-                if *cycles < LET_GO_SNAPSHOTS {
-                    return;
-                }
-                if !*released {
+                if opening_m_s < RELEASING_M_S {
                     self.events.push(Event::Dropped { body: name(t) });
                 }
-                self.letting_go = None;
                 self.objects[t].still = 0;
                 self.objects[t].rest = None;
                 self.held = None;
