@@ -296,9 +296,10 @@ impl Planner<'_, '_> {
         wrist_reaches(self.world, self.hand.wrist_margin_rad)
     }
 
-    /// `yaw` turned by a person's `turn`, as far as the wrist reaches with its margin: a turn
-    /// on the way never takes the demonstration's wrist nearer its limit than a grasp may.
-    fn turned(&self, yaw: f64, turn: f64) -> f64 {
+    /// `yaw` turned by the manner's turn on the way, as far as the wrist reaches with its
+    /// margin: a turn never takes the demonstration's wrist nearer its limit than a grasp may.
+    fn turned(&mut self, yaw: f64) -> f64 {
+        let turn = self.manner.turn();
         let reaches = self.wrist_reaches();
         let (low, high) = (reaches.start().min(yaw), reaches.end().max(yaw));
         (yaw + turn).clamp(low, high)
@@ -346,8 +347,8 @@ impl Planner<'_, '_> {
         let up = Vector3::new(from.tip.x, from.tip.y, above.z.max(from.tip.z));
         let closed = (width - SQUEEZE_M).max(0.0);
         self.go(subtask, up, from.yaw, OPEN_WIDTH_M, false);
-        let late = self.manner.turn();
-        self.hover(subtask, above, self.turned(yaw, late), OPEN_WIDTH_M);
+        let late = self.turned(yaw);
+        self.hover(subtask, above, late, OPEN_WIDTH_M);
         self.go(subtask, grasp, yaw, OPEN_WIDTH_M, true);
         self.go(subtask, grasp, yaw, closed, true);
         self.go(subtask, above, yaw, closed, true);
@@ -439,8 +440,7 @@ impl Planner<'_, '_> {
         (top, radius): (f64, f64),
     ) {
         let from = self.last();
-        let turn = self.manner.turn();
-        let yaw = self.turned(from.yaw, turn);
+        let yaw = self.turned(from.yaw);
         let tip = self.held.tip_for(center, yaw);
         if let Some(body) = self.held.body {
             self.released[body] = Some(center);
@@ -478,8 +478,7 @@ impl Planner<'_, '_> {
         let contact = self.manner.contact_offset(&half);
         let top = center.z + half.z;
         let from = self.last();
-        let turn = self.manner.turn();
-        let yaw = self.turned(from.yaw, turn);
+        let yaw = self.turned(from.yaw);
         let at = Vector2::new(center.x + contact.x, center.y + contact.y);
         let above = Vector3::new(at.x, at.y, top + self.manner.clearance(half.xy().norm()));
         // The fingertips go 3 mm past the button's travel.
@@ -505,8 +504,7 @@ impl Planner<'_, '_> {
         let step = self.hand.stroke_spacing * tool_half;
         let strokes = ((2.0 * half.y) / step).ceil() as usize + 1;
         let y0 = center.y - half.y + tool_half * 0.5;
-        let turn = self.manner.turn();
-        let yaw = self.turned(from.yaw, turn);
+        let yaw = self.turned(from.yaw);
         let w = from.width_m;
         let clearance = self.manner.clearance(half.xy().norm());
         let grip = self.held;

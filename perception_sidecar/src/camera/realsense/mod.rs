@@ -1,12 +1,12 @@
 //! The RealSense through librealsense (cargo feature `realsense`, `realsense-rust`): a live
 //! camera, or a recording (`.bag`, `.db3`) played by librealsense itself, every frame of it at
-//! the reader's pace ([`playback`]) — one code path but for where the frames come from. Colour and depth, depth aligned to colour by librealsense's
-//! align block, intrinsics from the colour stream's profile and the depth units from the depth
-//! sensor. Every frame keeps its timestamp and time domain. A live frame's exposure is its
-//! own timestamp in librealsense's global time domain (the camera's clock converted to the
-//! host's system clock by librealsense's measurements) mapped onto `CLOCK_MONOTONIC` by
-//! [`SystemToMonotonic`]'s; a played frame is exposed as long after the first as it was
-//! recorded. A recording's end is the source's end.
+//! the reader's pace ([`playback`]) — one code path but for where the frames come from. Colour
+//! and depth, depth aligned to colour by librealsense's align block, intrinsics from the colour
+//! stream's profile and the depth units from the depth sensor. Every frame keeps its timestamp
+//! and time domain. A live frame's exposure is its own timestamp in librealsense's global time
+//! domain (the camera's clock converted to the host's system clock by librealsense's
+//! measurements) mapped onto `CLOCK_MONOTONIC` by [`SystemToMonotonic`]'s; a played frame is
+//! exposed as long after the first as it was recorded. A recording's end is the source's end.
 
 use std::collections::HashSet;
 use std::path::Path;

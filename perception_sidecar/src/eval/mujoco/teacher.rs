@@ -1,11 +1,11 @@
 //! The teacher in the MuJoCo world: the same person's performance as osil-sim's teacher
 //! (`osil_sim::teacher::performance`: its manner, pace and tremor), carried out through the
 //! controller on the MuJoCo Panda — each phase of each subtask sent as a replay of the
-//! performed motion — and recorded at the camera's rate from the MuJoCo wrist camera, with
-//! the arm's measured pose and the fingers' measured opening. The grasps are the physics'
-//! own: a demonstration whose task's check fails is refused. Like a person, the teacher
-//! looks where each subtask's target is before it goes there: a cup the physics set down
-//! 15 mm off where the script released it is where the tea bag goes ([`Offset`]). Its ground truth (subtask
+//! performed motion — and recorded at the camera's rate from the MuJoCo wrist camera, with the
+//! arm's measured pose and the fingers' measured opening. The grasps are the physics' own: a
+//! demonstration whose task's check fails is refused. Like a person, the teacher looks where
+//! each subtask's target is before it goes there: a cup the physics set down 15 mm off where
+//! the script released it is where the tea bag goes ([`Offset`]). Its ground truth (subtask
 //! boundaries, keyframe candidates, the targets' masks and poses) comes from the recorded
 //! frames themselves.
 
