@@ -22,7 +22,7 @@ use osil_shared::limits::CYCLE_S;
 use osil_shared::reflex::Reflex;
 
 use crate::hand::SimGripper;
-use crate::limit_check::{FiniteDifferenceMonitor, JointMonitor, JointSource};
+use crate::limit_check::{Derivative, FiniteDifferenceMonitor, JointMonitor, JointSource};
 use crate::plant::{JointTarget, Plant, PlantReading};
 
 /// Lost commands in a row after which the Franka stops (communication_constraints_violation).
@@ -229,6 +229,12 @@ impl SimPanda {
         }
     }
 
+    /// Whether the arm has joints to report (the [`Model::Joints`] arm; at Cartesian level
+    /// its joints stay the start's).
+    pub fn reports_joints(&self) -> bool {
+        self.model == Model::Joints
+    }
+
     /// The TCP's transform from the flange, `F_T_EE` (the Franka Hand's).
     pub fn flange_to_tcp(&self) -> Isometry3<f64> {
         self.flange_to_tcp
@@ -431,9 +437,23 @@ impl SimPanda {
             );
             Reflex::CartesianMotionGeneratorJointPositionLimitsViolation
         })?;
-        self.joint_monitor
-            .observe(&q, dt)
-            .map_err(|v| v.reflex(JointSource::CartesianMotion))?;
+        self.joint_monitor.observe(&q, dt).map_err(|v| {
+            // As the robot's log says why it stopped (a rare event, off the client's path).
+            let what = v.derivative.map_or("position", |d| match d {
+                Derivative::Velocity => "velocity",
+                Derivative::Acceleration => "acceleration",
+                Derivative::Jerk => "jerk",
+            });
+            tracing::warn!(
+                "simulated Panda: the command's joint {} broke its {what} limit ({:.3}) at q = \
+                 {:.3?} (from {:.3?})",
+                v.joint + 1,
+                v.value,
+                q,
+                self.q_c
+            );
+            v.reflex(JointSource::CartesianMotion)
+        })?;
         self.elbow = elbow;
         self.commanded = *pose;
         self.q_c = q;

@@ -31,6 +31,7 @@ fn arm_state(sim: &SimPanda) -> ArmState {
         commanded: sim.commanded(),
         gripper_width_m: sim.hand().width_m(),
         time_s: sim.time_s(),
+        joints: sim.reports_joints().then(|| sim.joints().q_d),
     }
 }
 
@@ -39,16 +40,16 @@ fn config() -> ControllerConfig {
         .unwrap()
 }
 
-/// Times `cycles` calls of the controller's `on_cycle` (the simulated arm ticks outside the
-/// timed region), optionally retargeting every 200 cycles.
+/// Times `cycles` calls of the controller's `on_cycle` on `sim` (the simulated arm ticks
+/// outside the timed region), optionally retargeting every 200 cycles.
 fn time_controller(
     config: &ControllerConfig,
+    mut sim: SimPanda,
     job: Job,
     cycles: usize,
     retarget: bool,
     times: &mut Vec<u64>,
 ) {
-    let mut sim = SimPanda::new(&config.arm.sim);
     let start = isometry_from_rows(&config.arm.sim.initial_pose).unwrap();
     let mut controller = Controller::new(
         job,
@@ -127,13 +128,15 @@ fn main() {
     let replay = || Job::Replay {
         plan: ReplayPlan::circle(0.02, 2.0, cycles as f64 / 1000.0 + 1.0, &config.limits).unwrap(),
     };
+    let cartesian = || SimPanda::new(&config.arm.sim);
     type Work<'a> = Box<dyn Fn(&mut Vec<u64>) + 'a>;
-    let workloads: [(&str, Work); 4] = [
+    let workloads: [(&str, Work); 5] = [
         (
             "hold (settled)",
             Box::new(|t| {
                 time_controller(
                     &config,
+                    cartesian(),
                     Job::Hold {
                         seconds: f64::INFINITY,
                     },
@@ -145,11 +148,22 @@ fn main() {
         ),
         (
             "go-to, new target every 200 cycles",
-            Box::new(|t| time_controller(&config, Job::GoTo { pose: start }, cycles, true, t)),
+            Box::new(|t| {
+                let go_to = Job::GoTo { pose: start };
+                time_controller(&config, cartesian(), go_to, cycles, true, t)
+            }),
+        ),
+        (
+            "go-to, joints seen (joint-rate governor)",
+            Box::new(|t| {
+                let joints = SimPanda::with_joints(&config.arm.sim);
+                let go_to = Job::GoTo { pose: start };
+                time_controller(&config, joints, go_to, cycles, true, t)
+            }),
         ),
         (
             "replay (tracker every cycle)",
-            Box::new(|t| time_controller(&config, replay(), cycles, false, t)),
+            Box::new(|t| time_controller(&config, cartesian(), replay(), cycles, false, t)),
         ),
         (
             "peer: bare rsruckig Trackig<6>",
@@ -189,6 +203,10 @@ fn main() {
     }
     println!(
         "ratio replay cycle / bare tracker (raw p50): {:.2}",
-        p50s[2] / p50s[3]
+        p50s[3] / p50s[4]
+    );
+    println!(
+        "ratio go-to with joints seen / without (raw p50): {:.2}",
+        p50s[2] / p50s[1]
     );
 }

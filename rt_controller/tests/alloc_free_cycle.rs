@@ -1,6 +1,7 @@
 //! The 1 kHz cycle allocates nothing: a counting global allocator, armed only on the
 //! control thread, over more than 10 000 cycles of trajectory generation, replay with
-//! gripper events, target changes and braking, and the mock arm's limit checks.
+//! gripper events, target changes and braking (on the Panda with joints: the joint-rate
+//! governor and its inverse kinematics), and the mock arm's limit checks.
 
 mod common;
 mod counting;
@@ -9,6 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Vector3};
+use osil_fake_robot::panda::SimPanda;
 use osil_fake_robot::scripted_demo::pick_and_place;
 use rt_controller::arm::gripper::GripperLink;
 use rt_controller::arm::mock::MockArm;
@@ -180,11 +182,17 @@ impl CycleHandler for Retargeting {
 
 #[test]
 fn target_changes_mid_motion_and_braking_allocate_nothing() {
+    // On the Panda with joints: each new target's joints are solved and every move's limits
+    // kept where the joints keep theirs, inside the counted cycles.
     let config = common::fast_mock();
     let stop = Arc::new(AtomicBool::new(false));
     let gripper = GripperLink::new(0.08);
     let inner = common::holding_controller(&config, gripper.clone(), stop.clone());
-    let mut arm = MockArm::new(&config.arm.sim);
+    let mut arm = MockArm::around(
+        SimPanda::with_joints(&config.arm.sim),
+        &config.arm.sim,
+        &Clock::Monotonic,
+    );
     let (mut recorder, _source) = sample_ring(config.profile.ring_capacity);
     let start = common::start_pose(&config);
     let (allocations, handler) = std::thread::spawn(move || {

@@ -100,6 +100,18 @@ pub fn jacobian(q: &Joints, flange_to_tcp: &Isometry3<f64>) -> SMatrix<f64, 6, 7
     j
 }
 
+/// The geometric Jacobian's six columns other than the elbow's (joint 3): the TCP's twist per
+/// rate of the joints that the Cartesian inverse kinematics moves (in joint order, joint 3
+/// left out).
+pub fn elbow_held_jacobian(q: &Joints, flange_to_tcp: &Isometry3<f64>) -> Matrix6<f64> {
+    let full = jacobian(q, flange_to_tcp);
+    let mut j = Matrix6::zeros();
+    for (col, joint) in (0..7).filter(|&k| k != ELBOW).enumerate() {
+        j.set_column(col, &full.column(joint));
+    }
+    j
+}
+
 /// Why a pose has no joint solution.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum IkError {
@@ -130,7 +142,7 @@ const TOLERANCE: f64 = 1e-11;
 /// Damping of the least-squares step near singularities.
 const DAMPING: f64 = 1e-6;
 /// The elbow joint, held by the solver.
-const ELBOW: usize = 2;
+pub const ELBOW: usize = 2;
 
 /// The joints putting the TCP at `target` with the elbow (joint 3) at `elbow_rad`, solved
 /// from `seed` (the previous configuration, so the solution is the nearby one).
@@ -149,12 +161,7 @@ pub fn inverse(
         if size < TOLERANCE {
             return within_limits(q);
         }
-        let full = jacobian(&q, flange_to_tcp);
-        // The six joints other than the elbow.
-        let mut j = Matrix6::zeros();
-        for (col, joint) in (0..7).filter(|&k| k != ELBOW).enumerate() {
-            j.set_column(col, &full.column(joint));
-        }
+        let j = elbow_held_jacobian(&q, flange_to_tcp);
         let jjt = j * j.transpose() + Matrix6::identity() * DAMPING;
         let Some(step) = jjt.lu().solve(&error).map(|y| j.transpose() * y) else {
             break;

@@ -300,6 +300,7 @@ pub fn run_soak(config: &ControllerConfig, options: SoakOptions) -> SoakReport {
         commanded: panda.commanded(),
         gripper_width_m: gripper.width_m(),
         time_s: panda.time_s(),
+        joints: panda.reports_joints().then(|| panda.joints().q_d),
     };
     served.on_start(&state_of(&panda));
     for cycle in 0..options.cycles {

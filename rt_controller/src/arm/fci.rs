@@ -9,6 +9,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::time::Duration;
 
 use nalgebra::Isometry3;
+use osil_shared::kinematics::Joints;
 use osil_shared::se3::{isometry_from_franka, isometry_to_franka};
 
 use super::{ArmError, ArmState, CycleHandler, CycleOutput};
@@ -101,14 +102,16 @@ fn at_origin() -> ArmState {
         commanded: Isometry3::identity(),
         gripper_width_m: 0.0,
         time_s: 0.0,
+        joints: None,
     }
 }
 
-/// The arm's state from a client's state (column-major `O_T_EE`, `O_T_EE_c`, robot time),
+/// The arm's state from a client's state (column-major `O_T_EE`, `O_T_EE_c`, `q_d`, robot time),
 /// keeping `fallback`'s poses where the robot's are not rigid.
 pub fn arm_state(
     o_t_ee: &[f64; 16],
     o_t_ee_c: &[f64; 16],
+    q_d: &Joints,
     time_s: f64,
     fallback: &ArmState,
 ) -> ArmState {
@@ -117,11 +120,16 @@ pub fn arm_state(
         commanded: isometry_from_franka(o_t_ee_c).unwrap_or(fallback.commanded),
         gripper_width_m: fallback.gripper_width_m,
         time_s,
+        joints: q_d
+            .iter()
+            .all(|q| q.is_finite())
+            .then_some(*q_d)
+            .or(fallback.joints),
     }
 }
 
-/// The state outside a motion: measured and commanded alike.
-pub fn resting_state(o_t_ee: &[f64; 16], time_s: f64) -> Result<ArmState, ArmError> {
+/// The state outside a motion: measured and commanded alike, at joints `q_d`.
+pub fn resting_state(o_t_ee: &[f64; 16], q_d: &Joints, time_s: f64) -> Result<ArmState, ArmError> {
     let pose = isometry_from_franka(o_t_ee)
         .map_err(|e| ArmError::Other(format!("robot reports a bad O_T_EE: {e}")))?;
     Ok(ArmState {
@@ -129,6 +137,7 @@ pub fn resting_state(o_t_ee: &[f64; 16], time_s: f64) -> Result<ArmState, ArmErr
         commanded: pose,
         gripper_width_m: 0.0,
         time_s,
+        joints: q_d.iter().all(|q| q.is_finite()).then_some(*q_d),
     })
 }
 
@@ -149,19 +158,21 @@ impl<'a> CycleBridge<'a> {
         }
     }
 
-    /// One state: its poses (column-major), the robot's time, the milliseconds since the last
+    /// One state: its poses (column-major), its commanded joints, the robot's time, the
+    /// milliseconds since the last
     /// state (0 on the client's first call). The pose to command and whether the motion ends
     /// with it; the first call commands exactly where the arm is commanded.
     pub fn on_state(
         &mut self,
         o_t_ee: &[f64; 16],
         o_t_ee_c: &[f64; 16],
+        q_d: &Joints,
         time_s: f64,
         elapsed_ms: u64,
     ) -> ([f64; 16], bool) {
         let entered = now_ns();
         let fallback = self.last.unwrap_or_else(at_origin);
-        let state = arm_state(o_t_ee, o_t_ee_c, time_s, &fallback);
+        let state = arm_state(o_t_ee, o_t_ee_c, q_d, time_s, &fallback);
         if self.last.is_none() {
             self.handler.on_start(&state);
         }

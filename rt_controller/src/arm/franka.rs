@@ -105,7 +105,7 @@ impl Arm for FrankaArm {
 
     fn read_state(&mut self) -> Result<ArmState, ArmError> {
         let state = self.guarded(|r| r.read_once())?;
-        fci::resting_state(&state.O_T_EE, state.time.as_secs_f64())
+        fci::resting_state(&state.O_T_EE, &state.q_d, state.time.as_secs_f64())
     }
 
     fn control(
@@ -121,6 +121,7 @@ impl Arm for FrankaArm {
                     let (pose, finished) = bridge.on_state(
                         &state.O_T_EE,
                         &state.O_T_EE_c,
+                        &state.q_d,
                         state.time.as_secs_f64(),
                         period.as_millis() as u64,
                     );

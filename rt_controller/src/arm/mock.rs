@@ -63,6 +63,7 @@ impl MockArm {
             commanded: self.sim.commanded(),
             gripper_width_m: self.sim.hand().width_m(),
             time_s: self.sim.time_s(),
+            joints: self.sim.reports_joints().then(|| self.sim.joints().q_d),
         }
     }
 

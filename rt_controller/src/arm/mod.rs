@@ -17,6 +17,7 @@ pub mod mock;
 
 use nalgebra::Isometry3;
 use osil_shared::config::{Backend, ControllerConfig, FrankaClient, FrankaConfig};
+use osil_shared::kinematics::Joints;
 pub use osil_shared::reflex::Reflex;
 
 use crate::profile::CycleRecorder;
@@ -33,6 +34,9 @@ pub struct ArmState {
     pub gripper_width_m: f64,
     /// Arm time since it started (s).
     pub time_s: f64,
+    /// The commanded joint positions (`q_d`), where the arm reports its joints (the mock
+    /// arm, at Cartesian level, has none).
+    pub joints: Option<Joints>,
 }
 
 /// The handler's answer for one cycle.

@@ -1,6 +1,7 @@
 //! The controller's cycle: take the newest target (wait-free), advance the trajectory
-//! generator or the replay, hand gripper events to the gripper thread, command one pose.
-//! Nothing here allocates, locks, blocks or logs.
+//! generator or the replay, keep a move's limits where the arm's joints keep theirs, hand
+//! gripper events to the gripper thread, command one pose. Nothing here allocates, locks,
+//! blocks or logs.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -13,6 +14,7 @@ use osil_shared::limits::CartesianLimits;
 use crate::arm::gripper::{GripperLink, GripperRequest};
 use crate::arm::{ArmState, CycleHandler, CycleOutput};
 use crate::motion::generator::CartesianGenerator;
+use crate::motion::joint_rates::JointRateGovernor;
 use crate::motion::replay::{ReplayCursor, ReplayPlan};
 use osil_shared::limits::CYCLE_S;
 
@@ -74,6 +76,10 @@ pub struct Controller {
     generator: CartesianGenerator,
     /// The configured limits (a speed scale multiplies them).
     limits: CartesianLimits,
+    /// The configured limits times the speed scale: what a move may use at most.
+    speed_limits: CartesianLimits,
+    /// Scales a move's limits down where the arm's joints would break theirs.
+    governor: JointRateGovernor,
     workspace: WorkspaceBox,
     job: Job,
     phase: Phase,
@@ -97,6 +103,8 @@ impl Controller {
         Self {
             generator: CartesianGenerator::new(&Isometry3::identity(), limits, workspace),
             limits: *limits,
+            speed_limits: *limits,
+            governor: JointRateGovernor::new(),
             workspace: *workspace,
             job,
             phase: Phase::Moving,
@@ -226,7 +234,27 @@ impl Controller {
     /// Plans from now on within the configured limits times `scale` (checked by the caller
     /// to lie in (0, 1]).
     pub fn set_speed_scale(&mut self, scale: f64) {
-        self.generator.set_limits(&self.limits.scaled(scale));
+        self.speed_limits = self.limits.scaled(scale);
+        self.generator
+            .set_limits(&self.governor.applied(&self.speed_limits));
+    }
+
+    /// Keeps the generator's limits where the arm's joints (`state.joints`, when the arm
+    /// reports them) keep theirs for the move to a pose under way; full limits otherwise.
+    fn govern(&mut self, state: &ArmState) {
+        let Some(q_d) = state.joints else { return };
+        let limits = match self.generator.remaining_move() {
+            Some(to) => self.governor.update(&q_d, &to, &self.speed_limits),
+            None => self.governor.release(&self.speed_limits),
+        };
+        if let Some(limits) = limits {
+            self.generator.set_limits(&limits);
+        }
+    }
+
+    /// The present scale of the velocity, acceleration and jerk limits for the arm's joints.
+    pub fn joint_rate_scales(&self) -> [f64; 3] {
+        self.governor.scales()
     }
 
     /// Brakes to rest within the limits and holds there (the job is abandoned).
@@ -284,7 +312,7 @@ impl CycleHandler for Controller {
         self.enter_job(state);
     }
 
-    fn on_cycle(&mut self, _state: &ArmState, elapsed_cycles: u32) -> CycleOutput {
+    fn on_cycle(&mut self, state: &ArmState, elapsed_cycles: u32) -> CycleOutput {
         self.stats.cycles += 1;
         if self.handles.stop.load(Ordering::Relaxed) && !self.stopping {
             self.stopping = true;
@@ -299,6 +327,7 @@ impl CycleHandler for Controller {
             Phase::Replaying(_) => self.advance_replay(elapsed_cycles),
             Phase::Moving => {}
         }
+        self.govern(state);
         self.generator_failed = false;
         let pose = match self.generator.step(elapsed_cycles) {
             Ok(p) => p,

@@ -10,7 +10,7 @@
 //! [`ROTATION_MARGIN`] because `ω = J_r(r)·ṙ` adds a small curvature term to the angular
 //! acceleration and jerk when the rotation path bends.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
 use osil_shared::config::WorkspaceBox;
 use osil_shared::limits::CartesianLimits;
 use rsruckig::prelude::*;
@@ -59,6 +59,18 @@ pub enum GeneratorMode {
     Tracking,
     /// Decelerating to rest wherever that happens, then holding there.
     Braking,
+}
+
+/// A move to a pose under way, as the generator plans it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RemainingMove {
+    /// What is left of it: the translation (m, base frame) and the rotation vector (rad, in
+    /// the frame of `reference`).
+    pub left: Vector6<f64>,
+    /// The orientation the rotation vector is relative to.
+    pub reference: UnitQuaternion<f64>,
+    /// The pose it ends at.
+    pub target: Isometry3<f64>,
 }
 
 /// Ruckig failed to plan (invalid input or a numerical failure).
@@ -294,6 +306,24 @@ impl CartesianGenerator {
         let p = self.vec3(&self.input.current_position, 0);
         let r = self.vec3(&self.input.current_position, 3);
         Isometry3::from_parts(Translation3::from(p), self.reference * exp(&r))
+    }
+
+    /// The move to a pose under way; `None` when it is not moving to a pose or is there.
+    pub fn remaining_move(&self) -> Option<RemainingMove> {
+        if self.mode != GeneratorMode::ToPose || self.settled {
+            return None;
+        }
+        let left =
+            Vector6::from_fn(|i, _| self.input.target_position[i] - self.input.current_position[i]);
+        let target = Isometry3::from_parts(
+            Translation3::from(self.vec3(&self.input.target_position, 0)),
+            self.reference * exp(&self.vec3(&self.input.target_position, 3)),
+        );
+        Some(RemainingMove {
+            left,
+            reference: self.reference,
+            target,
+        })
     }
 
     /// What the generator is doing.

@@ -1,6 +1,8 @@
-//! Motion generation: jerk-limited online trajectories in SE(3) and demo replay.
+//! Motion generation: jerk-limited online trajectories in SE(3), the limits a move may use
+//! where the arm's joints stand, and demo replay.
 
 pub mod generator;
+pub mod joint_rates;
 pub mod replay;
 pub mod rotation;
 
