@@ -51,13 +51,15 @@ fn camera_above(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
 }
 
 /// Where the estimate puts the patch against the truth: the error of its centre (mm) and
-/// of the camera's rotation (degrees), and the estimate's own rotation (degrees).
+/// of the camera's rotation (degrees), and the estimate's own rotation (degrees); the
+/// registration knows `prior`.
 fn estimate(
     patch: Shape,
     keyframe: &Isometry3<f64>,
     live: &Isometry3<f64>,
     held: bool,
     config: &AlignConfig,
+    prior: &Prior,
 ) -> (f64, f64, f64) {
     let camera = CameraIntrinsics::d435_640x480();
     let renderer = Renderer::new(&camera);
@@ -72,7 +74,7 @@ fn estimate(
         &lv.frame,
         &camera,
         LiveTarget::Mask(&mask),
-        &Prior::default(),
+        prior,
         config,
         what,
     )
@@ -102,10 +104,18 @@ fn with_and_without(
     live: &Isometry3<f64>,
     held: bool,
 ) -> (f64, f64, f64) {
-    let with = estimate(patch, keyframe, live, held, &AlignConfig::default());
+    let nothing = Prior::default();
+    let with = estimate(
+        patch,
+        keyframe,
+        live,
+        held,
+        &AlignConfig::default(),
+        &nothing,
+    );
     let mut plain = AlignConfig::default();
     plain.planar.enabled = false;
-    let without = estimate(patch, keyframe, live, held, &plain);
+    let without = estimate(patch, keyframe, live, held, &plain, &nothing);
     eprintln!(
         "{what}: centre {:.2} mm, turn {:.2}° with the outline registration; {:.2} mm, {:.2}° without",
         with.0, with.1, without.0, without.1
@@ -145,20 +155,79 @@ fn a_flat_square_half_hidden_by_the_held_tool_is_registered_the_short_way_round(
     );
 }
 
+/// A 10 cm coaster.
+fn coaster() -> Shape {
+    Shape::Cylinder {
+        radius: 0.05,
+        half_height: 0.0005,
+    }
+}
+
+/// The keyframe camera above the coaster, and the live one shifted 3.6 cm from it.
+fn shifted_coaster_views() -> (Isometry3<f64>, Isometry3<f64>) {
+    (camera_above(0.0, 0.0, 0.0), camera_above(0.03, 0.02, 0.0))
+}
+
 #[test]
 fn a_round_target_gets_no_turn_it_cannot_show() {
     // A coaster seen after a pure shift: any turn about its centre fits its outline; the
     // estimate must not turn the camera for nothing.
-    let coaster = Shape::Cylinder {
-        radius: 0.05,
-        half_height: 0.0005,
-    };
-    let keyframe = camera_above(0.0, 0.0, 0.0);
-    let live = camera_above(0.03, 0.02, 0.0);
+    let (keyframe, live) = shifted_coaster_views();
     let (centre_mm, _, rotation_deg) =
-        with_and_without("coaster, 3.6 cm shift", coaster, &keyframe, &live, false);
+        with_and_without("coaster, 3.6 cm shift", coaster(), &keyframe, &live, false);
     assert!(
         centre_mm <= 1.5 && rotation_deg <= 0.5,
         "coaster centre off by {centre_mm:.2} mm, estimate turns {rotation_deg:.2}°"
+    );
+}
+
+#[test]
+fn a_flat_square_takes_the_turn_nearest_the_expected_one() {
+    // The live camera turned 60°: the square also fits at −30°, the smaller turn, which is
+    // taken when nothing else is known. Expecting a turn 10° off the true one (the target
+    // where the demonstration saw it, turned since) must bring the true one.
+    let keyframe = camera_above(0.0, 0.0, 0.0);
+    let live = camera_above(0.01, -0.01, 60f64.to_radians());
+    let config = AlignConfig::default();
+    let (_, unknowing_deg, _) = estimate(
+        square(),
+        &keyframe,
+        &live,
+        false,
+        &config,
+        &Prior::default(),
+    );
+    assert!(
+        unknowing_deg > 45.0,
+        "without a guess the smaller turn is taken ({unknowing_deg:.1}° off the true one)"
+    );
+    let turned_back = camera_above(0.01, -0.01, 50f64.to_radians());
+    let prior = Prior {
+        expected_turn: Some((keyframe.inverse() * turned_back).rotation),
+        ..Prior::default()
+    };
+    let (centre_mm, turn_deg, _) = estimate(square(), &keyframe, &live, false, &config, &prior);
+    assert!(
+        centre_mm <= 1.5 && turn_deg <= 0.5,
+        "patch centre off by {centre_mm:.2} mm, turn by {turn_deg:.2}°"
+    );
+}
+
+#[test]
+fn a_round_target_takes_the_expected_turn() {
+    // Any turn about a coaster's centre fits its outline: of them, the one nearest the
+    // expected turn (here the camera turned 30°, where the demonstration's view would put it).
+    let (keyframe, live) = shifted_coaster_views();
+    let guessed = camera_above(0.03, 0.02, 30f64.to_radians());
+    let prior = Prior {
+        expected_turn: Some((keyframe.inverse() * guessed).rotation),
+        ..Prior::default()
+    };
+    let config = AlignConfig::default();
+    let (centre_mm, _, rotation_deg) =
+        estimate(coaster(), &keyframe, &live, false, &config, &prior);
+    assert!(
+        centre_mm <= 1.5 && (rotation_deg - 30.0).abs() <= 1.0,
+        "coaster centre off by {centre_mm:.2} mm, estimate turns {rotation_deg:.2}° (expected 30°)"
     );
 }

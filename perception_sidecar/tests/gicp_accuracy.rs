@@ -193,8 +193,8 @@ fn a_lying_screwdriver_is_registered_in_full_once_the_vertical_is_known() {
     let live = cloud(surface_view(&object, &live_cam, 2000, 0.0005, 2));
     let up = |cam: &Isometry3<f64>| cam.rotation.inverse() * Vector3::z();
     let prior = Prior {
-        live_to_keyframe: None,
         up: Some((up(&live_cam), up(&key_cam))),
+        ..Prior::default()
     };
     let estimate = robust_knowing(&live, &keyframe, &prior);
     // A capsule is the same end for end: the keyframe camera turned half about the vertical
@@ -220,5 +220,70 @@ fn a_lying_screwdriver_is_registered_in_full_once_the_vertical_is_known() {
         dc * 1e3,
         dr,
         camera_off * 1e3
+    );
+}
+
+#[test]
+fn of_a_boxs_two_fitting_turns_the_one_nearer_the_expected_is_taken() {
+    // An eraser-like box is the same turned half about the vertical. Seen from above after
+    // the wrist turned 120° (the camera about its optical axis), the box fits that turn and
+    // its mirror, −60°, equally: with nothing known the smaller turn wins; expecting a turn
+    // 25° off the true one (the target where the demonstration saw it, turned since), the
+    // true one must.
+    let centre = Vector3::new(0.0, 0.0, 0.015);
+    let object = Object {
+        shape: Shape::Cuboid {
+            half: Vector3::new(0.03, 0.015, 0.015),
+        },
+        pose: Isometry3::from_parts(
+            Translation3::from(centre),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3),
+        ),
+        color: [60, 90, 200],
+    };
+    let turn_about = |pivot: Vector3<f64>, deg: f64| {
+        Translation3::from(pivot)
+            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), deg.to_radians())
+            * Translation3::from(-pivot)
+    };
+    // Straight above the box, looking down (optical z down): both turns show the same faces.
+    let eye = centre + Vector3::new(0.0, 0.0, 0.3);
+    let key_cam = Isometry3::from_parts(
+        Translation3::from(eye),
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+    );
+    let live_cam = turn_about(eye, 120.0) * key_cam;
+    let keyframe = cloud(surface_view(&object, &key_cam, 2000, 0.0005, 1));
+    let live = cloud(surface_view(&object, &live_cam, 2000, 0.0005, 2));
+    let up = |cam: &Isometry3<f64>| cam.rotation.inverse() * Vector3::z();
+    let knowing = |expected: Option<Isometry3<f64>>| Prior {
+        live_to_keyframe: None,
+        up: Some((up(&live_cam), up(&key_cam))),
+        expected_turn: expected.map(|e| e.rotation),
+    };
+    // ΔT_cam (live → keyframe, inverted) for the true turn and for its mirror.
+    let true_turn = live_cam.inverse() * key_cam;
+    let mirror = live_cam.inverse() * turn_about(centre, 180.0) * key_cam;
+    let nearer = |estimate: &Isometry3<f64>| {
+        estimate.rotation.angle_to(&true_turn.rotation)
+            < estimate.rotation.angle_to(&mirror.rotation)
+    };
+    let unknowing = robust_knowing(&live, &keyframe, &knowing(None));
+    assert!(
+        !nearer(&unknowing),
+        "expecting nothing the smaller turn (the mirror) is the likelier"
+    );
+    let expected = key_cam.inverse() * turn_about(centre, -25.0) * live_cam;
+    let estimate = robust_knowing(&live, &keyframe, &knowing(Some(expected)));
+    // Seen from straight above the box shows its turn by its edges alone: the choice of turn
+    // is what this asserts, not a degree's accuracy.
+    let local = Point3::from(key_cam.inverse() * centre);
+    let (dc, dr) = errors(&estimate, &true_turn, &local);
+    assert!(
+        dc <= 5e-3 && dr <= 3.0,
+        "{:.3} mm, {:.3}° off the true turn (mirror {:.1}° off)",
+        dc * 1e3,
+        dr,
+        estimate.rotation.angle_to(&mirror.rotation).to_degrees()
     );
 }

@@ -367,6 +367,7 @@ fn refine_flat(
     camera: &CameraIntrinsics,
     mask: &Mask,
     robust: &RobustResult,
+    prior: &Prior,
     config: &AlignConfig,
 ) -> (Isometry3<f64>, bool) {
     let cut_off = mask.is_cut_off();
@@ -378,7 +379,13 @@ fn refine_flat(
         camera,
         filter: &config.keypoints.depth,
     };
-    let fit = outline.refine(&view, mask, &robust.live_to_keyframe, &config.planar);
+    let fit = outline.refine(
+        &view,
+        mask,
+        &robust.live_to_keyframe,
+        &prior.expected_rotation(),
+        &config.planar,
+    );
     match fit.filter(|f| !cut_off || f.keyframe_covered >= config.planar.min_covered_when_cut) {
         Some(fit) => (fit.correction * robust.live_to_keyframe, false),
         None => (robust.live_to_keyframe, cut_off),
@@ -465,7 +472,8 @@ pub fn align_live_into(
         &config.robust,
         prior,
     );
-    let (live_to_keyframe, cut_off) = refine_flat(keyframe, live, camera, mask, &robust, config);
+    let (live_to_keyframe, cut_off) =
+        refine_flat(keyframe, live, camera, mask, &robust, prior, config);
     let t4 = Instant::now();
     let delta_cam = live_to_keyframe.inverse();
     let shift = cloud.centroid() - keyframe.cloud.centroid();

@@ -400,6 +400,7 @@ impl<'l> Reference<'l> {
         let prior = Prior {
             live_to_keyframe: Some(x.inverse() * a * x),
             up: None,
+            expected_turn: None,
         };
         let mut align = config.align.clone();
         align.robust.enabled &= !predicted_only;

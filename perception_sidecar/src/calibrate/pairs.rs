@@ -45,6 +45,7 @@ pub fn register_pairs(
             let prior = Prior {
                 live_to_keyframe: Some(x.inverse() * a * x),
                 up: None,
+                expected_turn: None,
             };
             let what = PathBuf::from(format!("views {i} and {j}"));
             match align_live(

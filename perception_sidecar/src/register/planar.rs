@@ -12,7 +12,8 @@
 
 use kiddo::{KdTree, SquaredEuclidean};
 use nalgebra::{
-    Isometry3, Matrix3, Point3, Rotation2, Translation3, Unit, UnitQuaternion, Vector2, Vector3,
+    Isometry3, Matrix3, Point3, Quaternion, Rotation2, Translation3, Unit, UnitQuaternion, Vector2,
+    Vector3,
 };
 use osil_shared::camera::CameraIntrinsics;
 use osil_shared::field::{in_range, FieldError};
@@ -56,7 +57,7 @@ pub struct PlanarParams {
     /// Turns tried as ICP starting points (evenly spread over a full turn).
     pub hypotheses: usize,
     /// Hypotheses matching at least this share of the best one's match count as equally
-    /// good, and the one turning the camera least wins: a square fits every quarter turn,
+    /// good, and the one nearest the expected turn wins: a square fits every quarter turn,
     /// and occlusion (the held tool hides part of either view) makes the match of each
     /// differ a little.
     pub equal_match: f64,
@@ -191,15 +192,18 @@ impl PlanarOutline {
     /// keyframe's: a turn about the plane's normal and a shift along it. The 3-D fit cannot
     /// tell a flat target's turn, so ICP starts from `params.hypotheses` turns about the live
     /// outline's centre; of those matching about as well as the best (`params.equal_match`)
-    /// the one wins that turns the camera least together with the 3-D fit `prior` (the arm
-    /// approaches the keyframe in small steps). `None` when too few points match,
-    /// the winner matches too little of the outline or shifts too far (the outlines then
-    /// disagree rather than align).
+    /// the one wins whose turn together with the 3-D fit `prior` is nearest the `expected`
+    /// live → keyframe rotation (see [`Prior::expected_rotation`]). `None` when too few
+    /// points match, the winner matches too little of the outline or shifts too far (the
+    /// outlines then disagree rather than align).
+    ///
+    /// [`Prior::expected_rotation`]: super::robust::Prior::expected_rotation
     pub fn refine(
         &self,
         view: &View,
         mask: &Mask,
         prior: &Isometry3<f64>,
+        expected: &UnitQuaternion<f64>,
         params: &PlanarParams,
     ) -> Option<PlanarFit> {
         let live: Vec<Vector2<f64>> = outline_points(view.frame, view.camera, mask, view.filter)
@@ -209,6 +213,34 @@ impl PlanarOutline {
         if live.len() < MIN_OUTLINE {
             return None;
         }
+        let best = self.best_start(&live, prior, expected, params)?;
+        let mut fit = self.icp(&live, best, MAX_ITERATIONS)?;
+        if let Some(centre) = self.round {
+            fit = self.nearest_turn(fit, centre, prior, expected);
+        }
+        if self.matched_fraction(&live, &fit) < params.min_matched
+            || fit.shift.norm() > params.max_shift_m
+        {
+            return None;
+        }
+        let correction = self.correction(&fit);
+        let to_live = (correction * prior).inverse();
+        Some(PlanarFit {
+            correction,
+            keyframe_covered: self.covered_fraction(&live, &fit, view, &to_live),
+        })
+    }
+
+    /// The hypotheses' winner (see [`Self::refine`]): ICP on about `HYPOTHESIS_POINTS` of the
+    /// `live` outline from turns about its centre, of those matching about as well as the best
+    /// the one nearest `expected`.
+    fn best_start(
+        &self,
+        live: &[Vector2<f64>],
+        prior: &Isometry3<f64>,
+        expected: &UnitQuaternion<f64>,
+        params: &PlanarParams,
+    ) -> Option<Rigid2> {
         let pivot = live.iter().sum::<Vector2<f64>>() / live.len() as f64;
         let sparse: Vec<Vector2<f64>> = live
             .iter()
@@ -229,45 +261,36 @@ impl PlanarOutline {
                     Rigid2::turn_about(pivot, turn),
                     HYPOTHESIS_ITERATIONS,
                 )?;
-                let camera_turn = (self.correction(&fit) * prior).rotation.angle();
-                Some((fit, self.matched_fraction(&sparse, &fit), camera_turn))
+                let turn_off = (self.correction(&fit) * prior).rotation.angle_to(expected);
+                Some((fit, self.matched_fraction(&sparse, &fit), turn_off))
             })
             .collect();
         let top = hypotheses.iter().map(|h| h.1).fold(0.0, f64::max);
-        let best = hypotheses
+        hypotheses
             .iter()
             .filter(|h| h.1 >= params.equal_match * top)
-            .min_by(|a, b| a.2.total_cmp(&b.2))?
-            .0;
-        let mut fit = self.icp(&live, best, MAX_ITERATIONS)?;
-        if let Some(centre) = self.round {
-            fit = self.least_camera_turn(fit, centre, prior);
-        }
-        if self.matched_fraction(&live, &fit) < params.min_matched
-            || fit.shift.norm() > params.max_shift_m
-        {
-            return None;
-        }
-        let correction = self.correction(&fit);
-        let to_live = (correction * prior).inverse();
-        Some(PlanarFit {
-            correction,
-            keyframe_covered: self.covered_fraction(&live, &fit, view, &to_live),
-        })
+            .min_by(|a, b| a.2.total_cmp(&b.2))
+            .map(|h| h.0)
     }
 
-    /// `fit` turned about `centre` so that, with `prior`, it turns the camera least: the
-    /// free turn of a round outline. With `q = (w, v)` the total rotation's quaternion, a
-    /// further turn θ about the normal `n` leaves the scalar part
-    /// `cos(θ/2)·w − sin(θ/2)·(n·v)`, largest at `θ = 2·atan2(−n·v, w)`.
-    fn least_camera_turn(
+    /// `fit` turned about `centre` so that, with `prior`, its rotation is nearest `expected`:
+    /// the free turn of a round outline. With `q` the total rotation and `e` the expected
+    /// one, a further turn θ about the normal `n` (quaternion `(0, n)`) leaves
+    /// `e⁻¹·(cos(θ/2) + sin(θ/2)·(0, n))·q` the scalar part `cos(θ/2)·A + sin(θ/2)·B` with
+    /// `A = scalar(e⁻¹·q)`, `B = scalar(e⁻¹·(0, n)·q)`, largest at `θ = 2·atan2(B, A)`.
+    fn nearest_turn(
         &self,
         fit: Rigid2,
         centre: Vector2<f64>,
         prior: &Isometry3<f64>,
+        expected: &UnitQuaternion<f64>,
     ) -> Rigid2 {
-        let q = (self.correction(&fit) * prior).rotation;
-        let turn = 2.0 * (-self.normal.dot(&q.imag())).atan2(q.w);
+        let q = (self.correction(&fit) * prior).rotation.into_inner();
+        let e_inv = expected.inverse().into_inner();
+        let n = Quaternion::from_imag(self.normal.into_inner());
+        let a = (e_inv * q).w;
+        let b = (e_inv * n * q).w;
+        let turn = 2.0 * b.atan2(a);
         Rigid2::turn_about(centre, turn).after(&fit)
     }
 

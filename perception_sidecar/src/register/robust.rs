@@ -8,18 +8,25 @@
 //! centres, turned about the vertical (without one, the camera's optical axis, which a wrist
 //! camera looking down sees as the vertical) through the keyframe centre by
 //! `360°/hypotheses` steps (objects on a table turn about the vertical). Each hypothesis is
-//! refined by GICP on a random subsample of the live points and scored on others by inlier fraction, less a penalty per
-//! radian of rotation (symmetric objects fit several turns about equally well, and the arm
-//! approaches the keyframe in small steps, so the smaller turn is the likelier); the winner
-//! is refined on all points and finally re-fitted with correspondences limited to a few
-//! inlier distances, so outliers no longer pull on it.
+//! refined by GICP on a random subsample of the live points and scored on others by inlier
+//! fraction, less a penalty per radian of rotation away from the expected one (symmetric
+//! objects fit several turns about equally well: the turn nearest what the caller expects is
+//! the likelier — without a guess, the smallest turn, since the arm approaches the keyframe
+//! in small steps); the winner is refined on all points and finally re-fitted with
+//! correspondences limited to a few inlier distances, so outliers no longer pull on it.
 //!
 //! A caller that knows more passes a [`Prior`]:
 //! - a guess of the answer (the ALIGN loop's last estimate carried along the arm's motion
-//!   since): one more hypothesis, refined and scored like the turns. A target seen partly
-//!   hidden (a held object in front of it) has clouds whose centres differ, and a
-//!   centre-offset start can then settle in a wrong basin that still fits a quarter of the
-//!   points; the guess starts in the right one;
+//!   since): one more hypothesis, refined and scored like the turns, and the rotation the
+//!   penalty is measured from. A target seen partly hidden (a held object in front of it) has
+//!   clouds whose centres differ, and a centre-offset start can then settle in a wrong basin
+//!   that still fits a quarter of the points; the guess starts in the right one;
+//! - without a guess, the turn expected (before the ALIGN loop's first estimate, the target
+//!   as the demonstration saw it): the rotation the penalty is measured from, not a start (a
+//!   flat target moved 10 cm since would start, and stay, 10 cm off in its own plane). Of a
+//!   box's two turns that fit, the one nearer the demonstration's is the one the arm can
+//!   follow through the subtask as the demonstration did (the other can take the wrist past
+//!   its last joint's limit);
 //! - the vertical in both camera frames (from the arm's poses): a target resting on the table
 //!   moved only in the table's plane, so the starts are tilted to bring the live vertical
 //!   onto the keyframe's and turned about the vertical rather than the optical axis. Where
@@ -88,6 +95,21 @@ pub struct Prior {
     pub live_to_keyframe: Option<Isometry3<f64>>,
     /// The vertical (unit, up) in the live and in the keyframe camera frame.
     pub up: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// The live → keyframe rotation expected where there is no guess (the target as the
+    /// demonstration saw it).
+    pub expected_turn: Option<UnitQuaternion<f64>>,
+}
+
+impl Prior {
+    /// The live → keyframe rotation expected before registering: the guess's, else the
+    /// expected turn, else none (the identity). Of turns that fit about equally well (a
+    /// symmetric object), the one nearest this is taken.
+    pub fn expected_rotation(&self) -> UnitQuaternion<f64> {
+        self.live_to_keyframe
+            .map(|guess| guess.rotation)
+            .or(self.expected_turn)
+            .unwrap_or_else(UnitQuaternion::identity)
+    }
 }
 
 /// A robust alignment of the live cloud onto the keyframe cloud.
@@ -197,7 +219,8 @@ pub fn align_robust(
     let guess = prior.live_to_keyframe.as_ref();
     let mut best = guess.copied().unwrap_or_else(|| starts.turned(0.0));
     if params.enabled && (params.hypotheses > 1 || guess.is_some()) {
-        let (start, spent) = best_start(live, keyframe, &starts, guess, gicp, params);
+        let expected = prior.expected_rotation();
+        let (start, spent) = best_start(live, keyframe, &starts, guess, &expected, gicp, params);
         best = start.unwrap_or(best);
         iterations += spent;
     }
@@ -236,12 +259,14 @@ pub fn align_robust(
 
 /// The hypotheses: the start turned by `360°/hypotheses` steps, and `guess`; each refined by
 /// a short GICP on a random subsample and scored on other points; returns the best (its
-/// inlier share less the rotation penalty) and the GICP iterations spent.
+/// inlier share less the penalty on its rotation away from `expected`) and the GICP
+/// iterations spent.
 fn best_start(
     live: &PreparedCloud,
     keyframe: &PreparedCloud,
     starts: &Starts,
     guess: Option<&Isometry3<f64>>,
+    expected: &UnitQuaternion<f64>,
     gicp: &GicpParams,
     params: &RobustParams,
 ) -> (Option<Isometry3<f64>>, usize) {
@@ -278,10 +303,11 @@ fn best_start(
             r.t_target_source,
         ));
     }
-    // Symmetric objects (cubes, cylinders) fit several turns about equally well: the
-    // smaller turn is the likelier, since the arm approaches the keyframe in small steps.
-    let merit =
-        |s: &(f64, Isometry3<f64>)| s.0 - params.rotation_penalty_per_rad * s.1.rotation.angle();
+    // Symmetric objects (cubes, cylinders) fit several turns about equally well: the one
+    // nearest the expected turn is the likelier.
+    let merit = |s: &(f64, Isometry3<f64>)| {
+        s.0 - params.rotation_penalty_per_rad * s.1.rotation.angle_to(expected)
+    };
     let best = scored
         .iter()
         .max_by(|a, b| merit(a).total_cmp(&merit(b)))

@@ -88,11 +88,11 @@ struct Timing {
     exposure_to_estimate_ms: f64,
 }
 
-/// The vertical (up) in `subtask`'s keyframe camera frame, from the demonstration's pose there
-/// and the hand-eye transform `hand_eye`.
-fn keyframe_up(subtask: &PlanSubtask, hand_eye: &Isometry3<f64>) -> Option<Vector3<f64>> {
+/// Where `subtask`'s keyframe camera was in the base frame, from the demonstration's pose
+/// there and the hand-eye transform `hand_eye`.
+fn keyframe_camera(subtask: &PlanSubtask, hand_eye: &Isometry3<f64>) -> Option<Isometry3<f64>> {
     let t_o_ee = isometry_from_rows(&subtask.keyframe_pose?).ok()?;
-    Some(up_in(&(t_o_ee * hand_eye)))
+    Some(t_o_ee * hand_eye)
 }
 
 /// Logs subtask `k`'s keyframe keypoints at `t_ns`.
@@ -137,8 +137,14 @@ pub struct AlignLoop<'p> {
     /// Where the last registered estimate puts the keyframe's camera in the base frame
     /// (`T_O_cam(live)·ΔT_cam`): the target stands still while the arm aligns, so with the
     /// arm's pose at the next exposure it gives that frame's expected `ΔT_cam`, a guess the
-    /// registration tries beside its own starts.
+    /// registration tries beside its own starts and whose turn it prefers among those a
+    /// symmetric target fits equally.
     t_o_cam_keyframe: Option<Isometry3<f64>>,
+    /// Where the demonstration's keyframe camera was in the base frame: before the first
+    /// estimate, the turn the registration prefers (the target as the demonstration saw it;
+    /// of a box's two fitting turns, the one the arm can follow through the subtask as the
+    /// demonstration did).
+    t_o_cam_demo: Option<Isometry3<f64>>,
     /// The vertical (up) in the keyframe's camera frame, from the demonstration's pose there.
     up_keyframe: Option<Vector3<f64>>,
     /// Whether the rig approved corrections since the alignment was last opened.
@@ -203,7 +209,8 @@ impl<'p> AlignLoop<'p> {
             searched: 0,
             last_error: f64::INFINITY,
             t_o_cam_keyframe: None,
-            up_keyframe: keyframe_up(subtask, &rig.hand_eye()),
+            t_o_cam_demo: keyframe_camera(subtask, &rig.hand_eye()),
+            up_keyframe: keyframe_camera(subtask, &rig.hand_eye()).map(|t| up_in(&t)),
             approved: false,
             log,
         })
@@ -274,6 +281,21 @@ impl<'p> AlignLoop<'p> {
         )
     }
 
+    /// What the registration of a frame seen from `t_o_cam` knows besides the two views: the
+    /// last estimate as a guess, the demonstration's turn, the vertical.
+    fn prior(&self, t_o_cam: Option<Isometry3<f64>>) -> Prior {
+        let relative = |keyframe: Option<Isometry3<f64>>| {
+            t_o_cam
+                .zip(keyframe)
+                .map(|(live, keyframe)| keyframe.inverse() * live)
+        };
+        Prior {
+            live_to_keyframe: relative(self.t_o_cam_keyframe),
+            up: t_o_cam.map(|t| up_in(&t)).zip(self.up_keyframe),
+            expected_turn: relative(self.t_o_cam_demo).map(|t| t.rotation),
+        }
+    }
+
     /// One frame: capture, align, and — when the target was found — correct.
     fn look(
         &mut self,
@@ -291,12 +313,7 @@ impl<'p> AlignLoop<'p> {
         let t_o_cam = isometry_from_franka(&at.o_t_ee)
             .ok()
             .map(|t_o_ee| t_o_ee * self.hand_eye);
-        let prior = Prior {
-            live_to_keyframe: t_o_cam
-                .zip(self.t_o_cam_keyframe)
-                .map(|(live, keyframe)| keyframe.inverse() * live),
-            up: t_o_cam.map(|t| up_in(&t)).zip(self.up_keyframe),
-        };
+        let prior = self.prior(t_o_cam);
         let mut seen = Seen::default();
         let found = align_live_into(
             &self.keyframe,
