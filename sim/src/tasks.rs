@@ -428,11 +428,16 @@ fn coaster(name: &str, x: f64, y: f64) -> Body {
     b
 }
 
+/// A tea bag, rigid: 42 × 28 × 12 mm, so that it drops into the cup flat at any turn, for
+/// every size the MuJoCo world draws (×0.95–1.05 each) and within 3 mm of the cup's axis:
+/// its corners' radius 25.2 mm (×1.05: 26.5) against the cup's inner 32 mm (×0.95: 30.4). A
+/// 50 × 36 mm bag (30.8 mm) wedged in the cup's mouth wherever the drawn bag was more than
+/// 1.039 × the drawn cup's size (MuJoCo tea trials; a real bag would squash in).
 fn tea_bag(name: &str, x: f64, y: f64) -> Body {
     Body::single(
         name,
         Shape::Cuboid {
-            half: Vector3::new(0.025, 0.018, 0.006),
+            half: Vector3::new(0.021, 0.014, 0.006),
         },
         Surface::Solid([225, 215, 180]),
         placed(x, y, 0.006, 0.3),
