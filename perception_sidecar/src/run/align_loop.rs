@@ -145,8 +145,6 @@ pub struct AlignLoop<'p> {
     /// of a box's two fitting turns, the one the arm can follow through the subtask as the
     /// demonstration did).
     t_o_cam_demo: Option<Isometry3<f64>>,
-    /// The vertical (up) in the keyframe's camera frame, from the demonstration's pose there.
-    up_keyframe: Option<Vector3<f64>>,
     /// Whether the rig approved corrections since the alignment was last opened.
     approved: bool,
     /// The run's log, if it keeps one.
@@ -210,7 +208,6 @@ impl<'p> AlignLoop<'p> {
             last_error: f64::INFINITY,
             t_o_cam_keyframe: None,
             t_o_cam_demo: keyframe_camera(subtask, &rig.hand_eye()),
-            up_keyframe: keyframe_camera(subtask, &rig.hand_eye()).map(|t| up_in(&t)),
             approved: false,
             log,
         })
@@ -291,7 +288,9 @@ impl<'p> AlignLoop<'p> {
         };
         Prior {
             live_to_keyframe: relative(self.t_o_cam_keyframe),
-            up: t_o_cam.map(|t| up_in(&t)).zip(self.up_keyframe),
+            up: t_o_cam
+                .map(|t| up_in(&t))
+                .zip(self.t_o_cam_demo.map(|t| up_in(&t))),
             expected_turn: relative(self.t_o_cam_demo).map(|t| t.rotation),
         }
     }

@@ -120,12 +120,13 @@ pub fn arm_state(
         commanded: isometry_from_franka(o_t_ee_c).unwrap_or(fallback.commanded),
         gripper_width_m: fallback.gripper_width_m,
         time_s,
-        joints: q_d
-            .iter()
-            .all(|q| q.is_finite())
-            .then_some(*q_d)
-            .or(fallback.joints),
+        joints: finite(q_d).or(fallback.joints),
     }
+}
+
+/// `q_d`, unless a joint is not a number.
+fn finite(q_d: &Joints) -> Option<Joints> {
+    q_d.iter().all(|q| q.is_finite()).then_some(*q_d)
 }
 
 /// The state outside a motion: measured and commanded alike, at joints `q_d`.
@@ -137,7 +138,7 @@ pub fn resting_state(o_t_ee: &[f64; 16], q_d: &Joints, time_s: f64) -> Result<Ar
         commanded: pose,
         gripper_width_m: 0.0,
         time_s,
-        joints: q_d.iter().all(|q| q.is_finite()).then_some(*q_d),
+        joints: finite(q_d),
     })
 }
 
